@@ -1,0 +1,28 @@
+//! # hoiprior-core
+//!
+//! Shared math of hoiprior, used by every adapter and stage.
+//!
+//! * [`frames`]: poses (`T_a_from_b`) as nalgebra isometries, conversion of source worlds
+//!   (y up, millimetres) into ours (z up, metres).
+//! * [`mesh`]: triangle meshes: glTF binary (`.glb`) import, OBJ/PLY import and export,
+//!   duplicate-vertex merging, watertightness check, bounding box.
+//! * [`umetrack`]: the UmeTrack hand model (JSON, millimetres) and its forward kinematics to the
+//!   21 keypoints of our landmark order.
+//!
+//! Inputs are bytes or typed values; outputs are typed values. This crate does no file-system
+//! walking and no logging (callers pass bytes and report warnings).
+
+pub mod frames;
+pub mod mesh;
+pub mod umetrack;
+
+/// Errors of the core math and parsers.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// The bytes are not a valid mesh of the stated format.
+    #[error("invalid {format} mesh: {reason}")]
+    Mesh { format: &'static str, reason: String },
+    /// A hand-model description is malformed.
+    #[error("invalid hand model: field `{field}`: {reason}")]
+    HandModel { field: String, reason: String },
+}

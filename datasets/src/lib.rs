@@ -1,0 +1,81 @@
+//! # hoiprior-datasets
+//!
+//! Readers and writers of episode sources, all converting into the one episode model of
+//! `hoiprior-schemas` in our world frame (z up, metres, nanoseconds).
+//!
+//! * Inputs: an EgoDex `task/N.hdf5` (+ optional `N.mp4`), a HOT3D clip folder (Quest 3 or
+//!   Aria layout, with the object library beside it), a GRAB sequence `.npz` (flattened, see
+//!   [`grab`]), or our canonical `.mcap` recording.
+//! * Outputs: a [`LoadedEpisode`] (episode + mesh bytes); [`mcap_io`] writes and streams the
+//!   canonical MCAP recording; [`fixtures`] writes small EgoDex-layout files for tests/benches.
+//! * Does not: detect transitions, lift objects or align hands (the stages do); decode video.
+//!
+//! Every error names the file and the field ([`DatasetError`]); no adapter panics on bad input.
+
+pub mod egodex;
+pub mod error;
+pub mod fixtures;
+pub mod grab;
+pub mod hot3d;
+pub mod mcap_io;
+pub mod validate;
+
+pub use error::{DatasetError, Result};
+use hoiprior_schemas::{Episode, SourceKind};
+use std::path::Path;
+
+/// Mesh bytes of one object, as stored (`glb`, `ply`, `obj`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshBlob {
+    pub uid: String,
+    pub format: String,
+    pub bytes: Vec<u8>,
+}
+
+/// An episode and the meshes of its objects (sorted by uid).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadedEpisode {
+    pub episode: Episode,
+    pub meshes: Vec<MeshBlob>,
+}
+
+/// Which adapter reads `path`, from its extension or folder layout.
+pub fn detect_source(path: &Path) -> Result<SourceKind> {
+    if path.is_dir() {
+        if hot3d::is_clip_dir(path) {
+            return Ok(SourceKind::Hot3d);
+        }
+        return Err(DatasetError::UnknownSource {
+            path: path.into(),
+            reason: "folder is not a HOT3D clip (no metadata.json with a `headset`, no *_hand_pose_trajectory.jsonl)".into(),
+        });
+    }
+    if !path.exists() {
+        return Err(DatasetError::io(path, "open", std::io::Error::from(std::io::ErrorKind::NotFound)));
+    }
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("hdf5") | Some("h5") => Ok(SourceKind::Egodex),
+        Some("mcap") => Ok(SourceKind::Mcap),
+        Some("npz") => Ok(SourceKind::Grab),
+        other => Err(DatasetError::UnknownSource {
+            path: path.into(),
+            reason: format!("extension {other:?} is none of .hdf5 (EgoDex), .npz (GRAB), .mcap, or a HOT3D clip folder"),
+        }),
+    }
+}
+
+/// Read any supported source into the episode model.
+pub fn load_episode(path: &Path) -> Result<LoadedEpisode> {
+    match detect_source(path)? {
+        SourceKind::Egodex => egodex::read(path),
+        SourceKind::Hot3d => hot3d::read(path),
+        SourceKind::Grab => grab::read(path),
+        SourceKind::Mcap | SourceKind::Synthetic => mcap_io::McapEpisode::open(path)?.load(),
+    }
+}
+
+/// SHA-256 of bytes as lowercase hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest as _;
+    hex::encode(sha2::Sha256::digest(bytes))
+}
