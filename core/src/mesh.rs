@@ -87,7 +87,9 @@ impl TriMesh {
     /// Import a glTF binary (`.glb`): every triangle primitive of the default scene, with node
     /// transforms applied.
     pub fn from_glb(bytes: &[u8]) -> Result<TriMesh, CoreError> {
-        let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| mesh_err("glb", e.to_string()))?;
+        // Geometry only: texture and material extensions (KHR_texture_transform, ...) are irrelevant,
+        // so skip the validation that rejects files requiring extensions we do not model.
+        let gltf = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| mesh_err("glb", e.to_string()))?;
         let blob = gltf.blob.as_deref();
         let doc = &gltf.document;
         let mut out = TriMesh::default();

@@ -1,1 +1,207 @@
-fn main(){}
+//! # hoi — the hoiprior command line
+//!
+//! `hoi inspect`, `hoi convert` and `hoi demo` over every supported episode source (EgoDex
+//! `.hdf5`, HOT3D clip folders, flattened GRAB `.npz`, our `.mcap`). Later stages and jobs add
+//! their subcommands here. Progress bars go to stderr on a terminal and stay quiet when piped.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use hoiprior_datasets::{inspect, load_episode, mcap_io, detect_source, fixtures};
+use hoiprior_schemas::InspectReport;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+#[derive(Parser, Debug)]
+#[command(name = "hoi", version, about = "hoiprior: aligned hand-object interaction priors from egocentric recordings")]
+struct Cli {
+    /// More log output (repeat for more).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Summarize an episode source: kind, frames, fps, hands, camera, objects, warnings.
+    Inspect {
+        /// EgoDex `.hdf5`, HOT3D clip folder, flattened GRAB `.npz`, or `.mcap`.
+        path: PathBuf,
+        /// Print one JSON object (keys: source, frames, fps, hands.{left,right}.valid_frames, objects, warnings, ...).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Convert any supported source into our canonical MCAP recording.
+    Convert {
+        /// EgoDex `.hdf5`, HOT3D clip folder, flattened GRAB `.npz`, or `.mcap`.
+        path: PathBuf,
+        /// Output `.mcap` file (written to a temporary file, then renamed into place).
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Replace an existing output file.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Run the demo on embedded data: generate EgoDex- and GRAB-layout episodes, convert them
+    /// (and the HOT3D sample clips when `../shared/data/hot3d` is present) to MCAP, inspect all.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "demo-out")]
+        out: PathBuf,
+        /// Folder holding HOT3D clips (`Quest3/*`, `Aria/*`); skipped when absent.
+        #[arg(long, default_value = "../shared/data/hot3d")]
+        hot3d: PathBuf,
+    },
+}
+
+fn spinner(msg: String) -> ProgressBar {
+    let pb = if std::io::stderr().is_terminal() { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
+    pb.set_style(ProgressStyle::with_template("{spinner} {msg} [{elapsed}]").expect("valid template"));
+    pb.set_message(msg);
+    pb.enable_steady_tick(Duration::from_millis(100));
+    pb
+}
+
+fn print_report(r: &InspectReport) {
+    println!("{}  ({} via {})", r.id, r.origin.as_str(), r.source.as_str());
+    println!("  path:        {}", r.path);
+    println!("  frames:      {} at {:.2} fps, {:.2} s", r.frames, r.fps, r.duration_s);
+    println!("  world frame: {} (source up {}, {}) — {}", "z up, metres", r.source_frame.up_axis, r.source_frame.units, r.source_frame.note);
+    if let Some(i) = &r.instruction {
+        println!("  instruction: {i}");
+    }
+    println!("  hands ({}):", r.hand_source);
+    for (side, h) in &r.hands {
+        let conf = h.mean_confidence.map(|c| format!("{c:.2}")).unwrap_or_else(|| "-".into());
+        println!("    {side:<5}  valid {:>6}  complete {:>6}  mean confidence {conf}", h.valid_frames, h.complete_frames);
+    }
+    match &r.camera {
+        Some(c) => {
+            println!("  camera:      {} posed frames, {} image frames", c.posed_frames, c.image_frames);
+            for k in &c.calibrations {
+                println!("    {:<10} {:<18} {:?} {}×{}  f=({:.1}, {:.1}) c=({:.1}, {:.1})", k.id, k.label, k.model, k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+            }
+        }
+        None => println!("  camera:      none"),
+    }
+    println!("  objects:     {}", r.objects.len());
+    for o in &r.objects {
+        let mesh = match (&o.mesh, &o.mesh_missing_reason) {
+            (Some(m), _) => format!("mesh {} v / {} tri{}", m.vertices, m.triangles, if m.watertight { ", watertight" } else { ", open" }),
+            (None, Some(r)) => format!("no mesh: {r}"),
+            (None, None) => "no mesh".into(),
+        };
+        println!("    {:<16} {:<14} {:>5} posed frames, {mesh}", o.uid, o.name, o.posed_frames);
+    }
+    if r.warnings.is_empty() {
+        println!("  warnings:    none");
+    } else {
+        println!("  warnings:");
+        for w in &r.warnings {
+            println!("    - {w}");
+        }
+    }
+}
+
+fn convert(path: &Path, out: &Path, force: bool) -> Result<InspectReport> {
+    if out.exists() && !force {
+        bail!("{}: output exists (pass --force to replace it)", out.display());
+    }
+    let pb = spinner(format!("reading {}", path.display()));
+    let loaded = load_episode(path)?;
+    pb.set_message(format!("writing {}", out.display()));
+    mcap_io::write_episode_file(&loaded, out)?;
+    pb.finish_and_clear();
+    let report = inspect::summarize(&loaded, out, hoiprior_schemas::SourceKind::Mcap);
+    Ok(report)
+}
+
+fn demo(out: &Path, hot3d: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the demo folder", out.display()))?;
+    let mut sources: Vec<PathBuf> = Vec::new();
+    let egodex_dir = out.join("egodex/basic_pick_place");
+    std::fs::create_dir_all(&egodex_dir).with_context(|| format!("{}: cannot create", egodex_dir.display()))?;
+    let egodex = egodex_dir.join("0.hdf5");
+    fixtures::write_egodex(&egodex, &fixtures::EgodexFixture::default()).with_context(|| format!("{}: cannot write the EgoDex demo file", egodex.display()))?;
+    sources.push(egodex);
+    let grab_dir = out.join("grab/s1");
+    std::fs::create_dir_all(&grab_dir).with_context(|| format!("{}: cannot create", grab_dir.display()))?;
+    let grab = grab_dir.join("mug_drink_1.npz");
+    fixtures::write_grab_flat(&grab, 240).with_context(|| format!("{}: cannot write the GRAB demo file", grab.display()))?;
+    sources.push(grab);
+    for headset in ["Quest3", "Aria"] {
+        let dir = hot3d.join(headset);
+        if let Ok(rd) = std::fs::read_dir(&dir) {
+            let mut clips: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+            clips.sort();
+            sources.extend(clips);
+        }
+    }
+    let mcap_dir = out.join("mcap");
+    let mut failures = 0;
+    println!("{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  file", "episode", "source", "frames", "left", "right", "objects");
+    for src in &sources {
+        let kind = detect_source(src).map(|k| k.as_str()).unwrap_or("?");
+        let name = src.file_name().and_then(|s| s.to_str()).unwrap_or("episode").trim_end_matches(".hdf5").trim_end_matches(".npz").to_string();
+        let target = mcap_dir.join(format!("{kind}-{name}.mcap"));
+        match convert(src, &target, true).and_then(|_| Ok(inspect::inspect(&target)?)) {
+            Ok(r) => println!(
+                "{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  {}",
+                r.id,
+                r.origin.as_str(),
+                r.frames,
+                r.hands["left"].valid_frames,
+                r.hands["right"].valid_frames,
+                r.objects.len(),
+                target.display()
+            ),
+            Err(e) => {
+                failures += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
+    println!("\n{} episodes converted into {} ({} failed). Inspect one with `hoi inspect FILE.mcap`.", sources.len() - failures, mcap_dir.display(), failures);
+    if failures > 0 {
+        bail!("{failures} demo episodes failed");
+    }
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let level = match cli.verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    let _ = tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| level.into())).try_init();
+    let result = match cli.command {
+        Command::Inspect { path, json } => inspect::inspect(&path).map_err(anyhow::Error::from).map(|r| {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+            } else {
+                print_report(&r);
+            }
+        }),
+        Command::Convert { path, out, force } => convert(&path, &out, force).map(|r| {
+            println!(
+                "wrote {} ({} frames; valid frames left {}, right {})",
+                out.display(),
+                r.frames,
+                r.hands["left"].valid_frames,
+                r.hands["right"].valid_frames
+            );
+        }),
+        Command::Demo { out, hot3d } => demo(&out, &hot3d),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

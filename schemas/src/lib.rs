@@ -415,6 +415,7 @@ pub fn channel_schemas() -> Vec<ChannelSchema> {
         schema_of::<foxglove::CompressedImage>("foxglove.CompressedImage", "foxglove.CompressedImage.json"),
         schema_of::<foxglove::RawImage>("foxglove.RawImage", "foxglove.RawImage.json"),
         schema_of::<foxglove::SceneUpdate>("foxglove.SceneUpdate", "foxglove.SceneUpdate.json"),
+        schema_of::<InspectReport>("hoiprior.InspectReport", "hoiprior.InspectReport.json"),
     ];
     v.sort_by_key(|s| s.name);
     v
@@ -464,4 +465,60 @@ mod tests {
     fn hand_frame_schema_snapshot() {
         insta::assert_json_snapshot!(channel_schema("hoiprior.HandFrame").unwrap().schema);
     }
+}
+
+/// Per-hand counts in an [`InspectReport`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HandSummary {
+    /// Frames with at least one keypoint.
+    pub valid_frames: usize,
+    /// Frames with all 21 keypoints.
+    pub complete_frames: usize,
+    /// Mean confidence over present keypoints.
+    pub mean_confidence: Option<f64>,
+}
+
+/// Camera part of an [`InspectReport`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CameraSummary {
+    pub calibrations: Vec<CameraCalibration>,
+    /// Frames with a `T_world_from_camera`.
+    pub posed_frames: usize,
+    /// Frames with an image reference.
+    pub image_frames: usize,
+}
+
+/// Object part of an [`InspectReport`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ObjectSummary {
+    pub uid: String,
+    pub name: String,
+    /// Frames with a `T_world_from_object`.
+    pub posed_frames: usize,
+    pub mesh: Option<MeshRef>,
+    pub mesh_missing_reason: Option<String>,
+}
+
+/// What `hoi inspect --json` prints (and `hoiprior.inspect` returns).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct InspectReport {
+    pub schema_version: String,
+    pub id: String,
+    /// `egodex`, `hot3d`, `grab`, `mcap` (for a recording: the original source is `origin`).
+    pub source: SourceKind,
+    /// Source the episode was converted from (equal to `source` for non-MCAP inputs).
+    pub origin: SourceKind,
+    pub path: String,
+    pub frames: usize,
+    pub fps: f64,
+    pub duration_s: f64,
+    pub start_time_ns: Option<i64>,
+    pub source_frame: SourceFrame,
+    pub instruction: Option<String>,
+    pub hand_source: String,
+    /// `left` and `right`.
+    pub hands: BTreeMap<String, HandSummary>,
+    pub camera: Option<CameraSummary>,
+    pub objects: Vec<ObjectSummary>,
+    pub warnings: Vec<String>,
 }
