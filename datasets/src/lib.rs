@@ -12,6 +12,7 @@
 //!
 //! Every error names the file and the field ([`DatasetError`]); no adapter panics on bad input.
 
+pub mod arrays;
 pub mod egodex;
 pub mod error;
 pub mod fixtures;

@@ -1,0 +1,173 @@
+"""hoiprior: aligned hand-object interaction priors from egocentric recordings.
+
+Conventions (same as the Rust crates): metres, seconds, radians; timestamps in integer
+nanoseconds; world frame right-handed with z up; poses are ``T_world_from_x`` 4x4 matrices;
+21 hand keypoints in the order of :data:`KEYPOINT_NAMES`; NaN marks missing values.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import _native
+from ._native import (
+    SCHEMA_VERSION,
+    CorruptFileError,
+    HoipriorError,
+    InvalidInputError,
+    NeedsInputError,
+    UnknownSourceError,
+)
+
+__version__: str = _native.__version__
+
+KEYPOINT_NAMES: tuple[str, ...] = (
+    "wrist",
+    "thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip",
+    "index_mcp", "index_pip", "index_dip", "index_tip",
+    "middle_mcp", "middle_pip", "middle_dip", "middle_tip",
+    "ring_mcp", "ring_pip", "ring_dip", "ring_tip",
+    "little_mcp", "little_pip", "little_dip", "little_tip",
+)
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "KEYPOINT_NAMES",
+    "Camera",
+    "Episode",
+    "Hand",
+    "ObjectTrack",
+    "HoipriorError",
+    "InvalidInputError",
+    "CorruptFileError",
+    "UnknownSourceError",
+    "NeedsInputError",
+    "load_episode",
+    "inspect",
+    "convert",
+]
+
+
+@dataclass(frozen=True)
+class Hand:
+    """One hand's track: ``keypoints`` (N, 21, 3) metres, ``confidence`` (N, 21),
+    ``wrist`` (N, 4, 4) ``T_world_from_wrist``; NaN / 0 where missing."""
+
+    side: str
+    keypoints: np.ndarray
+    confidence: np.ndarray
+    wrist: np.ndarray
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(N,) bool: frames with at least one keypoint."""
+        return np.any(~np.isnan(self.keypoints[..., 0]), axis=1)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Calibrations (dicts, OpenCV axes) and per-frame ``poses`` (N, 4, 4) ``T_world_from_camera``
+    of the primary camera (``calibrations[0]``)."""
+
+    calibrations: list[dict[str, Any]]
+    poses: np.ndarray
+
+
+@dataclass(frozen=True)
+class ObjectTrack:
+    """An object: ``uid``, ``name``, ``poses`` (N, 4, 4) ``T_world_from_object``, mesh reference."""
+
+    uid: str
+    name: str
+    poses: np.ndarray
+    mesh: dict[str, Any] | None
+    mesh_missing_reason: str | None
+
+
+@dataclass(frozen=True)
+class Episode:
+    """An episode in our world frame (z up, metres)."""
+
+    id: str
+    source: str
+    fps: float
+    timestamps_ns: np.ndarray
+    hands: dict[str, Hand]
+    camera: Camera | None
+    objects: list[ObjectTrack]
+    instruction: str | None
+    meta: dict[str, Any] = field(repr=False)
+
+    def __len__(self) -> int:
+        return int(self.timestamps_ns.shape[0])
+
+    @property
+    def warnings(self) -> list[str]:
+        return list(self.meta.get("warnings", []))
+
+
+def _is_pickled_grab(path: Path) -> bool:
+    if path.suffix.lower() != ".npz" or not path.is_file():
+        return False
+    from .grab import is_original_grab
+
+    return is_original_grab(path)
+
+
+def load_episode(path: str | os.PathLike[str]) -> Episode:
+    """Load any supported source (EgoDex ``.hdf5``, HOT3D clip folder, GRAB ``.npz``, ``.mcap``).
+
+    Original (pickled) GRAB files are flattened on the fly into a temporary file.
+    Raises :class:`InvalidInputError`, :class:`CorruptFileError`, :class:`UnknownSourceError`,
+    :class:`NeedsInputError` or ``FileNotFoundError``, each naming the file.
+    """
+    p = Path(path)
+    if _is_pickled_grab(p):
+        from .grab import flatten
+
+        with tempfile.TemporaryDirectory() as tmp:
+            flat = Path(tmp) / p.parent.name / p.name
+            flat.parent.mkdir()
+            flatten(p, flat)
+            return _episode_from_native(_native.load_episode_arrays(flat))
+    return _episode_from_native(_native.load_episode_arrays(p))
+
+
+def _episode_from_native(d: dict[str, Any]) -> Episode:
+    meta = json.loads(d["meta_json"])
+    hands = {s: Hand(s, d[s]["keypoints"], d[s]["confidence"], d[s]["wrist"]) for s in ("left", "right")}
+    poses = d["camera_poses"]
+    camera = Camera(meta["cameras"], poses) if meta["cameras"] or not np.all(np.isnan(poses)) else None
+    objects = [
+        ObjectTrack(o["uid"], o["name"], d["object_poses"][o["uid"]], o.get("mesh"), o.get("mesh_missing_reason"))
+        for o in meta["objects"]
+        if o["uid"] in d["object_poses"]
+    ]
+    return Episode(
+        id=meta["id"],
+        source=meta["source"],
+        fps=float(meta["fps"]),
+        timestamps_ns=d["timestamps_ns"],
+        hands=hands,
+        camera=camera,
+        objects=objects,
+        instruction=meta.get("instruction"),
+        meta=meta,
+    )
+
+
+def inspect(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """What ``hoi inspect --json`` prints, as a dict."""
+    return json.loads(_native.inspect_json(Path(path)))
+
+
+def convert(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> None:
+    """Convert any supported source to our canonical MCAP recording."""
+    _native.convert(Path(path), Path(out))
