@@ -36,10 +36,9 @@ impl std::fmt::Display for RigidError {
         match self {
             RigidError::NotFinite => write!(f, "contains NaN or infinite values"),
             RigidError::BadLastRow => write!(f, "last row is not (0, 0, 0, 1)"),
-            RigidError::NotRotation { orthonormality_error, determinant } => write!(
-                f,
-                "rotation block is not orthonormal (|RᵀR − I| = {orthonormality_error:.3e}, det = {determinant:.4})"
-            ),
+            RigidError::NotRotation { orthonormality_error, determinant } => {
+                write!(f, "rotation block is not orthonormal (|RᵀR − I| = {orthonormality_error:.3e}, det = {determinant:.4})")
+            }
         }
     }
 }
@@ -61,10 +60,7 @@ pub fn iso_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, RigidError> {
         return Err(RigidError::NotRotation { orthonormality_error: err, determinant: det });
     }
     let rot = Rotation3::from_matrix(&r);
-    Ok(Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        UnitQuaternion::from_rotation_matrix(&rot),
-    ))
+    Ok(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::from_rotation_matrix(&rot)))
 }
 
 /// `T_world_from_source` for a y-up source world (ARKit, HOT3D Quest): `(x, y, z) ↦ (x, −z, y)`.

@@ -124,7 +124,7 @@ impl TriMesh {
                         Some(ix) => ix.into_u32().collect(),
                         None => (0..positions.len() as u32).collect(),
                     };
-                    if indices.len() % 3 != 0 {
+                    if !indices.len().is_multiple_of(3) {
                         return Err(mesh_err("glb", format!("{} indices is not a multiple of 3", indices.len())));
                     }
                     let flip = world.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
@@ -234,7 +234,12 @@ impl TriMesh {
         let mut m = TriMesh::default();
         for i in 0..nv {
             let l = lines.next().ok_or_else(|| mesh_err("ply", format!("truncated at vertex {i}")))?;
-            let c: Vec<f64> = l.split_whitespace().take(3).map(str::parse).collect::<Result<_, _>>().map_err(|_| mesh_err("ply", format!("bad vertex {i}")))?;
+            let c: Vec<f64> = l
+                .split_whitespace()
+                .take(3)
+                .map(str::parse)
+                .collect::<Result<_, _>>()
+                .map_err(|_| mesh_err("ply", format!("bad vertex {i}")))?;
             if c.len() != 3 {
                 return Err(mesh_err("ply", format!("vertex {i} has {} coordinates", c.len())));
             }
@@ -242,7 +247,8 @@ impl TriMesh {
         }
         for i in 0..nf {
             let l = lines.next().ok_or_else(|| mesh_err("ply", format!("truncated at face {i}")))?;
-            let c: Vec<u32> = l.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|_| mesh_err("ply", format!("bad face {i}")))?;
+            let c: Vec<u32> =
+                l.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|_| mesh_err("ply", format!("bad face {i}")))?;
             if c.is_empty() || c.len() != c[0] as usize + 1 || c[0] < 3 {
                 return Err(mesh_err("ply", format!("bad face {i}")));
             }
@@ -262,8 +268,18 @@ mod tests {
     fn cube() -> TriMesh {
         let v = (0..8).map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64]).collect();
         let t = vec![
-            [0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
-            [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5],
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
         ];
         TriMesh { vertices: v, triangles: t }
     }

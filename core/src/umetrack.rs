@@ -23,6 +23,9 @@ const NUM_JOINTS: usize = 22;
 const NUM_FRAMES: usize = 17;
 const NUM_LANDMARKS: usize = 21;
 
+/// Sparse skinning weights: (frame index, weight).
+type Weights = Vec<(usize, f64)>;
+
 /// Our keypoint index → UmeTrack landmark index (`None`: thumb CMC, computed from joint 1).
 const OURS_FROM_UMETRACK: [Option<usize>; 21] = [
     Some(5),
@@ -70,11 +73,11 @@ pub struct UmeTrackHand {
     /// Joint limits (radians) per joint, when the file has them.
     pub joint_limits: Option<Vec<[f64; 2]>>,
     /// Landmark rest positions and their skinning weights over the 17 frames.
-    landmarks: Vec<(Vector3<f64>, Vec<(usize, f64)>)>,
+    landmarks: Vec<(Vector3<f64>, Weights)>,
     /// Mesh vertices (metres, rest pose), triangles and dense skinning weights.
     pub mesh_vertices: Vec<[f64; 3]>,
     pub mesh_triangles: Vec<[u32; 3]>,
-    dense_weights: Vec<Vec<(usize, f64)>>,
+    dense_weights: Vec<Weights>,
 }
 
 fn bad(field: &str, reason: impl Into<String>) -> CoreError {
@@ -110,11 +113,7 @@ impl UmeTrackHand {
                 .filter(|(w, _)| **w != 0.0)
                 .map(|(w, i)| {
                     let i = *i as usize;
-                    if i >= NUM_FRAMES {
-                        Err(bad(field, format!("bone index {i} ≥ {NUM_FRAMES}")))
-                    } else {
-                        Ok((i, *w))
-                    }
+                    if i >= NUM_FRAMES { Err(bad(field, format!("bone index {i} ≥ {NUM_FRAMES}"))) } else { Ok((i, *w)) }
                 })
                 .collect()
         };
@@ -247,7 +246,8 @@ mod tests {
         let Some(h) = generic() else { return };
         let rest = h.keypoints(&[0.0; 22], &Isometry3::identity(), false).unwrap();
         let bent = h.keypoints(&[0.6; 22], &Isometry3::identity(), false).unwrap();
-        for (i, &p) in hoiprior_schemas::KEYPOINT_PARENTS.iter().enumerate().skip(1) {
+        // Bone 1 (wrist → thumb CMC) is not a rigid bone: the CMC pivots about thumb joint 0.
+        for (i, &p) in hoiprior_schemas::KEYPOINT_PARENTS.iter().enumerate().skip(2) {
             let a = (Vector3::from(rest[i]) - Vector3::from(rest[p])).norm();
             let b = (Vector3::from(bent[i]) - Vector3::from(bent[p])).norm();
             assert!((a - b).abs() < 1e-6, "bone {i}: {a} vs {b}");

@@ -3,7 +3,7 @@
 
 use crate::LoadedEpisode;
 use hoiprior_core::frames::iso_from_pose;
-use hoiprior_schemas::{Pose, Side, NUM_KEYPOINTS};
+use hoiprior_schemas::{NUM_KEYPOINTS, Pose, Side};
 
 /// Arrays of one hand.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,7 +48,11 @@ pub fn episode_arrays(loaded: &LoadedEpisode) -> EpisodeArrays {
     let ep = &loaded.episode;
     let n = ep.len();
     let hand = |side: Side| {
-        let mut h = HandArrays { keypoints: Vec::with_capacity(n * NUM_KEYPOINTS * 3), confidence: Vec::with_capacity(n * NUM_KEYPOINTS), wrist: Vec::with_capacity(n * 16) };
+        let mut h = HandArrays {
+            keypoints: Vec::with_capacity(n * NUM_KEYPOINTS * 3),
+            confidence: Vec::with_capacity(n * NUM_KEYPOINTS),
+            wrist: Vec::with_capacity(n * 16),
+        };
         for f in ep.hand(side) {
             for (k, c) in f.keypoints.iter().zip(&f.confidence) {
                 h.keypoints.extend(k.unwrap_or([f64::NAN; 3]));
@@ -73,5 +77,12 @@ pub fn episode_arrays(loaded: &LoadedEpisode) -> EpisodeArrays {
             (uid.clone(), v)
         })
         .collect();
-    EpisodeArrays { frames: n, timestamps_ns: ep.timestamps_ns.clone(), left: hand(Side::Left), right: hand(Side::Right), camera_poses, object_poses }
+    EpisodeArrays {
+        frames: n,
+        timestamps_ns: ep.timestamps_ns.clone(),
+        left: hand(Side::Left),
+        right: hand(Side::Right),
+        camera_poses,
+        object_poses,
+    }
 }

@@ -14,13 +14,13 @@
 //! Camera: `transforms/camera` is ARKit's camera (x right, y up, z backward); we store
 //! `T_world_from_camera` in OpenCV axes (x right, y down, z forward), i.e. times diag(1, −1, −1).
 
+use crate::LoadedEpisode;
 use crate::error::{DatasetError, Result};
 use crate::validate;
-use crate::LoadedEpisode;
 use hoiprior_core::frames::{iso_from_matrix, pose_from_iso, world_from_y_up};
 use hoiprior_schemas::{
-    CameraCalibration, CameraFrame, CameraModelKind, Episode, EpisodeMeta, FrameRef, HandFrame, Pose, Side, SourceFrame, SourceKind,
-    NUM_KEYPOINTS, SCHEMA_VERSION,
+    CameraCalibration, CameraFrame, CameraModelKind, Episode, EpisodeMeta, FrameRef, HandFrame, NUM_KEYPOINTS, Pose, SCHEMA_VERSION, Side,
+    SourceFrame, SourceKind,
 };
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, UnitQuaternion};
 use std::collections::BTreeMap;
@@ -60,7 +60,8 @@ pub const ARKIT_JOINTS: [&str; NUM_KEYPOINTS] = [
 pub const ARKIT_DROPPED: [&str; 4] = ["IndexFingerMetacarpal", "MiddleFingerMetacarpal", "RingFingerMetacarpal", "LittleFingerMetacarpal"];
 
 /// String attributes copied into the episode annotations.
-pub const ATTRIBUTES: [&str; 7] = ["llm_description", "llm_description2", "which_llm_description", "llm_verbs", "llm_objects", "task", "environment"];
+pub const ATTRIBUTES: [&str; 7] =
+    ["llm_description", "llm_description2", "which_llm_description", "llm_verbs", "llm_objects", "task", "environment"];
 
 /// Full joint name, e.g. `leftIndexFingerTip`.
 pub fn joint_name(side: Side, joint: &str) -> String {
@@ -127,7 +128,8 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
     let mut warnings = Vec::new();
 
     // Intrinsics.
-    let k_ds = file.dataset("camera/intrinsic").map_err(|e| DatasetError::invalid(path, "camera/intrinsic", format!("missing dataset ({e})")))?;
+    let k_ds =
+        file.dataset("camera/intrinsic").map_err(|e| DatasetError::invalid(path, "camera/intrinsic", format!("missing dataset ({e})")))?;
     if k_ds.shape() != [3, 3] {
         return Err(DatasetError::invalid(path, "camera/intrinsic", format!("shape {:?}, expected (3, 3)", k_ds.shape())));
     }
@@ -135,7 +137,11 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
     validate::check_finite(path, "camera/intrinsic", k.iter().copied())?;
     let k = Matrix3::from_row_slice(&k);
     if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 || k[(2, 2)] != 1.0 {
-        return Err(DatasetError::invalid(path, "camera/intrinsic", format!("not a pinhole matrix: fx={} fy={} K[2,2]={}", k[(0, 0)], k[(1, 1)], k[(2, 2)])));
+        return Err(DatasetError::invalid(
+            path,
+            "camera/intrinsic",
+            format!("not a pinhole matrix: fx={} fy={} K[2,2]={}", k[(0, 0)], k[(1, 1)], k[(2, 2)]),
+        ));
     }
 
     let cam = read_transforms(&file, path, "transforms/camera", None)?;
@@ -152,7 +158,9 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
     let world_from_src = world_from_y_up();
     let cv_from_arkit_cam = Isometry3::from_parts(
         nalgebra::Translation3::identity(),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0)))),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&nalgebra::Vector3::new(
+            1.0, -1.0, -1.0,
+        )))),
     );
     let mut camera_poses = Vec::with_capacity(n);
     for (i, m) in cam.iter().enumerate() {

@@ -3,7 +3,7 @@
 //! The hand is a simple articulated skeleton (adult proportions) whose wrist follows a smooth
 //! reach-and-lift path while the fingers close; the camera drifts like a head. Deterministic.
 
-use crate::egodex::{joint_name, ARKIT_DROPPED, ARKIT_JOINTS};
+use crate::egodex::{ARKIT_DROPPED, ARKIT_JOINTS, joint_name};
 use hoiprior_schemas::Side;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::path::Path;
@@ -60,7 +60,8 @@ fn wrist_pose(s: f64, side: Side) -> Isometry3<f64> {
     let lift = if s > 0.5 { (s - 0.5) * 0.4 } else { 0.0 };
     let t = Translation3::new(x0 * (1.0 - 0.5 * reach), 1.0 + lift, -0.25 - 0.25 * reach);
     // Palm facing down (−y in ARKit), fingers forward (−z).
-    let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2 * s);
+    let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2 * s);
     Isometry3::from_parts(t, r)
 }
 
@@ -157,7 +158,12 @@ pub fn write_grab_flat(path: &Path, n: usize) -> std::io::Result<()> {
         floats(&format!("{prefix}.params.fullpose"), &[n as u64, 45], &vec![0.1; n * 45])?;
     }
     floats("contact.object", &[n as u64, 4], &(0..n * 4).map(|i| if i / 4 > n / 2 { 1.0 } else { 0.0 }).collect::<Vec<_>>())?;
-    for (k, v) in [("obj_name", "mug"), ("motion_intent", "drink"), ("sbj_id", "s1"), ("object.object_mesh", "tools/object_meshes/contact_meshes/mug.ply")] {
+    for (k, v) in [
+        ("obj_name", "mug"),
+        ("motion_intent", "drink"),
+        ("sbj_id", "s1"),
+        ("object.object_mesh", "tools/object_meshes/contact_meshes/mug.ply"),
+    ] {
         let mut w = npz.array::<u8>(k, opts)?.default_dtype().shape(&[v.len() as u64]).begin_nd()?;
         w.extend(v.bytes())?;
         w.finish()?;

@@ -16,9 +16,9 @@
 //! so); objects, poses, contact and the mesh reference are read. The GRAB world is z up.
 
 use crate::error::{DatasetError, Result};
-use crate::{validate, LoadedEpisode};
+use crate::{LoadedEpisode, validate};
 use hoiprior_core::frames::pose_from_iso;
-use hoiprior_schemas::{Episode, EpisodeMeta, HandFrame, HandParams, ObjectInfo, Pose, Side, SourceFrame, SourceKind, SCHEMA_VERSION};
+use hoiprior_schemas::{Episode, EpisodeMeta, HandFrame, HandParams, ObjectInfo, Pose, SCHEMA_VERSION, Side, SourceFrame, SourceKind};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -39,7 +39,9 @@ impl Npz {
 
     /// A float array with its shape, or `None` when the key is absent.
     fn floats(&mut self, path: &Path, key: &str) -> Result<Option<(Vec<u64>, Vec<f64>)>> {
-        let Some(npy) = self.archive.by_name(key).map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))? else { return Ok(None) };
+        let Some(npy) = self.archive.by_name(key).map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))? else {
+            return Ok(None);
+        };
         let shape = npy.shape().to_vec();
         let dtype = npy.dtype();
         let npyz::DType::Plain(ts) = &dtype else {
@@ -49,7 +51,12 @@ impl Npz {
             return Err(pickled(path));
         }
         let v: Vec<f64> = match (ts.type_char(), ts.size_field()) {
-            (npyz::TypeChar::Float, 4) => npy.into_vec::<f32>().map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))?.into_iter().map(f64::from).collect(),
+            (npyz::TypeChar::Float, 4) => npy
+                .into_vec::<f32>()
+                .map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))?
+                .into_iter()
+                .map(f64::from)
+                .collect(),
             (npyz::TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))?,
             _ => return Err(DatasetError::invalid(path, key, format!("dtype {ts}, expected float32 or float64"))),
         };
@@ -58,7 +65,9 @@ impl Npz {
     }
 
     fn string(&mut self, path: &Path, key: &str) -> Result<Option<String>> {
-        let Some(npy) = self.archive.by_name(key).map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))? else { return Ok(None) };
+        let Some(npy) = self.archive.by_name(key).map_err(|e| DatasetError::corrupt(path, "npz", format!("{key}: {e}")))? else {
+            return Ok(None);
+        };
         if let npyz::DType::Plain(ts) = npy.dtype()
             && ts.uses_pickled_array()
         {
@@ -90,7 +99,8 @@ fn rows(path: &Path, key: &str, shape: &[u64], data: &[f64], n: usize, cols: Opt
 }
 
 fn axis_angle_pose(aa: &[f64], t: &[f64]) -> Pose {
-    let iso = Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_scaled_axis(Vector3::new(aa[0], aa[1], aa[2])));
+    let iso =
+        Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_scaled_axis(Vector3::new(aa[0], aa[1], aa[2])));
     pose_from_iso(&iso)
 }
 
@@ -110,13 +120,16 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
             120.0
         }
     };
-    let (oshape, otransl) = npz.floats(path, "object.params.transl")?.ok_or_else(|| DatasetError::invalid(path, "object.params.transl", "missing"))?;
+    let (oshape, otransl) =
+        npz.floats(path, "object.params.transl")?.ok_or_else(|| DatasetError::invalid(path, "object.params.transl", "missing"))?;
     let n = oshape.first().copied().unwrap_or(0) as usize;
     if n == 0 {
         return Err(DatasetError::invalid(path, "object.params.transl", "no frames"));
     }
     let otransl = rows(path, "object.params.transl", &oshape, &otransl, n, Some(3))?;
-    let (s, d) = npz.floats(path, "object.params.global_orient")?.ok_or_else(|| DatasetError::invalid(path, "object.params.global_orient", "missing"))?;
+    let (s, d) = npz
+        .floats(path, "object.params.global_orient")?
+        .ok_or_else(|| DatasetError::invalid(path, "object.params.global_orient", "missing"))?;
     let orient = rows(path, "object.params.global_orient", &s, &d, n, Some(3))?;
     if otransl.iter().flatten().any(|v| v.abs() > validate::MAX_SCENE_EXTENT_M) {
         return Err(DatasetError::invalid(path, "object.params.transl", "values beyond 50 m: millimetres where metres are expected?"));
@@ -181,7 +194,13 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
         id: format!("grab/{subject}/{stem}"),
         source: SourceKind::Grab,
         source_path: path.to_string_lossy().into_owned(),
-        source_frame: SourceFrame { name: "grab_world".into(), up_axis: "+z".into(), units: "m".into(), world_from_source: identity, note: "GRAB world is z up; kept".into() },
+        source_frame: SourceFrame {
+            name: "grab_world".into(),
+            up_axis: "+z".into(),
+            units: "m".into(),
+            world_from_source: identity,
+            note: "GRAB world is z up; kept".into(),
+        },
         fps,
         instruction,
         annotations,

@@ -14,13 +14,13 @@
 //! Hands `"0"` = left, `"1"` = right. Frames are the hand-trajectory timestamps.
 
 use crate::error::{DatasetError, Result};
-use crate::{validate, LoadedEpisode, MeshBlob};
+use crate::{LoadedEpisode, MeshBlob, validate};
 use hoiprior_core::frames::{iso_from_pose, pose_from_iso, world_from_gravity, world_from_y_up};
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::umetrack::UmeTrackHand;
 use hoiprior_schemas::{
-    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, MeshRef, ObjectInfo, Pose, Side, SourceFrame, SourceKind,
-    NUM_KEYPOINTS, SCHEMA_VERSION,
+    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, MeshRef, NUM_KEYPOINTS, ObjectInfo, Pose,
+    SCHEMA_VERSION, Side, SourceFrame, SourceKind,
 };
 use nalgebra::{Isometry3, Vector3};
 use serde::Deserialize;
@@ -73,15 +73,26 @@ fn read_hand_jsonl(path: &Path) -> Result<Vec<HandLine>> {
     let text = String::from_utf8(read_file(path)?).map_err(|e| DatasetError::corrupt(path, "JSON Lines", e))?;
     let mut out: Vec<HandLine> = Vec::new();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let rec: HandLine = serde_json::from_str(line).map_err(|e| DatasetError::invalid(path, format!("line {}", i + 1), e.to_string()))?;
+        let rec: HandLine =
+            serde_json::from_str(line).map_err(|e| DatasetError::invalid(path, format!("line {}", i + 1), e.to_string()))?;
         for (hand, p) in &rec.hand_poses {
-            let vals = p.wrist_xform.t_xyz.iter().chain(&p.wrist_xform.q_wxyz).chain(p.joint_angles.iter().flatten()).chain(p.pose.iter().flatten());
+            let vals = p
+                .wrist_xform
+                .t_xyz
+                .iter()
+                .chain(&p.wrist_xform.q_wxyz)
+                .chain(p.joint_angles.iter().flatten())
+                .chain(p.pose.iter().flatten());
             validate::check_finite(path, &format!("line {}: hand {hand}", i + 1), vals.copied())?;
             if p.wrist_xform.t_xyz.iter().any(|v| v.abs() > validate::MAX_SCENE_EXTENT_M) {
                 return Err(DatasetError::invalid(
                     path,
                     format!("line {}: hand {hand}: wrist_xform.t_xyz", i + 1),
-                    format!("{:?} is outside a {} m scene: millimetres where metres are expected?", p.wrist_xform.t_xyz, validate::MAX_SCENE_EXTENT_M),
+                    format!(
+                        "{:?} is outside a {} m scene: millimetres where metres are expected?",
+                        p.wrist_xform.t_xyz,
+                        validate::MAX_SCENE_EXTENT_M
+                    ),
                 ));
             }
         }
@@ -100,7 +111,10 @@ fn read_mask(path: &Path) -> Result<Option<BTreeMap<i64, bool>>> {
     let mut out: BTreeMap<i64, bool> = BTreeMap::new();
     for (i, rec) in rdr.records().enumerate() {
         let rec = rec.map_err(|e| DatasetError::corrupt(path, "CSV", e))?;
-        let t: i64 = rec.get(0).and_then(|s| s.trim().parse().ok()).ok_or_else(|| DatasetError::invalid(path, format!("row {}: timestamp[ns]", i + 1), "not an integer"))?;
+        let t: i64 = rec
+            .get(0)
+            .and_then(|s| s.trim().parse().ok())
+            .ok_or_else(|| DatasetError::invalid(path, format!("row {}: timestamp[ns]", i + 1), "not an integer"))?;
         let v = match rec.get(2).map(str::trim) {
             Some("True") | Some("true") | Some("1") => true,
             Some("False") | Some("false") | Some("0") => false,
@@ -116,22 +130,36 @@ fn read_pose_csv(path: &Path) -> Result<Vec<(String, i64, Pose)>> {
     let mut rdr = csv::Reader::from_path(path).map_err(|e| DatasetError::corrupt(path, "CSV", e))?;
     let headers = rdr.headers().map_err(|e| DatasetError::corrupt(path, "CSV", e))?.clone();
     if headers.len() < 9 {
-        return Err(DatasetError::invalid(path, "header", format!("{} columns, expected 9 (object_uid, timestamp[ns], t_wo_xyz, q_wo_wxyz)", headers.len())));
+        return Err(DatasetError::invalid(
+            path,
+            "header",
+            format!("{} columns, expected 9 (object_uid, timestamp[ns], t_wo_xyz, q_wo_wxyz)", headers.len()),
+        ));
     }
     let mut out = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
         let rec = rec.map_err(|e| DatasetError::corrupt(path, "CSV", format!("row {}: {e}", i + 1)))?;
         let num = |k: usize| -> Result<f64> {
-            let v: f64 = rec.get(k).and_then(|s| s.trim().parse().ok()).ok_or_else(|| DatasetError::invalid(path, format!("row {}: {}", i + 1, &headers[k]), "not a number"))?;
+            let v: f64 = rec
+                .get(k)
+                .and_then(|s| s.trim().parse().ok())
+                .ok_or_else(|| DatasetError::invalid(path, format!("row {}: {}", i + 1, &headers[k]), "not a number"))?;
             if !v.is_finite() {
                 return Err(DatasetError::invalid(path, format!("row {}: {}", i + 1, &headers[k]), format!("non-finite value {v}")));
             }
             Ok(v)
         };
-        let t: i64 = rec.get(1).and_then(|s| s.trim().parse().ok()).ok_or_else(|| DatasetError::invalid(path, format!("row {}: timestamp[ns]", i + 1), "not an integer"))?;
+        let t: i64 = rec
+            .get(1)
+            .and_then(|s| s.trim().parse().ok())
+            .ok_or_else(|| DatasetError::invalid(path, format!("row {}: timestamp[ns]", i + 1), "not an integer"))?;
         let tr = [num(2)?, num(3)?, num(4)?];
         if tr.iter().any(|v| v.abs() > validate::MAX_SCENE_EXTENT_M) {
-            return Err(DatasetError::invalid(path, format!("row {}: t_wo", i + 1), format!("{tr:?} is outside a {} m scene: millimetres?", validate::MAX_SCENE_EXTENT_M)));
+            return Err(DatasetError::invalid(
+                path,
+                format!("row {}: t_wo", i + 1),
+                format!("{tr:?} is outside a {} m scene: millimetres?", validate::MAX_SCENE_EXTENT_M),
+            ));
         }
         let q = [num(5)?, num(6)?, num(7)?, num(8)?];
         let qn = q.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -196,9 +224,14 @@ fn aria_image_size(label: &str, cx: f64, cy: f64) -> (u32, u32) {
 
 fn aria_cameras(path: &Path) -> Result<Vec<CameraCalibration>> {
     let text = String::from_utf8(read_file(path)?).map_err(|e| DatasetError::corrupt(path, "JSON Lines", e))?;
-    let first = text.lines().find(|l| !l.trim().is_empty()).ok_or_else(|| DatasetError::invalid(path, "<line 1>", "empty calibration file"))?;
-    let v: serde_json::Value = serde_json::from_str(first).map_err(|e| DatasetError::corrupt(path, "JSON Lines", format!("line 1: {e}")))?;
-    let cams = v.get("CameraCalibrations").and_then(|c| c.as_array()).ok_or_else(|| DatasetError::invalid(path, "CameraCalibrations", "missing"))?;
+    let first =
+        text.lines().find(|l| !l.trim().is_empty()).ok_or_else(|| DatasetError::invalid(path, "<line 1>", "empty calibration file"))?;
+    let v: serde_json::Value =
+        serde_json::from_str(first).map_err(|e| DatasetError::corrupt(path, "JSON Lines", format!("line 1: {e}")))?;
+    let cams = v
+        .get("CameraCalibrations")
+        .and_then(|c| c.as_array())
+        .ok_or_else(|| DatasetError::invalid(path, "CameraCalibrations", "missing"))?;
     let mut out = Vec::new();
     for (i, c) in cams.iter().enumerate() {
         let label = c.get("Label").and_then(|s| s.as_str()).unwrap_or("").to_string();
@@ -266,7 +299,9 @@ fn aria_gravity(dir: &Path) -> Result<Option<Vector3<f64>>> {
 }
 
 fn find_object_library(dir: &Path) -> Option<PathBuf> {
-    [dir.join("object_library"), dir.join("../object_library"), dir.join("../../object_library")].into_iter().find(|p| p.join("instance.json").exists() || p.is_dir())
+    [dir.join("object_library"), dir.join("../object_library"), dir.join("../../object_library")]
+        .into_iter()
+        .find(|p| p.join("instance.json").exists() || p.is_dir())
 }
 
 /// Look up the pose nearest to `t` within `tol` ns.
@@ -280,7 +315,8 @@ fn nearest<T: Copy>(m: &BTreeMap<i64, T>, t: i64, tol: i64) -> Option<T> {
 pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     let mut warnings = Vec::new();
     let meta_path = dir.join("metadata.json");
-    let md: Metadata = serde_json::from_slice(&read_file(&meta_path)?).map_err(|e| DatasetError::invalid(&meta_path, "<root>", e.to_string()))?;
+    let md: Metadata =
+        serde_json::from_slice(&read_file(&meta_path)?).map_err(|e| DatasetError::invalid(&meta_path, "<root>", e.to_string()))?;
     let headset = md.headset.clone();
     let is_aria = match headset.as_str() {
         "Aria" => true,
@@ -302,7 +338,16 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
             Some(g) => format!("Aria MPS world; gravity {:?} from closed_loop_trajectory.csv aligned to −z", [g.x, g.y, g.z]),
             None => "Aria MPS world, assumed z up".into(),
         };
-        (iso, SourceFrame { name: "aria_mps_world".into(), up_axis: "+z".into(), units: "m".into(), world_from_source: pose_from_iso(&iso), note })
+        (
+            iso,
+            SourceFrame {
+                name: "aria_mps_world".into(),
+                up_axis: "+z".into(),
+                units: "m".into(),
+                world_from_source: pose_from_iso(&iso),
+                note,
+            },
+        )
     } else {
         let iso = world_from_y_up();
         (
@@ -350,12 +395,19 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
             (m, "mano_needs_model")
         }
         (None, None) => {
-            return Err(DatasetError::invalid(dir, "umetrack_hand_pose_trajectory.jsonl", "no hand trajectory (neither UmeTrack nor MANO)"));
+            return Err(DatasetError::invalid(
+                dir,
+                "umetrack_hand_pose_trajectory.jsonl",
+                "no hand trajectory (neither UmeTrack nor MANO)",
+            ));
         }
     };
     let hand_model = if ume.is_some() {
         if profile_path.exists() {
-            Some(UmeTrackHand::from_json(&read_file(&profile_path)?).map_err(|e| DatasetError::invalid(&profile_path, "hand_model", e.to_string()))?)
+            Some(
+                UmeTrackHand::from_json(&read_file(&profile_path)?)
+                    .map_err(|e| DatasetError::invalid(&profile_path, "hand_model", e.to_string()))?,
+            )
         } else {
             warnings.push(format!("{} missing: UmeTrack poses cannot be turned into keypoints", profile_path.display()));
             None
@@ -384,16 +436,18 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
                     let kp = model
                         .keypoints(angles, &wrist_iso, side == Side::Right)
                         .map_err(|e| DatasetError::invalid(&ume_path, format!("t={t} hand {key}: joint_angles"), e.to_string()))?;
-                    for k in 0..NUM_KEYPOINTS {
-                        f.keypoints[k] = Some(kp[k]);
-                        f.confidence[k] = conf;
-                    }
+                    f.keypoints = kp.iter().map(|p| Some(*p)).collect();
+                    f.confidence = vec![conf; NUM_KEYPOINTS];
                     f.params = Some(HandParams::Umetrack { joint_angles: angles.clone() });
                 }
                 if f.params.is_none()
                     && let Some(m) = mano_by_t.get(&t).and_then(|l| l.hand_poses.get(key))
                 {
-                    f.params = Some(HandParams::Mano { pose: m.pose.clone().unwrap_or_default(), betas: m.betas.clone().unwrap_or_default(), pca: true });
+                    f.params = Some(HandParams::Mano {
+                        pose: m.pose.clone().unwrap_or_default(),
+                        betas: m.betas.clone().unwrap_or_default(),
+                        pca: true,
+                    });
                 }
             } else if !allowed {
                 masked += 1;
@@ -416,7 +470,8 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
         validate::check_timestamps(&headset_path, "timestamp[ns]", &rows.iter().map(|r| r.1).collect::<Vec<_>>())?;
         let by_t: BTreeMap<i64, Pose> = rows.into_iter().map(|(_, t, p)| (t, p)).collect();
         let mask = read_mask(&dir.join("masks/mask_headset_pose_available.csv"))?;
-        let device_from_cam = cameras.first().and_then(|c| c.device_from_camera).map(|p| iso_from_pose(&p)).unwrap_or_else(Isometry3::identity);
+        let device_from_cam =
+            cameras.first().and_then(|c| c.device_from_camera).map(|p| iso_from_pose(&p)).unwrap_or_else(Isometry3::identity);
         for (i, &t) in timestamps.iter().enumerate() {
             if mask.as_ref().is_some_and(|m| !m.get(&t).copied().unwrap_or(true)) {
                 continue;
@@ -457,7 +512,9 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
         Some(p) => {
             let v: serde_json::Value = serde_json::from_slice(&read_file(&p)?).map_err(|e| DatasetError::corrupt(&p, "JSON", e))?;
             v.as_object()
-                .map(|o| o.iter().map(|(k, v)| (k.clone(), v.get("instance_name").and_then(|n| n.as_str()).unwrap_or(k).to_string())).collect())
+                .map(|o| {
+                    o.iter().map(|(k, v)| (k.clone(), v.get("instance_name").and_then(|n| n.as_str()).unwrap_or(k).to_string())).collect()
+                })
                 .unwrap_or_default()
         }
         None => {
@@ -499,7 +556,11 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
         objects.push(ObjectInfo { uid: uid.clone(), name, mesh, mesh_missing_reason: reason });
     }
     if !missing_meshes.is_empty() {
-        warnings.push(format!("{} object meshes missing from the library: {}", missing_meshes.len(), missing_meshes.into_iter().collect::<Vec<_>>().join(", ")));
+        warnings.push(format!(
+            "{} object meshes missing from the library: {}",
+            missing_meshes.len(),
+            missing_meshes.into_iter().collect::<Vec<_>>().join(", ")
+        ));
     }
     let open = objects.iter().filter(|o| o.mesh.as_ref().is_some_and(|m| !m.watertight)).count();
     if open > 0 {

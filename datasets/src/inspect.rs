@@ -1,7 +1,7 @@
 //! The summary behind `hoi inspect` and `hoiprior.inspect`.
 
 use crate::LoadedEpisode;
-use hoiprior_schemas::{CameraSummary, HandSummary, InspectReport, ObjectSummary, Side, SourceKind, SCHEMA_VERSION};
+use hoiprior_schemas::{CameraSummary, HandSummary, InspectReport, ObjectSummary, SCHEMA_VERSION, Side, SourceKind};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -31,8 +31,11 @@ pub fn summarize(loaded: &LoadedEpisode, path: &Path, source: SourceKind) -> Ins
     }
     let posed = ep.camera_poses.iter().filter(|p| p.is_some()).count();
     let images = ep.camera_frames.iter().flatten().filter(|f| f.image.is_some()).count();
-    let camera = (!ep.meta.cameras.is_empty() || posed > 0)
-        .then(|| CameraSummary { calibrations: ep.meta.cameras.clone(), posed_frames: posed, image_frames: images });
+    let camera = (!ep.meta.cameras.is_empty() || posed > 0).then(|| CameraSummary {
+        calibrations: ep.meta.cameras.clone(),
+        posed_frames: posed,
+        image_frames: images,
+    });
     let objects = ep
         .meta
         .objects

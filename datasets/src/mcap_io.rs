@@ -16,7 +16,7 @@ use crate::error::{DatasetError, Result};
 use crate::{LoadedEpisode, MeshBlob};
 use base64::Engine as _;
 use hoiprior_schemas::foxglove::{self, FrameTransform, Time};
-use hoiprior_schemas::{topics, CameraFrame, Episode, EpisodeMeta, HandFrame, Pose, Side, SCHEMA_VERSION};
+use hoiprior_schemas::{CameraFrame, Episode, EpisodeMeta, HandFrame, Pose, SCHEMA_VERSION, Side, topics};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
@@ -72,10 +72,17 @@ struct Channels {
 }
 
 impl Channels {
-    fn write<W: Write + Seek, T: serde::Serialize>(&mut self, w: &mut mcap::Writer<W>, topic: &str, t: i64, msg: &T) -> mcap::McapResult<()> {
+    fn write<W: Write + Seek, T: serde::Serialize>(
+        &mut self,
+        w: &mut mcap::Writer<W>,
+        topic: &str,
+        t: i64,
+        msg: &T,
+    ) -> mcap::McapResult<()> {
         let data = serde_json::to_vec(msg).expect("records serialize");
         self.seq += 1;
-        let header = mcap::records::MessageHeader { channel_id: self.ids[topic], sequence: self.seq, log_time: t as u64, publish_time: t as u64 };
+        let header =
+            mcap::records::MessageHeader { channel_id: self.ids[topic], sequence: self.seq, log_time: t as u64, publish_time: t as u64 };
         w.write_to_known_channel(&header, &data)
     }
 }
@@ -270,7 +277,11 @@ impl McapEpisode {
         let rec = mcap::read::metadata(&mmap, idx).map_err(|e| mcap_err(path, e))?;
         let version = rec.metadata.get("schema_version").cloned().unwrap_or_default();
         if version.split('.').next() != SCHEMA_VERSION.split('.').next() {
-            return Err(DatasetError::invalid(path, "schema_version", format!("recording has schema {version}, this build reads {SCHEMA_VERSION}")));
+            return Err(DatasetError::invalid(
+                path,
+                "schema_version",
+                format!("recording has schema {version}, this build reads {SCHEMA_VERSION}"),
+            ));
         }
         let json = rec.metadata.get("episode_meta").ok_or_else(|| DatasetError::invalid(path, "episode_meta", "missing"))?;
         let meta: EpisodeMeta = serde_json::from_str(json).map_err(|e| DatasetError::invalid(path, "episode_meta", e.to_string()))?;
@@ -300,6 +311,11 @@ impl McapEpisode {
             .sum()
     }
 
+    /// Number of chunks in the recording.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
     /// Time span `(first, last)` of the frames in ns.
     pub fn time_range(&self) -> Option<(i64, i64)> {
         self.summary.stats.as_ref().map(|s| (s.message_start_time as i64, s.message_end_time as i64))
@@ -307,7 +323,16 @@ impl McapEpisode {
 
     /// Stream frames with `start_ns <= t < end_ns`, decompressing only overlapping chunks.
     pub fn frames_between(&self, start_ns: i64, end_ns: i64) -> FrameIter<'_> {
-        FrameIter { ep: self, chunk: 0, start: start_ns, end: end_ns, pending: Vec::new().into_iter(), current: None, failed: false }
+        FrameIter {
+            ep: self,
+            chunk: 0,
+            start: start_ns,
+            end: end_ns,
+            pending: Vec::new().into_iter(),
+            current: None,
+            failed: false,
+            decoded: 0,
+        }
     }
 
     /// Stream all frames.
@@ -381,6 +406,7 @@ pub struct FrameIter<'a> {
     pending: std::vec::IntoIter<(i64, Arc<str>, Vec<u8>)>,
     current: Option<McapFrame>,
     failed: bool,
+    decoded: usize,
 }
 
 impl std::fmt::Debug for FrameIter<'_> {
@@ -390,6 +416,11 @@ impl std::fmt::Debug for FrameIter<'_> {
 }
 
 impl FrameIter<'_> {
+    /// Chunks decompressed so far (reading a short range touches only its chunks).
+    pub fn chunks_decoded(&self) -> usize {
+        self.decoded
+    }
+
     /// Decompress the next chunk overlapping the range; false when none is left.
     fn load_next_chunk(&mut self) -> Result<bool> {
         while self.chunk < self.ep.chunks.len() {
@@ -398,6 +429,7 @@ impl FrameIter<'_> {
             if (idx.message_end_time as i64) < self.start || (idx.message_start_time as i64) >= self.end {
                 continue;
             }
+            self.decoded += 1;
             let mut v = Vec::new();
             for m in self.ep.summary.stream_chunk(&self.ep.mmap, idx).map_err(|e| mcap_err(&self.ep.path, e))? {
                 let m = m.map_err(|e| mcap_err(&self.ep.path, e))?;
@@ -472,7 +504,17 @@ impl Iterator for FrameIter<'_> {
                 camera_frame: None,
                 object_poses: BTreeMap::new(),
             });
-            let mut cur_frame = std::mem::replace(cur, McapFrame { timestamp_ns: t, left: None, right: None, camera_pose: None, camera_frame: None, object_poses: BTreeMap::new() });
+            let mut cur_frame = std::mem::replace(
+                cur,
+                McapFrame {
+                    timestamp_ns: t,
+                    left: None,
+                    right: None,
+                    camera_pose: None,
+                    camera_frame: None,
+                    object_poses: BTreeMap::new(),
+                },
+            );
             if let Err(e) = self.apply(&mut cur_frame, &topic, &data) {
                 self.failed = true;
                 return Some(Err(e));

@@ -65,7 +65,9 @@ pub fn check_units(path: &Path, field: &str, episode: &Episode) -> Result<()> {
         return Err(DatasetError::invalid(
             path,
             field,
-            format!("median wrist→middle-MCP distance is {med:.4} (expected ≈ 0.09 m): values look scaled down (km or dm?), expected metres"),
+            format!(
+                "median wrist→middle-MCP distance is {med:.4} (expected ≈ 0.09 m): values look scaled down (km or dm?), expected metres"
+            ),
         ));
     }
     Ok(())

@@ -4,9 +4,9 @@
 //! `.hdf5`, HOT3D clip folders, flattened GRAB `.npz`, our `.mcap`). Later stages and jobs add
 //! their subcommands here. Progress bars go to stderr on a terminal and stay quiet when piped.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use hoiprior_datasets::{inspect, load_episode, mcap_io, detect_source, fixtures};
+use hoiprior_datasets::{detect_source, fixtures, inspect, load_episode, mcap_io};
 use hoiprior_schemas::InspectReport;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
@@ -68,7 +68,7 @@ fn print_report(r: &InspectReport) {
     println!("{}  ({} via {})", r.id, r.origin.as_str(), r.source.as_str());
     println!("  path:        {}", r.path);
     println!("  frames:      {} at {:.2} fps, {:.2} s", r.frames, r.fps, r.duration_s);
-    println!("  world frame: {} (source up {}, {}) — {}", "z up, metres", r.source_frame.up_axis, r.source_frame.units, r.source_frame.note);
+    println!("  world frame: z up, metres (source up {}, {}) — {}", r.source_frame.up_axis, r.source_frame.units, r.source_frame.note);
     if let Some(i) = &r.instruction {
         println!("  instruction: {i}");
     }
@@ -81,7 +81,10 @@ fn print_report(r: &InspectReport) {
         Some(c) => {
             println!("  camera:      {} posed frames, {} image frames", c.posed_frames, c.image_frames);
             for k in &c.calibrations {
-                println!("    {:<10} {:<18} {:?} {}×{}  f=({:.1}, {:.1}) c=({:.1}, {:.1})", k.id, k.label, k.model, k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+                println!(
+                    "    {:<10} {:<18} {:?} {}×{}  f=({:.1}, {:.1}) c=({:.1}, {:.1})",
+                    k.id, k.label, k.model, k.width, k.height, k.fx, k.fy, k.cx, k.cy
+                );
             }
         }
         None => println!("  camera:      none"),
@@ -124,7 +127,8 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     let egodex_dir = out.join("egodex/basic_pick_place");
     std::fs::create_dir_all(&egodex_dir).with_context(|| format!("{}: cannot create", egodex_dir.display()))?;
     let egodex = egodex_dir.join("0.hdf5");
-    fixtures::write_egodex(&egodex, &fixtures::EgodexFixture::default()).with_context(|| format!("{}: cannot write the EgoDex demo file", egodex.display()))?;
+    fixtures::write_egodex(&egodex, &fixtures::EgodexFixture::default())
+        .with_context(|| format!("{}: cannot write the EgoDex demo file", egodex.display()))?;
     sources.push(egodex);
     let grab_dir = out.join("grab/s1");
     std::fs::create_dir_all(&grab_dir).with_context(|| format!("{}: cannot create", grab_dir.display()))?;
@@ -144,7 +148,8 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     println!("{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  file", "episode", "source", "frames", "left", "right", "objects");
     for src in &sources {
         let kind = detect_source(src).map(|k| k.as_str()).unwrap_or("?");
-        let name = src.file_name().and_then(|s| s.to_str()).unwrap_or("episode").trim_end_matches(".hdf5").trim_end_matches(".npz").to_string();
+        let name =
+            src.file_name().and_then(|s| s.to_str()).unwrap_or("episode").trim_end_matches(".hdf5").trim_end_matches(".npz").to_string();
         let target = mcap_dir.join(format!("{kind}-{name}.mcap"));
         match convert(src, &target, true).and_then(|_| Ok(inspect::inspect(&target)?)) {
             Ok(r) => println!(
@@ -163,7 +168,12 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
             }
         }
     }
-    println!("\n{} episodes converted into {} ({} failed). Inspect one with `hoi inspect FILE.mcap`.", sources.len() - failures, mcap_dir.display(), failures);
+    println!(
+        "\n{} episodes converted into {} ({} failed). Inspect one with `hoi inspect FILE.mcap`.",
+        sources.len() - failures,
+        mcap_dir.display(),
+        failures
+    );
     if failures > 0 {
         bail!("{failures} demo episodes failed");
     }
@@ -177,7 +187,10 @@ fn main() -> std::process::ExitCode {
         1 => "info",
         _ => "debug",
     };
-    let _ = tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| level.into())).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| level.into()))
+        .try_init();
     let result = match cli.command {
         Command::Inspect { path, json } => inspect::inspect(&path).map_err(anyhow::Error::from).map(|r| {
             if json {

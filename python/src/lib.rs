@@ -5,7 +5,7 @@
 //! package `hoiprior` (python/hoiprior) wraps the results in typed classes.
 //! Does not: hold state, cache episodes, or duplicate any logic of the Rust crates.
 
-use hoiprior_datasets::{arrays, fixtures, inspect, load_episode, mcap_io, DatasetError};
+use hoiprior_datasets::{DatasetError, arrays, fixtures, inspect, load_episode, mcap_io};
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -21,7 +21,9 @@ pyo3::create_exception!(_native, NeedsInputError, HoipriorError, "The source nee
 fn to_py_err(e: DatasetError) -> PyErr {
     let msg = e.to_string();
     match e {
-        DatasetError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => pyo3::exceptions::PyFileNotFoundError::new_err(msg),
+        DatasetError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            pyo3::exceptions::PyFileNotFoundError::new_err(msg)
+        }
         DatasetError::Io { .. } => pyo3::exceptions::PyOSError::new_err(msg),
         DatasetError::Invalid { .. } => InvalidInputError::new_err(msg),
         DatasetError::Corrupt { .. } => CorruptFileError::new_err(msg),

@@ -29,10 +29,7 @@ fn main() -> ExitCode {
         }
     }
     if !stale.is_empty() {
-        eprintln!(
-            "error: generated schemas are stale (run `cargo run -p hoiprior-schemas --bin gen-schemas`):\n  {}",
-            stale.join("\n  ")
-        );
+        eprintln!("error: generated schemas are stale (run `cargo run -p hoiprior-schemas --bin gen-schemas`):\n  {}", stale.join("\n  "));
         return ExitCode::FAILURE;
     }
     ExitCode::SUCCESS
