@@ -3,10 +3,15 @@
 
 use std::path::{Path, PathBuf};
 
-/// `../shared/data` relative to the repository root, when present.
+/// `../shared/data` relative to the repository root, when present. Under CI (`CI` set) the
+/// fixtures must be there: a missing folder fails the test instead of skipping it.
 pub fn shared_data() -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
-    p.exists().then(|| p.canonicalize().expect("canonical path"))
+    if !p.exists() {
+        assert!(std::env::var_os("CI").is_none(), "{}: shared fixtures missing under CI", p.display());
+        return None;
+    }
+    Some(p.canonicalize().expect("canonical path"))
 }
 
 /// Recursively copy a folder (files made writable).

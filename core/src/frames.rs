@@ -59,8 +59,10 @@ pub fn iso_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, RigidError> {
     if err > 1e-3 || det < 0.0 {
         return Err(RigidError::NotRotation { orthonormality_error: err, determinant: det });
     }
-    let rot = Rotation3::from_matrix(&r);
-    Ok(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::from_rotation_matrix(&rot)))
+    // Already checked orthonormal: the direct (Shepperd) quaternion extraction is exact up to
+    // the float32 noise of the source; `Rotation3::from_matrix` would iterate for nothing.
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Ok(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::new_normalize(q.into_inner())))
 }
 
 /// `T_world_from_source` for a y-up source world (ARKit, HOT3D Quest): `(x, y, z) ↦ (x, −z, y)`.

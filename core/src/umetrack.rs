@@ -226,7 +226,13 @@ mod tests {
 
     fn generic() -> Option<UmeTrackHand> {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/hands/umetrack_generic_hand_model.json");
-        std::fs::read(path).ok().map(|b| UmeTrackHand::from_json(&b).unwrap())
+        match std::fs::read(path) {
+            Ok(b) => Some(UmeTrackHand::from_json(&b).unwrap()),
+            Err(e) => {
+                assert!(std::env::var_os("CI").is_none(), "{path}: shared fixture missing under CI: {e}");
+                None
+            }
+        }
     }
 
     #[test]

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -23,6 +24,8 @@ def egodex_file(tmp_path: Path) -> Path:
 def quest3_clip() -> Path:
     p = SHARED / "hot3d" / "Quest3" / "P0002_273c2819"
     if not p.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{p}: shared fixtures missing under CI")
         pytest.skip("shared HOT3D fixtures not present")
     return p
 
@@ -31,5 +34,7 @@ def quest3_clip() -> Path:
 def aria_clip() -> Path:
     p = SHARED / "hot3d" / "Aria" / "P0003_c701bd11"
     if not p.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{p}: shared fixtures missing under CI")
         pytest.skip("shared HOT3D fixtures not present")
     return p

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Build everything and run the main job on the embedded demo data.
+# Until the pipeline stages land, the main job is `hoi demo`: generated EgoDex and GRAB episodes
+# plus the shared HOT3D sample clips, converted to MCAP and inspected.
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
+"$HOI" demo --out demo-out
+"$HOI" inspect demo-out/mcap/egodex-0.mcap

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Shared set-up of scripts/demo.sh and scripts/test.sh (sourced, not run):
+# system packages, the Rust target dir, the Python venv at .venv, the extension module.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+# 1. Debian packages: HDF5 for the EgoDex adapter.
+need=()
+for p in libhdf5-dev pkg-config; do
+    dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
+done
+if [ ${#need[@]} -gt 0 ]; then
+    echo "==> installing ${need[*]}"
+    SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+
+# 2. Cargo target dir: reuse one outside the clone when it exists (CI and fresh clones share it).
+if [ -z "${CARGO_TARGET_DIR:-}" ] && [ -d "$HOME/.cache/hoiprior-target" ]; then
+    export CARGO_TARGET_DIR="$HOME/.cache/hoiprior-target"
+fi
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
+echo "==> cargo target dir: $CARGO_TARGET_DIR"
+
+# 3. Python venv with maturin, numpy, pytest, mypy.
+if [ ! -x .venv/bin/python ]; then
+    echo "==> creating .venv"
+    python3 -m venv .venv
+fi
+export VIRTUAL_ENV="$ROOT/.venv"
+export PATH="$VIRTUAL_ENV/bin:$PATH"
+if ! python -c "import maturin, numpy, pytest, mypy" >/dev/null 2>&1; then
+    echo "==> installing Python build and test tools"
+    python -m pip install -q --upgrade pip
+    python -m pip install -q "maturin>=1.16,<2" "numpy>=1.24" "pytest>=8" "mypy>=1.10"
+fi
+
+# 4. Build the CLI and the extension module (dev profile; dependencies at opt-level 2).
+echo "==> building"
+cargo build --workspace --quiet
+(cd python && maturin develop --quiet 2>&1 | grep -v "^\s*$" | tail -n 2)
+HOI="$CARGO_TARGET_DIR/debug/hoi"
+export HOI
