@@ -31,10 +31,10 @@ if [ ! -x .venv/bin/python ]; then
 fi
 export VIRTUAL_ENV="$ROOT/.venv"
 export PATH="$VIRTUAL_ENV/bin:$PATH"
-if ! python -c "import maturin, numpy, pytest, mypy" >/dev/null 2>&1; then
+if ! python -c "import maturin, numpy, pytest, mypy, mcap" >/dev/null 2>&1; then
     echo "==> installing Python build and test tools"
     python -m pip install -q --upgrade pip
-    python -m pip install -q "maturin>=1.16,<2" "numpy>=1.24" "pytest>=8" "mypy>=1.10"
+    python -m pip install -q "maturin>=1.16,<2" "numpy>=1.24" "pytest>=8" "mypy>=1.10" "mcap>=1.2"
 fi
 
 # 4. Build the CLI and the extension module (dev profile; dependencies at opt-level 2).

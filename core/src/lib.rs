@@ -6,6 +6,9 @@
 //!   (y up, millimetres) into ours (z up, metres).
 //! * [`mesh`]: triangle meshes: glTF binary (`.glb`) import, OBJ/PLY import and export,
 //!   duplicate-vertex merging, watertightness check, bounding box.
+//! * [`hand`]: the [`hand::HandModel`] interface and its models (open default hand, MANO from a
+//!   converted npz, UmeTrack), a generic skeleton with linear blend skinning and analytic
+//!   Jacobians, and IK to tracked keypoints.
 //! * [`umetrack`]: the UmeTrack hand model (JSON, millimetres) and its forward kinematics to the
 //!   21 keypoints of our landmark order.
 //!
@@ -13,6 +16,7 @@
 //! walking and no logging (callers pass bytes and report warnings).
 
 pub mod frames;
+pub mod hand;
 pub mod mesh;
 pub mod umetrack;
 

@@ -16,8 +16,12 @@
 //! HOT3D toolkit does.
 
 use crate::CoreError;
-use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Unit, Vector3};
+use crate::hand::skeleton::{Dof, Joint, Skeleton, SkinnedPoint};
+use crate::hand::{HandModel, HandPose, KeypointDef, PosePrior, SkinnedHand, geometric_fingerpads};
+use hoiprior_schemas::Side;
+use nalgebra::{DVector, Isometry3, Unit, Vector3};
 use serde::Deserialize;
+use std::collections::BTreeMap;
 
 const NUM_JOINTS: usize = 22;
 const NUM_FRAMES: usize = 17;
@@ -65,23 +69,26 @@ struct RawModel {
     hand_scale: Option<f64>,
 }
 
-/// A UmeTrack hand, in metres.
+/// A UmeTrack hand, in metres: the parsed file plus the left and right [`SkinnedHand`]s built on
+/// the generic skeleton (joint 0 the wrist, then 20 hinge joints, 4 per digit).
 #[derive(Debug, Clone)]
 pub struct UmeTrackHand {
-    axes: Vec<Unit<Vector3<f64>>>,
-    rest: Vec<Vector3<f64>>,
     /// Joint limits (radians) per joint, when the file has them.
     pub joint_limits: Option<Vec<[f64; 2]>>,
-    /// Landmark rest positions and their skinning weights over the 17 frames.
-    landmarks: Vec<(Vector3<f64>, Weights)>,
-    /// Mesh vertices (metres, rest pose), triangles and dense skinning weights.
+    /// Mesh vertices (metres, rest pose, left hand) and triangles.
     pub mesh_vertices: Vec<[f64; 3]>,
     pub mesh_triangles: Vec<[u32; 3]>,
-    dense_weights: Vec<Weights>,
+    left: SkinnedHand,
+    right: SkinnedHand,
 }
 
 fn bad(field: &str, reason: impl Into<String>) -> CoreError {
     CoreError::HandModel { field: field.to_string(), reason: reason.into() }
+}
+
+/// UmeTrack skinning frame → engine joint (frames 0 and 1 are the root and the wrist).
+fn frame_joint(f: usize) -> usize {
+    if f < 2 { 0 } else { 1 + 4 * ((f - 2) / 3) + (f - 2) % 3 + 1 }
 }
 
 impl UmeTrackHand {
@@ -100,98 +107,103 @@ impl UmeTrackHand {
         {
             return Err(bad("landmark_rest_positions", format!("expected {NUM_LANDMARKS} landmarks")));
         }
-        let mut axes = Vec::new();
-        for (i, a) in raw.joint_rotation_axes.iter().enumerate() {
-            axes.push(
-                Unit::try_new(Vector3::from(*a), 1e-9).ok_or_else(|| bad("joint_rotation_axes", format!("joint {i} has a zero axis")))?,
-            );
+        let rest: Vec<Vector3<f64>> = raw.joint_rest_positions.iter().map(|p| Vector3::from(*p) * scale).collect();
+        let mut joints = vec![Joint { name: "wrist".into(), parent: None, pivot: Vector3::zeros(), dof: Dof::Fixed }];
+        for (i, a) in raw.joint_rotation_axes.iter().enumerate().take(20) {
+            let axis =
+                Unit::try_new(Vector3::from(*a), 1e-9).ok_or_else(|| bad("joint_rotation_axes", format!("joint {i} has a zero axis")))?;
+            let parent = if i % 4 == 0 { 0 } else { i };
+            joints.push(Joint { name: format!("joint{i}"), parent: Some(parent), pivot: rest[i], dof: Dof::Hinge(axis) });
         }
-        let rest = raw.joint_rest_positions.iter().map(|p| Vector3::from(*p) * scale).collect();
-        let sparse = |w: &[f64], idx: &[f64], field: &str| -> Result<Vec<(usize, f64)>, CoreError> {
-            w.iter()
-                .zip(idx)
-                .filter(|(w, _)| **w != 0.0)
-                .map(|(w, i)| {
-                    let i = *i as usize;
-                    if i >= NUM_FRAMES { Err(bad(field, format!("bone index {i} ≥ {NUM_FRAMES}"))) } else { Ok((i, *w)) }
-                })
-                .collect()
+        let sparse = |w: &[f64], idx: &[f64], field: &str| -> Result<Weights, CoreError> {
+            let mut out: Weights = Vec::new();
+            for (w, i) in w.iter().zip(idx).filter(|(w, _)| **w != 0.0) {
+                let i = *i as usize;
+                if i >= NUM_FRAMES {
+                    return Err(bad(field, format!("bone index {i} ≥ {NUM_FRAMES}")));
+                }
+                let j = frame_joint(i);
+                match out.iter_mut().find(|(jj, _)| *jj == j) {
+                    Some((_, ww)) => *ww += w,
+                    None => out.push((j, *w)),
+                }
+            }
+            Ok(out)
         };
         let mut landmarks = Vec::new();
         for k in 0..NUM_LANDMARKS {
             let w = sparse(&raw.landmark_rest_bone_weights[k], &raw.landmark_rest_bone_indices[k], "landmark_rest_bone_indices")?;
-            landmarks.push((Vector3::from(raw.landmark_rest_positions[k]) * scale, w));
+            landmarks.push(SkinnedPoint { rest: Vector3::from(raw.landmark_rest_positions[k]) * scale, weights: w });
         }
+        let keypoints: Vec<KeypointDef> = OURS_FROM_UMETRACK
+            .iter()
+            .map(|src| match src {
+                Some(l) => KeypointDef::Point(landmarks[*l].clone()),
+                // Thumb CMC: rest position of joint 1 carried by the wrist and joint 0.
+                None => KeypointDef::Point(SkinnedPoint::rigid(rest[1], 1)),
+            })
+            .collect();
         let mesh_vertices: Vec<[f64; 3]> = raw.mesh_vertices.unwrap_or_default().iter().map(|v| v.map(|c| c * scale)).collect();
         let mesh_triangles: Vec<[u32; 3]> = raw.mesh_triangles.unwrap_or_default().iter().map(|t| t.map(|i| i as u32)).collect();
-        let dense_weights: Vec<Vec<(usize, f64)>> = raw
-            .dense_bone_weights
-            .unwrap_or_default()
-            .iter()
-            .map(|row| row.iter().enumerate().filter(|(_, w)| **w != 0.0).map(|(i, w)| (i, *w)).collect())
-            .collect();
-        if !mesh_vertices.is_empty() && dense_weights.len() != mesh_vertices.len() {
-            return Err(bad("dense_bone_weights", format!("{} rows for {} vertices", dense_weights.len(), mesh_vertices.len())));
+        let dense = raw.dense_bone_weights.unwrap_or_default();
+        if !mesh_vertices.is_empty() && dense.len() != mesh_vertices.len() {
+            return Err(bad("dense_bone_weights", format!("{} rows for {} vertices", dense.len(), mesh_vertices.len())));
         }
-        Ok(UmeTrackHand { axes, rest, joint_limits: raw.joint_limits, landmarks, mesh_vertices, mesh_triangles, dense_weights })
-    }
-
-    /// The 17 skinning frames for `joint_angles` (≥ 20 values) and `T_world_from_wrist`.
-    fn frames(&self, joint_angles: &[f64], world_from_wrist: &Matrix4<f64>) -> [Matrix4<f64>; NUM_FRAMES] {
-        let local = |j: usize| -> Matrix4<f64> {
-            let r = Rotation3::from_axis_angle(&self.axes[j], joint_angles[j]);
-            let t = self.rest[j] - r * self.rest[j];
-            Isometry3::from_parts(t.into(), r.into()).to_homogeneous()
+        let mut vertex_weights = Vec::with_capacity(dense.len());
+        for row in &dense {
+            let idx: Vec<f64> = (0..row.len()).map(|i| i as f64).collect();
+            vertex_weights.push(sparse(row, &idx, "dense_bone_weights")?);
+        }
+        let limits: Vec<[f64; 2]> = match &raw.joint_limits {
+            Some(l) if l.len() >= 20 => l[..20].to_vec(),
+            _ => vec![[-std::f64::consts::PI, std::f64::consts::PI]; 20],
         };
-        let mut out = [*world_from_wrist; NUM_FRAMES];
-        for digit in 0..5 {
-            let mut m = *world_from_wrist;
-            for k in 0..4 {
-                m *= local(digit * 4 + k);
-                if k >= 1 {
-                    out[2 + digit * 3 + (k - 1)] = m;
-                }
-            }
-        }
-        out
+        let mean: Vec<f64> = limits.iter().map(|[lo, hi]| 0.0f64.clamp(*lo, *hi)).collect();
+        let sigma: Vec<f64> = limits.iter().map(|[lo, hi]| ((hi - lo) / 4.0).max(0.05)).collect();
+        let mut left = SkinnedHand {
+            name: "umetrack".into(),
+            side: Side::Left,
+            skeleton: Skeleton::new(joints).map_err(|e| bad("joint_parent", e))?,
+            keypoints,
+            rest_vertices: mesh_vertices.iter().map(|v| Vector3::from(*v)).collect(),
+            vertex_weights,
+            faces: mesh_triangles.clone(),
+            limits,
+            prior: PosePrior::diagonal(DVector::from_vec(mean), &sigma),
+            fingerpads: BTreeMap::new(),
+            pose_blend: None,
+            basis: None,
+        };
+        left.fingerpads = geometric_fingerpads(&left);
+        let right = mirrored_x(&left);
+        Ok(UmeTrackHand { joint_limits: raw.joint_limits, mesh_vertices, mesh_triangles, left, right })
     }
 
-    /// `T_world_from_wrist` as a 4×4, mirrored for the right hand.
-    fn wrist_matrix(world_from_wrist: &Isometry3<f64>, right: bool) -> Matrix4<f64> {
-        let mut m = world_from_wrist.to_homogeneous();
-        if right {
-            for r in 0..4 {
-                m[(r, 0)] = -m[(r, 0)];
-            }
+    /// The model as a [`SkinnedHand`] for one side (articulation: 20 joint angles).
+    pub fn hand(&self, side: Side) -> &SkinnedHand {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
         }
-        m
     }
 
-    /// The 21 keypoints (our order, metres) for joint angles and `T_world_from_wrist`.
+    fn pose(joint_angles: &[f64], world_from_wrist: &Isometry3<f64>) -> HandPose {
+        HandPose {
+            global: world_from_wrist.rotation.scaled_axis(),
+            translation: world_from_wrist.translation.vector,
+            articulation: joint_angles[..20].to_vec(),
+        }
+    }
+
+    /// The 21 keypoints (our order, metres) for joint angles (≥ 20; UmeTrack's last two wrist
+    /// angles are not used by its skinning) and `T_world_from_wrist`.
     pub fn keypoints(&self, joint_angles: &[f64], world_from_wrist: &Isometry3<f64>, right: bool) -> Result<[[f64; 3]; 21], CoreError> {
         if joint_angles.len() < 20 {
             return Err(bad("joint_angles", format!("expected ≥ 20 angles, got {}", joint_angles.len())));
         }
-        let w = Self::wrist_matrix(world_from_wrist, right);
-        let frames = self.frames(joint_angles, &w);
-        let mut out = [[0.0; 3]; 21];
-        for (ours, src) in OURS_FROM_UMETRACK.iter().enumerate() {
-            let p = match src {
-                Some(l) => {
-                    let (pos, weights) = &self.landmarks[*l];
-                    skin(&frames, pos, weights)
-                }
-                None => {
-                    // Thumb CMC: rest position of joint 1 carried by the wrist and joint 0.
-                    let r0 = Rotation3::from_axis_angle(&self.axes[0], joint_angles[0]);
-                    let t0 = self.rest[0] - r0 * self.rest[0];
-                    let local = Isometry3::from_parts(t0.into(), r0.into()).to_homogeneous();
-                    (w * local).transform_point(&Point3::from(self.rest[1])).coords
-                }
-            };
-            out[ours] = [p.x, p.y, p.z];
-        }
-        Ok(out)
+        let side = if right { Side::Right } else { Side::Left };
+        let k = self.hand(side).keypoints(&Self::pose(joint_angles, world_from_wrist));
+        Ok(k.map(|p| [p.x, p.y, p.z]))
     }
 
     /// Posed mesh vertices (metres, world) by linear blend skinning.
@@ -199,25 +211,39 @@ impl UmeTrackHand {
         if joint_angles.len() < 20 {
             return Err(bad("joint_angles", format!("expected ≥ 20 angles, got {}", joint_angles.len())));
         }
-        let frames = self.frames(joint_angles, &Self::wrist_matrix(world_from_wrist, right));
-        Ok(self
-            .mesh_vertices
-            .iter()
-            .zip(&self.dense_weights)
-            .map(|(v, w)| {
-                let p = skin(&frames, &Vector3::from(*v), w);
-                [p.x, p.y, p.z]
-            })
-            .collect())
+        let side = if right { Side::Right } else { Side::Left };
+        Ok(self.hand(side).vertices(&Self::pose(joint_angles, world_from_wrist)).iter().map(|p| [p.x, p.y, p.z]).collect())
     }
 }
 
-fn skin(frames: &[Matrix4<f64>; NUM_FRAMES], p: &Vector3<f64>, weights: &[(usize, f64)]) -> Vector3<f64> {
-    let mut acc = Vector3::zeros();
-    for &(i, w) in weights {
-        acc += frames[i].transform_point(&Point3::from(*p)).coords * w;
+/// Mirror a left UmeTrack hand into a right one (x ↦ −x, as the HOT3D toolkit negates the wrist
+/// transform's x axis). Hinge axes transform as `a ↦ det(S)·S·a = (a_x, −a_y, −a_z)`, so the same
+/// joint angles pose both hands.
+fn mirrored_x(left: &SkinnedHand) -> SkinnedHand {
+    let mut h = left.clone();
+    h.side = Side::Right;
+    let s = |v: &Vector3<f64>| Vector3::new(-v.x, v.y, v.z);
+    let mut joints = h.skeleton.joints.clone();
+    for j in &mut joints {
+        j.pivot = s(&j.pivot);
+        if let Dof::Hinge(a) = &j.dof {
+            j.dof = Dof::Hinge(Unit::new_normalize(Vector3::new(a.x, -a.y, -a.z)));
+        }
     }
-    acc
+    h.skeleton = Skeleton::new(joints).expect("mirrored skeleton");
+    for v in &mut h.rest_vertices {
+        *v = s(v);
+    }
+    for k in &mut h.keypoints {
+        if let KeypointDef::Point(p) = k {
+            p.rest = s(&p.rest);
+        }
+    }
+    for f in &mut h.faces {
+        f.swap(1, 2);
+    }
+    h.fingerpads = geometric_fingerpads(&h);
+    h
 }
 
 #[cfg(test)]
@@ -260,6 +286,22 @@ mod tests {
         }
         let right = h.keypoints(&[0.0; 22], &Isometry3::identity(), true).unwrap();
         assert!((right[12][0] + rest[12][0]).abs() < 1e-12 && (right[12][1] - rest[12][1]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn jacobians_match_finite_differences_both_sides() {
+        let Some(h) = generic() else { return };
+        for side in Side::BOTH {
+            let hand = h.hand(side);
+            let art: Vec<f64> = (0..20).map(|i| 0.1 + 0.05 * (i % 5) as f64).collect();
+            let pose = HandPose { global: Vector3::new(0.4, -1.1, 2.0), translation: Vector3::new(0.1, 0.2, 0.8), articulation: art };
+            let ids: Vec<u32> = (0..788).step_by(41).collect();
+            let (ek, ev) = crate::hand::max_jacobian_error(hand, &pose, &ids);
+            assert!(ek < 1e-7 && ev < 1e-7, "{side:?}: {ek} {ev}");
+            for name in crate::hand::FINGERPADS {
+                assert!(!hand.fingerpads[name].is_empty(), "{side:?} {name}");
+            }
+        }
     }
 
     #[test]

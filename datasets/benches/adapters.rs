@@ -4,7 +4,7 @@
 //! Run: `cargo bench -p hoiprior-datasets --bench adapters [-- FRAMES]` (default 1800 frames =
 //! one minute of EgoDex at 30 Hz). Prints a table and one JSON line.
 
-use hoiprior_datasets::fixtures::{write_egodex, EgodexFixture};
+use hoiprior_datasets::fixtures::{EgodexFixture, write_egodex};
 use hoiprior_datasets::{egodex, mcap_io};
 use std::time::{Duration, Instant};
 
@@ -62,7 +62,11 @@ fn main() {
     });
     let stream = median_time(reps, || {
         let rec = mcap_io::McapEpisode::open(&out).expect("open");
-        let n = rec.frames().map(|f| f.expect("frame")).count();
+        let mut n = 0;
+        for f in rec.frames() {
+            std::hint::black_box(f.expect("frame"));
+            n += 1;
+        }
         assert_eq!(n, frames);
     });
     let fps = |d: Duration| frames as f64 / d.as_secs_f64();

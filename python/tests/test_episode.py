@@ -130,3 +130,31 @@ def test_channel_schemas_are_generated_files() -> None:
     for name, text in _native.channel_schemas().items():
         on_disk = json.loads((gen / f"{name}.json").read_text())
         assert on_disk == json.loads(text), name
+
+
+def test_recording_reads_with_the_python_mcap_library(quest3_clip: Path, tmp_path: Path) -> None:
+    """Our MCAP files interoperate with the reference Python reader (`mcap` on PyPI)."""
+    import json as _json
+
+    from mcap.reader import make_reader
+
+    out = tmp_path / "q.mcap"
+    hoiprior.convert(quest3_clip, out)
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {s.name for s in summary.schemas.values()}
+        assert {"hoiprior.HandFrame", "foxglove.FrameTransform", "foxglove.CameraCalibration"} <= schemas
+        counts: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/hands/left" and counts[channel.topic] == 1:
+                rec = _json.loads(message.data)
+                assert len(rec["keypoints"]) == 21 and message.log_time == rec["timestamp_ns"]
+        assert counts["/hands/left"] == counts["/hands/right"] == 15
+        meta = list(reader.iter_metadata())
+        assert meta[0].name == "hoiprior.episode"
+        assert _json.loads(meta[0].metadata["episode_meta"])["id"] == "hot3d/P0002_273c2819"
+        attachments = sorted(a.name for a in reader.iter_attachments())
+        assert len(attachments) == 4 and all(a.startswith("mesh/") for a in attachments)

@@ -1,0 +1,431 @@
+//! Hand models behind one interface ([`HandModel`]), all built on the generic [`skeleton`]
+//! engine ([`SkinnedHand`]):
+//!
+//! * [`open`]: our open default hand, generated in code (no third-party licence);
+//! * [`mano`]: MANO from a user-supplied, converted `.npz` (see `python -m hoiprior.mano`);
+//! * [`crate::umetrack`]: the UmeTrack hand (JSON) used by HOT3D.
+//!
+//! A pose is a global rotation vector (about the root/wrist pivot), the wrist's world position
+//! and the model's articulation vector (axis-angle per ball joint, angle per hinge, or PCA
+//! coefficients). Everything is in metres and radians, our world frame. [`ik`] fits a model to
+//! 21 tracked keypoints.
+
+pub mod ik;
+pub mod mano;
+pub mod open;
+pub mod skeleton;
+
+use hoiprior_schemas::{NUM_KEYPOINTS, Side};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use skeleton::{Posed, Skeleton, SkinnedPoint, skew};
+use std::collections::BTreeMap;
+
+/// Names of the fingerpad vertex sets every model provides (contact anchors).
+pub const FINGERPADS: [&str; 6] = ["thumb", "index", "middle", "ring", "little", "palm"];
+
+/// A hand pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandPose {
+    /// Global rotation vector (axis-angle, radians) about the wrist pivot.
+    pub global: Vector3<f64>,
+    /// World position of the wrist (root joint), metres.
+    pub translation: Vector3<f64>,
+    /// Articulation in the model's parameter space ([`HandModel::num_articulation`] values).
+    pub articulation: Vec<f64>,
+}
+
+impl HandPose {
+    /// The flat parameter vector `[global (3), translation (3), articulation]`.
+    pub fn to_vec(&self) -> DVector<f64> {
+        let mut v = DVector::zeros(6 + self.articulation.len());
+        v.fixed_rows_mut::<3>(0).copy_from(&self.global);
+        v.fixed_rows_mut::<3>(3).copy_from(&self.translation);
+        for (i, a) in self.articulation.iter().enumerate() {
+            v[6 + i] = *a;
+        }
+        v
+    }
+    /// Inverse of [`HandPose::to_vec`].
+    pub fn from_slice(x: &[f64]) -> Self {
+        HandPose { global: Vector3::new(x[0], x[1], x[2]), translation: Vector3::new(x[3], x[4], x[5]), articulation: x[6..].to_vec() }
+    }
+    /// `T_world_from_wrist` (for models whose root frame is the wrist frame).
+    pub fn world_from_wrist(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(Translation3::from(self.translation), UnitQuaternion::from_scaled_axis(self.global))
+    }
+}
+
+/// A Gaussian pose prior on the full articulation: residual `L (θ − μ)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PosePrior {
+    pub mean: DVector<f64>,
+    /// Square root of the precision (`Lᵀ L = Σ⁻¹`).
+    pub sqrt_precision: DMatrix<f64>,
+}
+
+impl PosePrior {
+    /// Independent Gaussians with standard deviations `sigma` around `mean`.
+    pub fn diagonal(mean: DVector<f64>, sigma: &[f64]) -> Self {
+        let n = mean.len();
+        PosePrior { mean, sqrt_precision: DMatrix::from_fn(n, n, |r, c| if r == c { 1.0 / sigma[r].max(1e-6) } else { 0.0 }) }
+    }
+}
+
+/// A linear articulation space: `θ_full = mean + basis · c` (MANO PCA).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArticulationBasis {
+    pub mean: DVector<f64>,
+    /// `n_full × n_coefficients`.
+    pub basis: DMatrix<f64>,
+}
+
+/// How a keypoint is computed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum KeypointDef {
+    /// A skinned point (joint centres, landmarks).
+    Point(SkinnedPoint),
+    /// A mesh vertex (MANO fingertips).
+    Vertex(u32),
+}
+
+/// MANO-style pose-dependent blend shapes: `x' = x + D · vec(R_j − I)` over joints `1..`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseBlend {
+    /// `(3 V) × (9 (J − 1))`, rows `3v + axis`, columns `9 (j − 1) + 3 row + col` (row-major `R`).
+    pub dirs: DMatrix<f64>,
+}
+
+/// The interface every hand model implements.
+pub trait HandModel: Send + Sync + std::fmt::Debug {
+    /// Model name (`open_default`, `mano`, `umetrack`).
+    fn name(&self) -> &str;
+    /// Which hand.
+    fn side(&self) -> Side;
+    /// Number of articulation parameters.
+    fn num_articulation(&self) -> usize;
+    /// The rest articulation (prior mean).
+    fn rest_articulation(&self) -> Vec<f64>;
+    /// 21 keypoints (our order) in the world.
+    fn keypoints(&self, pose: &HandPose) -> [Vector3<f64>; NUM_KEYPOINTS];
+    /// Keypoints and their Jacobian `63 × (6 + n)` (rows `3k + axis`).
+    fn keypoints_jacobian(&self, pose: &HandPose) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>);
+    /// Posed mesh vertices in the world.
+    fn vertices(&self, pose: &HandPose) -> Vec<Vector3<f64>>;
+    /// Posed vertices `ids` and their Jacobian `3|ids| × (6 + n)`.
+    fn vertices_jacobian(&self, pose: &HandPose, ids: &[u32]) -> (Vec<Vector3<f64>>, DMatrix<f64>);
+    /// World frames of every skeleton joint (`T_world_from_joint`, rest orientation × pose).
+    fn joint_frames(&self, pose: &HandPose) -> Vec<Isometry3<f64>>;
+    /// Mesh triangles.
+    fn faces(&self) -> &[[u32; 3]];
+    /// Named fingerpad vertex sets ([`FINGERPADS`]).
+    fn fingerpads(&self) -> &BTreeMap<String, Vec<u32>>;
+    /// Prior and joint-limit residuals of an articulation and their Jacobian (`m × n`):
+    /// prior residuals first, then one hinge residual per limited parameter (0 inside limits).
+    fn articulation_residuals(&self, articulation: &[f64], prior_weight: f64, limit_weight: f64) -> (DVector<f64>, DMatrix<f64>);
+}
+
+/// A skinned hand on the generic skeleton: what every shipped model is.
+#[derive(Debug, Clone)]
+pub struct SkinnedHand {
+    pub name: String,
+    pub side: Side,
+    pub skeleton: Skeleton,
+    pub keypoints: Vec<KeypointDef>,
+    /// Rest-pose mesh (model frame) and per-vertex skinning weights.
+    pub rest_vertices: Vec<Vector3<f64>>,
+    pub vertex_weights: Vec<Vec<(usize, f64)>>,
+    pub faces: Vec<[u32; 3]>,
+    /// Limits per full articulation parameter (`[lo, hi]`, radians).
+    pub limits: Vec<[f64; 2]>,
+    pub prior: PosePrior,
+    pub fingerpads: BTreeMap<String, Vec<u32>>,
+    pub pose_blend: Option<PoseBlend>,
+    pub basis: Option<ArticulationBasis>,
+}
+
+impl SkinnedHand {
+    /// Full articulation (through the basis when there is one).
+    pub fn full_articulation(&self, art: &[f64]) -> Vec<f64> {
+        match &self.basis {
+            Some(b) => (&b.mean + &b.basis * DVector::from_column_slice(art)).iter().copied().collect(),
+            None => art.to_vec(),
+        }
+    }
+
+    fn posed(&self, pose: &HandPose) -> (Posed, Vec<f64>) {
+        let full = self.full_articulation(&pose.articulation);
+        (self.skeleton.pose(&pose.global, &pose.translation, &full), full)
+    }
+
+    /// Rest vertex `v` with pose blend shapes applied.
+    fn blended_rest(&self, posed: &Posed, v: usize) -> Vector3<f64> {
+        let mut x = self.rest_vertices[v];
+        if let Some(pb) = &self.pose_blend {
+            for j in 1..self.skeleton.joints.len() {
+                let m = posed.local[j].matrix() - Matrix3::identity();
+                let c0 = 9 * (j - 1);
+                for a in 0..3 {
+                    let row = pb.dirs.row(3 * v + a);
+                    let mut s = 0.0;
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            s += row[c0 + 3 * r + c] * m[(r, c)];
+                        }
+                    }
+                    x[a] += s;
+                }
+            }
+        }
+        x
+    }
+
+    fn vertex_point(&self, posed: &Posed, v: usize) -> SkinnedPoint {
+        SkinnedPoint { rest: self.blended_rest(posed, v), weights: self.vertex_weights[v].clone() }
+    }
+
+    /// Jacobian columns from the pose blend shapes of vertex `v` (added to `jac` rows `row..`).
+    fn blend_jacobian(&self, posed: &Posed, v: usize, jac: &mut DMatrix<f64>, row: usize) {
+        let Some(pb) = &self.pose_blend else { return };
+        // dp = R_g Σ_j w_j A_j dx'.
+        let mut lin = Matrix3::zeros();
+        for &(j, w) in &self.vertex_weights[v] {
+            lin += w * posed.rot[j].matrix();
+        }
+        let lin = posed.r_global.matrix() * lin;
+        for (k, joint) in self.skeleton.joints.iter().enumerate().skip(1) {
+            if joint.dof != skeleton::Dof::Ball {
+                continue;
+            }
+            let c0 = 9 * (k - 1);
+            let r = posed.local[k].matrix();
+            for i in 0..3 {
+                // ∂R/∂r_i = [J_l e_i]× R.
+                let d = skew(&posed.jl[k].column(i).into_owned()) * r;
+                let mut dx = Vector3::zeros();
+                for a in 0..3 {
+                    let rowv = pb.dirs.row(3 * v + a);
+                    let mut s = 0.0;
+                    for rr in 0..3 {
+                        for cc in 0..3 {
+                            s += rowv[c0 + 3 * rr + cc] * d[(rr, cc)];
+                        }
+                    }
+                    dx[a] = s;
+                }
+                let col = 6 + self.skeleton.param_offset(k) + i;
+                let add = lin * dx;
+                for a in 0..3 {
+                    jac[(row + a, col)] += add[a];
+                }
+            }
+        }
+    }
+
+    /// Map a full-space Jacobian (`rows × (6 + n_full)`) into the model's parameter space.
+    fn reduce(&self, jac: DMatrix<f64>) -> DMatrix<f64> {
+        match &self.basis {
+            None => jac,
+            Some(b) => {
+                let n = b.basis.ncols();
+                let mut out = DMatrix::zeros(jac.nrows(), 6 + n);
+                out.columns_mut(0, 6).copy_from(&jac.columns(0, 6));
+                let art = jac.columns(6, jac.ncols() - 6) * &b.basis;
+                out.columns_mut(6, n).copy_from(&art);
+                out
+            }
+        }
+    }
+}
+
+impl HandModel for SkinnedHand {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn side(&self) -> Side {
+        self.side
+    }
+
+    fn num_articulation(&self) -> usize {
+        match &self.basis {
+            Some(b) => b.basis.ncols(),
+            None => self.skeleton.num_params(),
+        }
+    }
+
+    fn rest_articulation(&self) -> Vec<f64> {
+        match &self.basis {
+            Some(b) => vec![0.0; b.basis.ncols()],
+            None => self.prior.mean.iter().copied().collect(),
+        }
+    }
+
+    fn keypoints(&self, pose: &HandPose) -> [Vector3<f64>; NUM_KEYPOINTS] {
+        let (posed, _) = self.posed(pose);
+        let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
+        for (o, k) in out.iter_mut().zip(&self.keypoints) {
+            *o = match k {
+                KeypointDef::Point(p) => self.skeleton.point(&posed, p),
+                KeypointDef::Vertex(v) => self.skeleton.point(&posed, &self.vertex_point(&posed, *v as usize)),
+            };
+        }
+        out
+    }
+
+    fn keypoints_jacobian(&self, pose: &HandPose) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
+        let (posed, _) = self.posed(pose);
+        let mut jac = DMatrix::zeros(3 * NUM_KEYPOINTS, 6 + self.skeleton.num_params());
+        let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
+        for (i, k) in self.keypoints.iter().enumerate() {
+            out[i] = match k {
+                KeypointDef::Point(p) => self.skeleton.point_jacobian(&posed, p, &mut jac, 3 * i, 0),
+                KeypointDef::Vertex(v) => {
+                    let sp = self.vertex_point(&posed, *v as usize);
+                    let w = self.skeleton.point_jacobian(&posed, &sp, &mut jac, 3 * i, 0);
+                    self.blend_jacobian(&posed, *v as usize, &mut jac, 3 * i);
+                    w
+                }
+            };
+        }
+        (out, self.reduce(jac))
+    }
+
+    fn vertices(&self, pose: &HandPose) -> Vec<Vector3<f64>> {
+        let (posed, _) = self.posed(pose);
+        (0..self.rest_vertices.len()).map(|v| self.skeleton.point(&posed, &self.vertex_point(&posed, v))).collect()
+    }
+
+    fn vertices_jacobian(&self, pose: &HandPose, ids: &[u32]) -> (Vec<Vector3<f64>>, DMatrix<f64>) {
+        let (posed, _) = self.posed(pose);
+        let mut jac = DMatrix::zeros(3 * ids.len(), 6 + self.skeleton.num_params());
+        let mut out = Vec::with_capacity(ids.len());
+        for (i, &v) in ids.iter().enumerate() {
+            let sp = self.vertex_point(&posed, v as usize);
+            out.push(self.skeleton.point_jacobian(&posed, &sp, &mut jac, 3 * i, 0));
+            self.blend_jacobian(&posed, v as usize, &mut jac, 3 * i);
+        }
+        (out, self.reduce(jac))
+    }
+
+    fn joint_frames(&self, pose: &HandPose) -> Vec<Isometry3<f64>> {
+        let (posed, _) = self.posed(pose);
+        (0..self.skeleton.joints.len())
+            .map(|j| {
+                let r = posed.r_global * posed.rot[j];
+                let p = posed.to_world(&posed.pivot[j]);
+                Isometry3::from_parts(Translation3::from(p), UnitQuaternion::from_rotation_matrix(&r))
+            })
+            .collect()
+    }
+
+    fn faces(&self) -> &[[u32; 3]] {
+        &self.faces
+    }
+
+    fn fingerpads(&self) -> &BTreeMap<String, Vec<u32>> {
+        &self.fingerpads
+    }
+
+    fn articulation_residuals(&self, art: &[f64], prior_weight: f64, limit_weight: f64) -> (DVector<f64>, DMatrix<f64>) {
+        let full = DVector::from_vec(self.full_articulation(art));
+        let nf = full.len();
+        let n = art.len();
+        // d full / d art.
+        let dfull = match &self.basis {
+            Some(b) => b.basis.clone(),
+            None => DMatrix::identity(nf, nf),
+        };
+        let np = self.prior.sqrt_precision.nrows();
+        let mut r = DVector::zeros(np + nf);
+        let mut j = DMatrix::zeros(np + nf, n);
+        let pr = &self.prior.sqrt_precision * (&full - &self.prior.mean) * prior_weight;
+        r.rows_mut(0, np).copy_from(&pr);
+        j.rows_mut(0, np).copy_from(&(&self.prior.sqrt_precision * &dfull * prior_weight));
+        for i in 0..nf {
+            let [lo, hi] = self.limits[i];
+            let (v, s) = if full[i] > hi {
+                (full[i] - hi, 1.0)
+            } else if full[i] < lo {
+                (full[i] - lo, 1.0)
+            } else {
+                (0.0, 0.0)
+            };
+            r[np + i] = limit_weight * v;
+            if s != 0.0 {
+                let row = dfull.row(i) * (limit_weight * s);
+                j.row_mut(np + i).copy_from(&row);
+            }
+        }
+        (r, j)
+    }
+}
+
+/// Fingerpads from geometry, for models that do not name them (MANO, UmeTrack): per digit,
+/// rest vertices within 15 mm of the fingertip keypoint on the palm side of the last joint;
+/// palm: within 3 cm of the palm centre (wrist and the four MCPs) on the palm side. The palm side
+/// follows from anatomy: for a right hand `(little MCP − wrist) × (index MCP − wrist)` points to
+/// the back of the hand.
+pub fn geometric_fingerpads(hand: &SkinnedHand) -> BTreeMap<String, Vec<u32>> {
+    let rest =
+        HandPose { global: Vector3::zeros(), translation: hand.skeleton.joints[0].pivot, articulation: vec![0.0; hand.num_articulation()] };
+    let basis_free = SkinnedHand { basis: None, pose_blend: None, ..hand.clone() };
+    let rest = HandPose { articulation: vec![0.0; basis_free.skeleton.num_params()], ..rest };
+    let k = basis_free.keypoints(&rest);
+    let mut n = (k[17] - k[0]).cross(&(k[5] - k[0])).normalize();
+    if hand.side == Side::Right {
+        n = -n;
+    }
+    let mut out = BTreeMap::new();
+    for (name, tip, last) in [("thumb", 4, 3), ("index", 8, 7), ("middle", 12, 11), ("ring", 16, 15), ("little", 20, 19)] {
+        let pad = (0..hand.rest_vertices.len() as u32)
+            .filter(|&v| {
+                let p = hand.rest_vertices[v as usize];
+                (p - k[tip]).norm() < 0.015 && (p - k[last]).dot(&n) > 0.0
+            })
+            .collect();
+        out.insert(name.to_string(), pad);
+    }
+    let c = [0usize, 5, 9, 13, 17].iter().map(|&i| k[i]).sum::<Vector3<f64>>() / 5.0;
+    out.insert(
+        "palm".into(),
+        (0..hand.rest_vertices.len() as u32)
+            .filter(|&v| {
+                let p = hand.rest_vertices[v as usize];
+                (p - c).norm() < 0.03 && (p - c).dot(&n) > 0.0
+            })
+            .collect(),
+    );
+    out
+}
+
+/// Finite-difference check helper shared by the model tests: max |analytic − numeric|.
+#[cfg(test)]
+pub(crate) fn max_jacobian_error(model: &dyn HandModel, pose: &HandPose, ids: &[u32]) -> (f64, f64) {
+    let h = 1e-6;
+    let (_, jk) = model.keypoints_jacobian(pose);
+    let (_, jv) = model.vertices_jacobian(pose, ids);
+    let x = pose.to_vec();
+    let (mut ek, mut ev) = (0.0f64, 0.0f64);
+    for c in 0..x.len() {
+        let mut xp = x.clone();
+        let mut xm = x.clone();
+        xp[c] += h;
+        xm[c] -= h;
+        let (pp, pm) = (HandPose::from_slice(xp.as_slice()), HandPose::from_slice(xm.as_slice()));
+        let (kp, km) = (model.keypoints(&pp), model.keypoints(&pm));
+        for k in 0..NUM_KEYPOINTS {
+            let num = (kp[k] - km[k]) / (2.0 * h);
+            for a in 0..3 {
+                ek = ek.max((num[a] - jk[(3 * k + a, c)]).abs());
+            }
+        }
+        let (vp, vm) = (model.vertices(&pp), model.vertices(&pm));
+        for (i, &v) in ids.iter().enumerate() {
+            let num = (vp[v as usize] - vm[v as usize]) / (2.0 * h);
+            for a in 0..3 {
+                ev = ev.max((num[a] - jv[(3 * i + a, c)]).abs());
+            }
+        }
+    }
+    (ek, ev)
+}

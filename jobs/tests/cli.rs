@@ -1,0 +1,81 @@
+//! The `hoi` binary end to end: inspect (text and JSON), convert, errors and exit codes.
+
+use std::path::Path;
+use std::process::Command;
+
+fn hoi(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_hoi")).args(args).output().expect("run hoi")
+}
+
+fn egodex(dir: &Path) -> std::path::PathBuf {
+    let d = dir.join("task");
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join("1.hdf5");
+    hoiprior_datasets::fixtures::write_egodex(&p, &hoiprior_datasets::fixtures::EgodexFixture { frames: 30, ..Default::default() })
+        .unwrap();
+    p
+}
+
+#[test]
+fn inspect_json_has_the_documented_keys() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = egodex(tmp.path());
+    let out = hoi(&["inspect", p.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in ["source", "frames", "fps", "hands", "objects", "warnings"] {
+        assert!(v.get(k).is_some(), "missing key {k}");
+    }
+    assert_eq!(v["source"], "egodex");
+    assert_eq!(v["frames"], 30);
+    assert_eq!(v["hands"]["left"]["valid_frames"], 30);
+    assert_eq!(v["hands"]["right"]["valid_frames"], 30);
+    let text = hoi(&["inspect", p.to_str().unwrap()]);
+    let s = String::from_utf8(text.stdout).unwrap();
+    assert!(s.contains("egodex/task/1") && s.contains("valid     30"), "{s}");
+}
+
+#[test]
+fn convert_then_inspect_reports_the_same_counts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = egodex(tmp.path());
+    let m = tmp.path().join("x.mcap");
+    let out = hoi(&["convert", p.to_str().unwrap(), "--out", m.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("30 frames"));
+    // Refuses to overwrite without --force; the existing file stays intact.
+    let before = std::fs::read(&m).unwrap();
+    let again = hoi(&["convert", p.to_str().unwrap(), "--out", m.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    assert_eq!(std::fs::read(&m).unwrap(), before);
+    let a: serde_json::Value = serde_json::from_slice(&hoi(&["inspect", p.to_str().unwrap(), "--json"]).stdout).unwrap();
+    let b: serde_json::Value = serde_json::from_slice(&hoi(&["inspect", m.to_str().unwrap(), "--json"]).stdout).unwrap();
+    assert_eq!(b["source"], "mcap");
+    assert_eq!(b["origin"], "egodex");
+    assert_eq!(a["frames"], b["frames"]);
+    assert_eq!(a["hands"], b["hands"]);
+}
+
+#[test]
+fn bad_input_is_a_clear_error_with_exit_code_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("broken.hdf5");
+    std::fs::write(&p, b"not hdf5").unwrap();
+    let out = hoi(&["inspect", p.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.starts_with("error: ") && err.contains("broken.hdf5") && err.contains("HDF5"), "{err}");
+    assert!(out.stdout.is_empty());
+}
+
+#[test]
+fn version_and_help() {
+    let v = hoi(&["--version"]);
+    assert!(String::from_utf8_lossy(&v.stdout).starts_with("hoi "));
+    for sub in ["inspect", "convert", "demo"] {
+        let h = hoi(&[sub, "--help"]);
+        assert!(h.status.success());
+        assert!(String::from_utf8_lossy(&h.stdout).contains("Usage: hoi"));
+    }
+}
