@@ -173,6 +173,7 @@ impl UmeTrackHand {
             fingerpads: BTreeMap::new(),
             pose_blend: None,
             basis: None,
+            prior_cache: Default::default(),
         };
         left.fingerpads = geometric_fingerpads(&left);
         let right = mirrored_x(&left);

@@ -1,8 +1,12 @@
 # Type stubs of the Rust extension module (python/src/lib.rs); checked by mypy.stubtest in CI.
 import os
+from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "inspect_json", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture"]
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "fit_hand", "hand_forward", "hand_model_info", "inspect_json", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
@@ -21,3 +25,19 @@ def write_egodex_fixture(
     path: str | os.PathLike[str], frames: int = 90, confidences: bool = True, millimetres: bool = False
 ) -> None: ...
 def write_grab_fixture(path: str | os.PathLike[str], frames: int = 240) -> None: ...
+def hand_model_info(model: str = "open", side: str = "right") -> dict[str, Any]: ...
+def hand_forward(
+    global_rotation: Sequence[float],
+    translation: Sequence[float],
+    articulation: Sequence[float],
+    model: str = "open",
+    side: str = "right",
+) -> dict[str, Any]: ...
+def fit_hand(
+    keypoints: npt.NDArray[np.float64],
+    confidence: npt.NDArray[np.float64] | None = None,
+    model: str = "open",
+    side: str = "right",
+    fps: float = 30.0,
+    sequence: bool = True,
+) -> dict[str, Any]: ...

@@ -49,9 +49,9 @@ impl Default for IkConfig {
     fn default() -> Self {
         IkConfig {
             max_iterations: 50,
-            tolerance: 1e-10,
+            tolerance: 1e-4,
             robust_scale: Some(0.02),
-            prior_weight: 2e-4,
+            prior_weight: 1e-3,
             limit_weight: 0.05,
             smooth_weight: 0.15,
             outlier_half_window_s: 0.15,
@@ -137,7 +137,8 @@ pub fn initial_pose(model: &dyn HandModel, t: &IkTargets) -> HandPose {
     HandPose { global, translation, articulation: art }
 }
 
-fn numeric_jacobian(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
+/// Central-difference keypoint Jacobian (the numeric baseline; 2 forward passes per parameter).
+pub fn numeric_jacobian(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
     let k0 = model.keypoints(&HandPose::from_slice(x.as_slice()));
     let mut j = DMatrix::zeros(3 * NUM_KEYPOINTS, x.len());
     let h = 1e-6;
@@ -158,8 +159,242 @@ fn numeric_jacobian(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; 
     (k0, j)
 }
 
-/// Fit one frame from `init`. `previous` (keypoints of the previous frame's fit) adds the
-/// temporal term.
+/// The cost terms of one frame, evaluated at a parameter vector.
+struct Terms<'a> {
+    model: &'a dyn HandModel,
+    t: &'a IkTargets,
+    previous: Option<&'a [Vector3<f64>; NUM_KEYPOINTS]>,
+    cfg: &'a IkConfig,
+}
+
+impl Terms<'_> {
+    /// Full articulation and its limit violations (index, signed excess).
+    fn violations(&self, art: &[f64]) -> Vec<(usize, f64)> {
+        let (limits, basis) = self.model.limits();
+        let full: Vec<f64> = match basis {
+            Some(b) => (&b.mean + &b.basis * DVector::from_column_slice(art)).iter().copied().collect(),
+            None => art.to_vec(),
+        };
+        full.iter()
+            .zip(limits)
+            .enumerate()
+            .filter_map(|(i, (v, [lo, hi]))| {
+                if v > hi {
+                    Some((i, v - hi))
+                } else if v < lo {
+                    Some((i, v - lo))
+                } else {
+                    None
+                }
+            })
+            .collect()
+    }
+
+    /// Robust cost at `x` (and the keypoints there).
+    fn cost(&self, x: &DVector<f64>) -> (f64, [Vector3<f64>; NUM_KEYPOINTS]) {
+        let pose = HandPose::from_slice(x.as_slice());
+        let k = self.model.keypoints(&pose);
+        (self.cost_at(&k, &pose.articulation), k)
+    }
+
+    fn cost_at(&self, k: &[Vector3<f64>; NUM_KEYPOINTS], art: &[f64]) -> f64 {
+        let mut c = 0.0;
+        for i in 0..NUM_KEYPOINTS {
+            if let Some(target) = self.t.keypoints[i]
+                && self.t.confidence[i] > 0.0
+            {
+                let d2 = (k[i] - target).norm_squared();
+                c += self.t.confidence[i]
+                    * match self.cfg.robust_scale {
+                        Some(s) => s * s * (1.0 + d2 / (s * s)).ln(),
+                        None => d2,
+                    };
+            }
+            if let Some(prev) = self.previous {
+                c += self.cfg.smooth_weight.powi(2) * (k[i] - prev[i]).norm_squared();
+            }
+        }
+        let (a, b, _) = self.model.prior_system();
+        let rp = (a * DVector::from_column_slice(art) - b) * self.cfg.prior_weight;
+        c += rp.norm_squared();
+        for (_, e) in self.violations(art) {
+            c += (self.cfg.limit_weight * e).powi(2);
+        }
+        c
+    }
+
+    /// Gauss–Newton normal equations `H δ = −g` at `x` (IRLS weights for the robust loss).
+    fn normal_equations(&self, x: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>, [Vector3<f64>; NUM_KEYPOINTS]) {
+        let n = x.len();
+        let pose = HandPose::from_slice(x.as_slice());
+        let (k, jk) = match self.cfg.jacobian {
+            JacobianMode::Analytic => self.model.keypoints_jacobian(&pose),
+            JacobianMode::Numeric => numeric_jacobian(self.model, x),
+        };
+        // Data and temporal terms share the keypoint Jacobian rows: H = Σ α_i J_iᵀ J_i,
+        // g = Σ J_iᵀ β_i. Each keypoint depends on the 6 global parameters and its own chain
+        // only, so accumulate over its nonzero columns (≈ 10× fewer flops than a dense JᵀJ).
+        let mut h = DMatrix::zeros(n, n);
+        let mut g = DVector::zeros(n);
+        let mut cols: Vec<usize> = Vec::with_capacity(n);
+        for i in 0..NUM_KEYPOINTS {
+            let mut alpha = 0.0;
+            let mut beta = Vector3::zeros();
+            if let Some(target) = self.t.keypoints[i]
+                && self.t.confidence[i] > 0.0
+            {
+                let d = k[i] - target;
+                let w = match self.cfg.robust_scale {
+                    Some(s) => 1.0 / (1.0 + d.norm_squared() / (s * s)),
+                    None => 1.0,
+                };
+                alpha += self.t.confidence[i] * w;
+                beta += d * (self.t.confidence[i] * w);
+            }
+            if let Some(prev) = self.previous {
+                let s2 = self.cfg.smooth_weight.powi(2);
+                alpha += s2;
+                beta += (k[i] - prev[i]) * s2;
+            }
+            if alpha <= 0.0 {
+                continue;
+            }
+            let r0 = 3 * i;
+            cols.clear();
+            for c in 0..n {
+                if jk[(r0, c)] != 0.0 || jk[(r0 + 1, c)] != 0.0 || jk[(r0 + 2, c)] != 0.0 {
+                    cols.push(c);
+                }
+            }
+            for (ia, &ca) in cols.iter().enumerate() {
+                let va = Vector3::new(jk[(r0, ca)], jk[(r0 + 1, ca)], jk[(r0 + 2, ca)]);
+                g[ca] += va.dot(&beta);
+                for &cb in &cols[ia..] {
+                    let v = alpha * (va.x * jk[(r0, cb)] + va.y * jk[(r0 + 1, cb)] + va.z * jk[(r0 + 2, cb)]);
+                    h[(ca, cb)] += v;
+                    if ca != cb {
+                        h[(cb, ca)] += v;
+                    }
+                }
+            }
+        }
+        // Prior: constant Jacobian A (scaled), AᵀA cached by the model.
+        let (a, b, ata) = self.model.prior_system();
+        let pw2 = self.cfg.prior_weight.powi(2);
+        let art = DVector::from_column_slice(&pose.articulation);
+        let rp = a * &art - b;
+        let na = n - 6;
+        let mut hv = h.view_mut((6, 6), (na, na));
+        hv += ata * pw2;
+        let mut gv = g.rows_mut(6, na);
+        gv += a.transpose() * rp * pw2;
+        // Limits: hinge residuals on the full articulation.
+        let lw2 = self.cfg.limit_weight.powi(2);
+        let (_, basis) = self.model.limits();
+        for (i, e) in self.violations(&pose.articulation) {
+            match basis {
+                Some(bm) => {
+                    let row = bm.basis.row(i).transpose();
+                    let mut hv = h.view_mut((6, 6), (na, na));
+                    hv += &row * row.transpose() * lw2;
+                    let mut gv = g.rows_mut(6, na);
+                    gv += row * (lw2 * e);
+                }
+                None => {
+                    h[(6 + i, 6 + i)] += lw2;
+                    g[6 + i] += lw2 * e;
+                }
+            }
+        }
+        (h, g, k)
+    }
+}
+
+/// Block structure of the articulation part of `H`: parameters coupled (directly or through
+/// other articulation parameters) end up in one block. For the MANO-tree and UmeTrack models
+/// with a diagonal prior these are the five digit chains; with a PCA basis it is one block.
+fn articulation_blocks(h: &DMatrix<f64>) -> Vec<Vec<usize>> {
+    let n = h.nrows();
+    let m = n - 6;
+    let mut parent: Vec<usize> = (0..m).collect();
+    fn find(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    for i in 0..m {
+        for j in i + 1..m {
+            if h[(6 + i, 6 + j)] != 0.0 {
+                let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                if a != b {
+                    parent[a] = b;
+                }
+            }
+        }
+    }
+    let mut blocks: std::collections::BTreeMap<usize, Vec<usize>> = std::collections::BTreeMap::new();
+    for i in 0..m {
+        let r = find(&mut parent, i);
+        blocks.entry(r).or_default().push(6 + i);
+    }
+    blocks.into_values().collect()
+}
+
+/// Solve the damped normal equations `(H + λ diag(H)) δ = −g` exploiting the arrow structure
+/// (6 global parameters coupled to independent articulation blocks): Cholesky per block and a
+/// 6×6 Schur complement, instead of one dense factorization. Falls back to dense Cholesky when
+/// there is a single block.
+fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<usize>]) -> Option<DVector<f64>> {
+    let n = h.nrows();
+    let damp = |i: usize| h[(i, i)] + lambda * h[(i, i)].max(1e-9) + 1e-12;
+    if blocks.len() <= 1 {
+        let mut a = h.clone();
+        for d in 0..n {
+            a[(d, d)] = damp(d);
+        }
+        return a.cholesky().map(|c| c.solve(&(-g)));
+    }
+    // S = G − Σ_b C_b D_b⁻¹ C_bᵀ ; rhs_g = −g_g + Σ_b C_b D_b⁻¹ g_b.
+    let mut s = DMatrix::zeros(6, 6);
+    for r in 0..6 {
+        for c in 0..6 {
+            s[(r, c)] = h[(r, c)];
+        }
+        s[(r, r)] = damp(r);
+    }
+    let mut rhs_g = DVector::from_fn(6, |i, _| -g[i]);
+    let mut factors = Vec::with_capacity(blocks.len());
+    for b in blocks {
+        let k = b.len();
+        let d = DMatrix::from_fn(k, k, |i, j| if i == j { damp(b[i]) } else { h[(b[i], b[j])] });
+        let ch = d.cholesky()?;
+        let ct = DMatrix::from_fn(k, 6, |i, j| h[(b[i], j)]); // C_bᵀ
+        let x = ch.solve(&ct); // D⁻¹ C_bᵀ
+        let gb = DVector::from_fn(k, |i, _| g[b[i]]);
+        let y = ch.solve(&gb); // D⁻¹ g_b
+        s -= ct.transpose() * &x;
+        rhs_g += ct.transpose() * &y;
+        factors.push((ch, ct, y));
+    }
+    let dg = s.cholesky()?.solve(&rhs_g);
+    let mut out = DVector::zeros(n);
+    for i in 0..6 {
+        out[i] = dg[i];
+    }
+    for (b, (ch, ct, y)) in blocks.iter().zip(factors) {
+        // δ_b = −D⁻¹ g_b − D⁻¹ C_bᵀ δ_g
+        let db = -(y + ch.solve(&(&ct * &dg)));
+        for (i, &col) in b.iter().enumerate() {
+            out[col] = db[i];
+        }
+    }
+    Some(out)
+}
+
+/// Fit one frame from `init`. `previous` (keypoints of the previous frame's fit, or their
+/// prediction) adds the temporal term.
 pub fn fit_frame(
     model: &dyn HandModel,
     t: &IkTargets,
@@ -167,105 +402,33 @@ pub fn fit_frame(
     previous: Option<&[Vector3<f64>; NUM_KEYPOINTS]>,
     cfg: &IkConfig,
 ) -> IkResult {
-    let n = 6 + model.num_articulation();
+    let terms = Terms { model, t, previous, cfg };
     let mut x = init.to_vec();
-    let eval = |x: &DVector<f64>, want_j: bool| -> (DVector<f64>, Option<DMatrix<f64>>, [Vector3<f64>; NUM_KEYPOINTS]) {
-        let pose = HandPose::from_slice(x.as_slice());
-        let (k, jk) = if want_j {
-            match cfg.jacobian {
-                JacobianMode::Analytic => {
-                    let (k, j) = model.keypoints_jacobian(&pose);
-                    (k, Some(j))
-                }
-                JacobianMode::Numeric => {
-                    let (k, j) = numeric_jacobian(model, x);
-                    (k, Some(j))
-                }
-            }
-        } else {
-            (model.keypoints(&pose), None)
-        };
-        let (ra, ja) = model.articulation_residuals(&pose.articulation, cfg.prior_weight, cfg.limit_weight);
-        let nt = 3 * NUM_KEYPOINTS;
-        let ns = if previous.is_some() { nt } else { 0 };
-        let m = nt + ns + ra.len();
-        let mut r = DVector::zeros(m);
-        let mut jac = want_j.then(|| DMatrix::zeros(m, n));
-        for i in 0..NUM_KEYPOINTS {
-            let Some(target) = t.keypoints[i] else { continue };
-            let c = t.confidence[i];
-            if c <= 0.0 {
-                continue;
-            }
-            let d = k[i] - target;
-            // IRLS weight of the Cauchy loss at the current residual.
-            let w = match cfg.robust_scale {
-                Some(s) => 1.0 / (1.0 + d.norm_squared() / (s * s)),
-                None => 1.0,
-            };
-            let sw = (c * w).sqrt();
-            for a in 0..3 {
-                r[3 * i + a] = sw * d[a];
-            }
-            if let (Some(j), Some(jk)) = (jac.as_mut(), &jk) {
-                let block = jk.rows(3 * i, 3) * sw;
-                j.rows_mut(3 * i, 3).copy_from(&block);
-            }
-        }
-        if let Some(prev) = previous {
-            for i in 0..NUM_KEYPOINTS {
-                let d = (k[i] - prev[i]) * cfg.smooth_weight;
-                for a in 0..3 {
-                    r[nt + 3 * i + a] = d[a];
-                }
-                if let (Some(j), Some(jk)) = (jac.as_mut(), &jk) {
-                    let block = jk.rows(3 * i, 3) * cfg.smooth_weight;
-                    j.rows_mut(nt + 3 * i, 3).copy_from(&block);
-                }
-            }
-        }
-        let off = nt + ns;
-        r.rows_mut(off, ra.len()).copy_from(&ra);
-        if let Some(j) = jac.as_mut() {
-            j.view_mut((off, 6), (ra.len(), n - 6)).copy_from(&ja);
-        }
-        (r, jac, k)
-    };
-    let (mut r, mut jac, mut k) = eval(&x, true);
-    let mut cost = r.norm_squared();
-    let mut lambda = 1e-3;
+    let (mut cost, mut k) = terms.cost(&x);
+    let mut lambda = 1e-4;
     let mut iterations = 0;
     let mut converged = false;
+    let mut blocks: Option<Vec<Vec<usize>>> = None;
     while iterations < cfg.max_iterations {
         iterations += 1;
-        let j = jac.as_ref().expect("jacobian");
-        let jtj = j.transpose() * j;
-        let g = j.transpose() * &r;
+        let (h, g, _) = terms.normal_equations(&x);
+        let blocks = blocks.get_or_insert_with(|| articulation_blocks(&h));
         let mut accepted = false;
         for _ in 0..10 {
-            let mut a = jtj.clone();
-            for d in 0..n {
-                a[(d, d)] += lambda * jtj[(d, d)].max(1e-9) + 1e-12;
-            }
-            let Some(ch) = a.cholesky() else {
+            let Some(step) = solve_damped(&h, &g, lambda, blocks) else {
                 lambda *= 10.0;
                 continue;
             };
-            let step = ch.solve(&(-&g));
             let xn = &x + &step;
-            let (rn, _, _) = eval(&xn, false);
-            let cn = rn.norm_squared();
+            let (cn, kn) = terms.cost(&xn);
             if cn < cost {
                 let rel = (cost - cn) / cost.max(1e-30);
                 x = xn;
+                k = kn;
+                cost = cn;
                 lambda = (lambda / 3.0).max(1e-9);
-                let (r2, j2, k2) = eval(&x, true);
-                r = r2;
-                jac = j2;
-                k = k2;
-                cost = r.norm_squared();
                 accepted = true;
-                if rel < cfg.tolerance || step.norm() < 1e-10 {
+                if rel < cfg.tolerance || step.norm() < 1e-5 {
                     converged = true;
                 }
                 break;
@@ -307,11 +470,18 @@ pub fn fit(model: &dyn HandModel, t: &IkTargets, cfg: &IkConfig) -> IkResult {
 /// use. A glitch needs fewer than `half_window + 1` consecutive frames to be caught.
 pub fn reject_glitches(frames: &[IkTargets], half_window: usize, threshold: f64) -> Vec<[f64; NUM_KEYPOINTS]> {
     let mut out: Vec<[f64; NUM_KEYPOINTS]> = frames.iter().map(|f| f.confidence).collect();
+    // Reused buffers; medians by selection (O(n)), not sorting.
+    let mut pts: Vec<(f64, f64)> = Vec::with_capacity(2 * half_window + 1);
+    let mut slopes: Vec<f64> = Vec::with_capacity((2 * half_window + 1) * half_window);
+    let mut resid: Vec<f64> = Vec::with_capacity(2 * half_window + 1);
+    let median = |v: &mut Vec<f64>| -> f64 {
+        let m = v.len() / 2;
+        *v.select_nth_unstable_by(m, f64::total_cmp).1
+    };
     for k in 0..NUM_KEYPOINTS {
         for t in 0..frames.len() {
             let Some(p) = frames[t].keypoints[k] else { continue };
-            // Symmetric window (clipped at the ends), so a keypoint moving steadily is its own
-            // median; the first and last frame are not tested.
+            // Symmetric window (clipped at the ends); the first and last frame are not tested.
             let h = half_window.min(t).min(frames.len() - 1 - t);
             if h == 0 {
                 continue;
@@ -319,27 +489,26 @@ pub fn reject_glitches(frames: &[IkTargets], half_window: usize, threshold: f64)
             // Robust local line (Theil–Sen: median slope over all pairs of the window, then the
             // median detrended position): a steadily moving keypoint is not an outlier, and a
             // glitch shorter than about a quarter of the window does not move the line.
-            let mut med = Vector3::zeros();
+            let mut expected = Vector3::zeros();
             for a in 0..3 {
-                let pts: Vec<(f64, f64)> =
-                    (t - h..=t + h).filter_map(|u| frames[u].keypoints[k].map(|q| (u as f64 - t as f64, q[a]))).collect();
-                let mut vel: Vec<f64> = Vec::with_capacity(pts.len() * pts.len() / 2);
+                pts.clear();
+                pts.extend((t - h..=t + h).filter_map(|u| frames[u].keypoints[k].map(|q| (u as f64 - t as f64, q[a]))));
+                slopes.clear();
                 for i in 0..pts.len() {
                     for j in i + 1..pts.len() {
-                        vel.push((pts[j].1 - pts[i].1) / (pts[j].0 - pts[i].0));
+                        slopes.push((pts[j].1 - pts[i].1) / (pts[j].0 - pts[i].0));
                     }
                 }
-                if vel.is_empty() {
-                    med[a] = p[a];
+                if slopes.is_empty() {
+                    expected[a] = p[a];
                     continue;
                 }
-                vel.sort_by(f64::total_cmp);
-                let v = vel[vel.len() / 2];
-                let mut e: Vec<f64> = pts.iter().map(|(dt, q)| q - v * dt).collect();
-                e.sort_by(f64::total_cmp);
-                med[a] = e[e.len() / 2];
+                let v = median(&mut slopes);
+                resid.clear();
+                resid.extend(pts.iter().map(|(dt, q)| q - v * dt));
+                expected[a] = median(&mut resid);
             }
-            if (p - med).norm() > threshold {
+            if (p - expected).norm() > threshold {
                 out[t][k] = 0.0;
             }
         }
@@ -376,7 +545,10 @@ pub fn fit_sequence(model: &dyn HandModel, frames: &[IkTargets], fps: f64, cfg: 
                 Some(pose) if bridged <= max_bridge => {
                     let empty = IkTargets { keypoints: [None; NUM_KEYPOINTS], confidence: [0.0; NUM_KEYPOINTS] };
                     let k = model.keypoints(pose);
-                    let r = fit_frame(model, &empty, pose, Some(&k), cfg);
+                    // Without observations the prediction is the better prior: the pose prior
+                    // would pull the fingers toward the mean pose frame after frame.
+                    let bridge_cfg = IkConfig { prior_weight: cfg.prior_weight * 0.01, ..cfg.clone() };
+                    let r = fit_frame(model, &empty, pose, Some(&k), &bridge_cfg);
                     hist.push(r.pose.to_vec());
                     if hist.len() > 2 {
                         hist.remove(0);
@@ -410,6 +582,47 @@ pub fn fit_sequence(model: &dyn HandModel, frames: &[IkTargets], fps: f64, cfg: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn block_solver_matches_dense() {
+        // Arrow matrix: 6 global + two 3-blocks.
+        let n = 12;
+        let mut h = DMatrix::zeros(n, n);
+        let mut seed = 3u64;
+        let mut r = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            (seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5
+        };
+        let m = DMatrix::from_fn(n, n, |_, _| r());
+        let full = &m * m.transpose() + DMatrix::identity(n, n);
+        for i in 0..n {
+            for j in 0..n {
+                let bi = if i < 6 {
+                    0
+                } else if i < 9 {
+                    1
+                } else {
+                    2
+                };
+                let bj = if j < 6 {
+                    0
+                } else if j < 9 {
+                    1
+                } else {
+                    2
+                };
+                if bi == 0 || bj == 0 || bi == bj {
+                    h[(i, j)] = full[(i, j)];
+                }
+            }
+        }
+        let g = DVector::from_fn(n, |_, _| r());
+        let blocks = articulation_blocks(&h);
+        assert_eq!(blocks.len(), 2);
+        let a = solve_damped(&h, &g, 0.1, &blocks).unwrap();
+        let b = solve_damped(&h, &g, 0.1, &[]).unwrap();
+        assert!((a - b).norm() < 1e-10);
+    }
     use crate::hand::open::open_hand;
     use hoiprior_schemas::Side;
 
@@ -485,4 +698,79 @@ mod tests {
         let n = fit(&h, &IkTargets::full(&k), &IkConfig { jacobian: JacobianMode::Numeric, ..Default::default() });
         assert!(a.mean_error < 1e-3 && n.mean_error < 1e-3);
     }
+}
+
+/// Dense results of [`fit_arrays`] (NaN rows where a frame could not be fitted).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitArrays {
+    pub frames: usize,
+    pub num_articulation: usize,
+    /// N×3 global rotation vectors, N×3 wrist positions, N×n articulation.
+    pub global: Vec<f64>,
+    pub translation: Vec<f64>,
+    pub articulation: Vec<f64>,
+    /// N mean keypoint errors (m) and N observed-keypoint counts.
+    pub mean_error: Vec<f64>,
+    pub observed: Vec<u32>,
+}
+
+/// Fit flat arrays: `keypoints` N×21×3 (NaN = missing), `confidence` N×21 (or all ones).
+/// `sequence`: warm-started with glitch rejection; otherwise every frame cold.
+pub fn fit_arrays(
+    model: &dyn HandModel,
+    keypoints: &[f64],
+    confidence: Option<&[f64]>,
+    fps: f64,
+    sequence: bool,
+    cfg: &IkConfig,
+) -> FitArrays {
+    let n = keypoints.len() / (3 * NUM_KEYPOINTS);
+    let frames: Vec<IkTargets> = (0..n)
+        .map(|f| {
+            let mut t = IkTargets { keypoints: [None; NUM_KEYPOINTS], confidence: [0.0; NUM_KEYPOINTS] };
+            for k in 0..NUM_KEYPOINTS {
+                let o = (f * NUM_KEYPOINTS + k) * 3;
+                let p = Vector3::new(keypoints[o], keypoints[o + 1], keypoints[o + 2]);
+                if p.iter().all(|v| v.is_finite()) {
+                    t.keypoints[k] = Some(p);
+                    t.confidence[k] = confidence.map_or(1.0, |c| c[f * NUM_KEYPOINTS + k].max(0.0));
+                }
+            }
+            t
+        })
+        .collect();
+    let fits: Vec<Option<IkResult>> = if sequence {
+        fit_sequence(model, &frames, fps, cfg)
+    } else {
+        frames.iter().map(|t| (t.valid() >= 4).then(|| fit(model, t, cfg))).collect()
+    };
+    let na = model.num_articulation();
+    let mut out = FitArrays {
+        frames: n,
+        num_articulation: na,
+        global: Vec::with_capacity(3 * n),
+        translation: Vec::with_capacity(3 * n),
+        articulation: Vec::with_capacity(na * n),
+        mean_error: Vec::with_capacity(n),
+        observed: Vec::with_capacity(n),
+    };
+    for f in fits {
+        match f {
+            Some(r) => {
+                out.global.extend(r.pose.global.iter());
+                out.translation.extend(r.pose.translation.iter());
+                out.articulation.extend(&r.pose.articulation);
+                out.mean_error.push(r.mean_error);
+                out.observed.push(r.observed as u32);
+            }
+            None => {
+                out.global.extend([f64::NAN; 3]);
+                out.translation.extend([f64::NAN; 3]);
+                out.articulation.extend(std::iter::repeat_n(f64::NAN, na));
+                out.mean_error.push(f64::NAN);
+                out.observed.push(0);
+            }
+        }
+    }
+    out
 }

@@ -279,6 +279,7 @@ pub fn mano_hand(data: &ManoData, side: Side, opts: &ManoOptions) -> Result<Skin
         fingerpads: BTreeMap::new(),
         pose_blend: Some(pose_blend),
         basis,
+        prior_cache: Default::default(),
     };
     hand.fingerpads = super::geometric_fingerpads(&hand);
     Ok(hand)

@@ -119,9 +119,13 @@ pub trait HandModel: Send + Sync + std::fmt::Debug {
     fn faces(&self) -> &[[u32; 3]];
     /// Named fingerpad vertex sets ([`FINGERPADS`]).
     fn fingerpads(&self) -> &BTreeMap<String, Vec<u32>>;
-    /// Prior and joint-limit residuals of an articulation and their Jacobian (`m × n`):
-    /// prior residuals first, then one hinge residual per limited parameter (0 inside limits).
-    fn articulation_residuals(&self, articulation: &[f64], prior_weight: f64, limit_weight: f64) -> (DVector<f64>, DMatrix<f64>);
+    /// The pose prior as a linear residual in the model's parameters: `A · art − b` (so
+    /// `Aᵀ A` is the prior's precision in parameter space). Constant per model.
+    /// Also returns `Aᵀ A`, cached.
+    fn prior_system(&self) -> (&DMatrix<f64>, &DVector<f64>, &DMatrix<f64>);
+    /// Joint limits per *full* articulation parameter, and the map from the model's parameters
+    /// to the full articulation (`None`: identity).
+    fn limits(&self) -> (&[[f64; 2]], Option<&ArticulationBasis>);
 }
 
 /// A skinned hand on the generic skeleton: what every shipped model is.
@@ -141,6 +145,8 @@ pub struct SkinnedHand {
     pub fingerpads: BTreeMap<String, Vec<u32>>,
     pub pose_blend: Option<PoseBlend>,
     pub basis: Option<ArticulationBasis>,
+    /// Cached `(A, b)` of [`HandModel::prior_system`].
+    pub prior_cache: std::sync::OnceLock<(DMatrix<f64>, DVector<f64>, DMatrix<f64>)>,
 }
 
 impl SkinnedHand {
@@ -326,37 +332,22 @@ impl HandModel for SkinnedHand {
         &self.fingerpads
     }
 
-    fn articulation_residuals(&self, art: &[f64], prior_weight: f64, limit_weight: f64) -> (DVector<f64>, DMatrix<f64>) {
-        let full = DVector::from_vec(self.full_articulation(art));
-        let nf = full.len();
-        let n = art.len();
-        // d full / d art.
-        let dfull = match &self.basis {
-            Some(b) => b.basis.clone(),
-            None => DMatrix::identity(nf, nf),
-        };
-        let np = self.prior.sqrt_precision.nrows();
-        let mut r = DVector::zeros(np + nf);
-        let mut j = DMatrix::zeros(np + nf, n);
-        let pr = &self.prior.sqrt_precision * (&full - &self.prior.mean) * prior_weight;
-        r.rows_mut(0, np).copy_from(&pr);
-        j.rows_mut(0, np).copy_from(&(&self.prior.sqrt_precision * &dfull * prior_weight));
-        for i in 0..nf {
-            let [lo, hi] = self.limits[i];
-            let (v, s) = if full[i] > hi {
-                (full[i] - hi, 1.0)
-            } else if full[i] < lo {
-                (full[i] - lo, 1.0)
-            } else {
-                (0.0, 0.0)
+    fn prior_system(&self) -> (&DMatrix<f64>, &DVector<f64>, &DMatrix<f64>) {
+        let (a, b, ata) = self.prior_cache.get_or_init(|| {
+            let l = &self.prior.sqrt_precision;
+            let (a, b) = match &self.basis {
+                // L (m + B c − μ) = (L B) c − L (μ − m)
+                Some(basis) => (l * &basis.basis, l * (&self.prior.mean - &basis.mean)),
+                None => (l.clone(), l * &self.prior.mean),
             };
-            r[np + i] = limit_weight * v;
-            if s != 0.0 {
-                let row = dfull.row(i) * (limit_weight * s);
-                j.row_mut(np + i).copy_from(&row);
-            }
-        }
-        (r, j)
+            let ata = a.transpose() * &a;
+            (a, b, ata)
+        });
+        (a, b, ata)
+    }
+
+    fn limits(&self) -> (&[[f64; 2]], Option<&ArticulationBasis>) {
+        (&self.limits, self.basis.as_ref())
     }
 }
 
@@ -398,6 +389,68 @@ pub fn geometric_fingerpads(hand: &SkinnedHand) -> BTreeMap<String, Vec<u32>> {
     out
 }
 
+/// Which model to use, as written in configs and on the command line:
+/// `open` (default), `mano:PATH.npz[,pca=N][,flat=false]`, `umetrack:PATH.json`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelSpec {
+    Open,
+    Mano { path: std::path::PathBuf, pca: Option<usize>, flat_hand_mean: bool },
+    Umetrack { path: std::path::PathBuf },
+}
+
+impl ModelSpec {
+    /// Parse a spec string.
+    pub fn parse(s: &str) -> Result<Self, crate::CoreError> {
+        let bad = |r: String| crate::CoreError::HandModel { field: "model".into(), reason: r };
+        if s == "open" || s.is_empty() {
+            return Ok(ModelSpec::Open);
+        }
+        if let Some(rest) = s.strip_prefix("umetrack:") {
+            return Ok(ModelSpec::Umetrack { path: rest.into() });
+        }
+        if let Some(rest) = s.strip_prefix("mano:") {
+            let mut parts = rest.split(',');
+            let path = parts.next().unwrap_or_default().into();
+            let (mut pca, mut flat) = (None, true);
+            for p in parts {
+                match p.split_once('=') {
+                    Some(("pca", n)) => pca = Some(n.parse().map_err(|_| bad(format!("pca={n} is not a number")))?),
+                    Some(("flat", v)) => flat = v.parse().map_err(|_| bad(format!("flat={v} is not true/false")))?,
+                    _ => return Err(bad(format!("unknown MANO option `{p}` (pca=N, flat=true|false)"))),
+                }
+            }
+            return Ok(ModelSpec::Mano { path, pca, flat_hand_mean: flat });
+        }
+        Err(bad(format!("`{s}` is none of open, mano:PATH.npz, umetrack:PATH.json")))
+    }
+
+    /// Load the model for `side` (reads the file for MANO / UmeTrack).
+    pub fn load(&self, side: Side) -> Result<SkinnedHand, crate::CoreError> {
+        let read = |p: &std::path::Path| {
+            std::fs::read(p)
+                .map_err(|e| crate::CoreError::HandModel { field: p.display().to_string(), reason: format!("cannot read: {e}") })
+        };
+        let with_path = |p: &std::path::Path, e: crate::CoreError| match e {
+            crate::CoreError::HandModel { field, reason } => {
+                crate::CoreError::HandModel { field: format!("{}: {field}", p.display()), reason }
+            }
+            other => other,
+        };
+        match self {
+            ModelSpec::Open => Ok(open::open_hand_cached(side).clone()),
+            ModelSpec::Umetrack { path } => {
+                let m = crate::umetrack::UmeTrackHand::from_json(&read(path)?).map_err(|e| with_path(path, e))?;
+                Ok(m.hand(side).clone())
+            }
+            ModelSpec::Mano { path, pca, flat_hand_mean } => {
+                let data = mano::ManoData::from_npz(std::io::Cursor::new(read(path)?)).map_err(|e| with_path(path, e))?;
+                let opts = mano::ManoOptions { betas: vec![], pca_components: *pca, flat_hand_mean: *flat_hand_mean };
+                mano::mano_hand(&data, side, &opts).map_err(|e| with_path(path, e))
+            }
+        }
+    }
+}
+
 /// Finite-difference check helper shared by the model tests: max |analytic − numeric|.
 #[cfg(test)]
 pub(crate) fn max_jacobian_error(model: &dyn HandModel, pose: &HandPose, ids: &[u32]) -> (f64, f64) {
@@ -428,4 +481,22 @@ pub(crate) fn max_jacobian_error(model: &dyn HandModel, pose: &HandPose, ids: &[
         }
     }
     (ek, ev)
+}
+
+#[cfg(test)]
+mod spec_tests {
+    use super::*;
+
+    #[test]
+    fn model_specs_parse() {
+        assert_eq!(ModelSpec::parse("open").unwrap(), ModelSpec::Open);
+        assert_eq!(
+            ModelSpec::parse("mano:/m/MANO_RIGHT.npz,pca=12,flat=false").unwrap(),
+            ModelSpec::Mano { path: "/m/MANO_RIGHT.npz".into(), pca: Some(12), flat_hand_mean: false }
+        );
+        assert!(ModelSpec::parse("mano:/x.npz,pcs=3").is_err());
+        assert!(ModelSpec::parse("smplx").is_err());
+        let e = ModelSpec::parse("umetrack:/nope.json").unwrap().load(Side::Left).unwrap_err();
+        assert!(e.to_string().contains("/nope.json"));
+    }
 }

@@ -220,6 +220,16 @@ fn marching_tetrahedra(f: impl Fn(&Vector3<f64>) -> f64, lo: Vector3<f64>, hi: V
     (verts, tris)
 }
 
+/// The open default hand for `side`, built once per process.
+pub fn open_hand_cached(side: Side) -> &'static SkinnedHand {
+    static LEFT: std::sync::OnceLock<SkinnedHand> = std::sync::OnceLock::new();
+    static RIGHT: std::sync::OnceLock<SkinnedHand> = std::sync::OnceLock::new();
+    match side {
+        Side::Left => LEFT.get_or_init(|| open_hand(side)),
+        Side::Right => RIGHT.get_or_init(|| open_hand(side)),
+    }
+}
+
 /// Build the open default hand for `side`.
 pub fn open_hand(side: Side) -> SkinnedHand {
     let (joints, tips, bones) = layout();
@@ -334,6 +344,7 @@ pub fn open_hand(side: Side) -> SkinnedHand {
         fingerpads: pads,
         pose_blend: None,
         basis: None,
+        prior_cache: Default::default(),
     };
     if side == Side::Left {
         mirror_y(&mut hand);
