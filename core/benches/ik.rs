@@ -96,18 +96,34 @@ fn main() {
         (per, err, iters.iter().sum::<usize>() as f64 / count as f64)
     };
     let _ = err_to_truth;
-    if std::env::var_os("IK_PROFILE").is_some() {
-        for _ in 0..10 {
-            run(JacobianMode::Analytic, false, n);
+    // Interleaved rounds, minimum time per configuration: robust to other load on the machine
+    // (timings of single runs vary by ±30 % here). Errors and iterations are deterministic.
+    let rounds = 5;
+    let mut best = [(f64::MAX, 0.0, 0.0); 4];
+    for _ in 0..rounds {
+        for (slot, (mode, seq, count)) in [
+            (JacobianMode::Analytic, true, n),
+            (JacobianMode::Analytic, false, n),
+            (JacobianMode::Numeric, true, 100),
+            (JacobianMode::Numeric, false, 100),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let r = run(mode, seq, count);
+            if r.0 < best[slot].0 {
+                best[slot] = r;
+            }
         }
-        return;
     }
-    let (warm_a, warm_a_err, warm_a_it) = run(JacobianMode::Analytic, true, n);
-    let (cold_a, cold_a_err, cold_a_it) = run(JacobianMode::Analytic, false, n);
-    let (warm_n, warm_n_err, warm_n_it) = run(JacobianMode::Numeric, true, 100);
-    let (cold_n, cold_n_err, cold_n_it) = run(JacobianMode::Numeric, false, 100);
+    let [
+        (warm_a, warm_a_err, warm_a_it),
+        (cold_a, cold_a_err, cold_a_it),
+        (warm_n, warm_n_err, warm_n_it),
+        (cold_n, cold_n_err, cold_n_it),
+    ] = best;
 
-    println!("open default hand (45 DoF + 6), {n}-frame sequence, 2 mm keypoint noise, one core");
+    println!("open default hand (45 DoF + 6), {n}-frame sequence, 2 mm keypoint noise, one core, best of {rounds} interleaved rounds");
     println!("{:<44} {:>12} {:>12} {:>10}", "", "ms / frame", "error (mm)", "iters");
     for (name, per, err, it) in [
         ("IK warm-started sequence, analytic", warm_a, warm_a_err, warm_a_it),

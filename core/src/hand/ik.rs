@@ -159,8 +159,14 @@ pub fn numeric_jacobian(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f6
     (k0, j)
 }
 
+fn is_diagonal(a: &DMatrix<f64>) -> bool {
+    a.is_square() && (0..a.nrows()).all(|r| (0..a.ncols()).all(|c| r == c || a[(r, c)] == 0.0))
+}
+
 /// The cost terms of one frame, evaluated at a parameter vector.
 struct Terms<'a> {
+    /// Diagonal of the prior's `A` when it is diagonal (checked once per fit).
+    prior_diag: Option<Vec<f64>>,
     model: &'a dyn HandModel,
     t: &'a IkTargets,
     previous: Option<&'a [Vector3<f64>; NUM_KEYPOINTS]>,
@@ -171,9 +177,13 @@ impl Terms<'_> {
     /// Full articulation and its limit violations (index, signed excess).
     fn violations(&self, art: &[f64]) -> Vec<(usize, f64)> {
         let (limits, basis) = self.model.limits();
-        let full: Vec<f64> = match basis {
-            Some(b) => (&b.mean + &b.basis * DVector::from_column_slice(art)).iter().copied().collect(),
-            None => art.to_vec(),
+        let owned;
+        let full: &[f64] = match basis {
+            Some(b) => {
+                owned = (&b.mean + &b.basis * DVector::from_column_slice(art)).iter().copied().collect::<Vec<f64>>();
+                &owned
+            }
+            None => art,
         };
         full.iter()
             .zip(limits)
@@ -188,6 +198,17 @@ impl Terms<'_> {
                 }
             })
             .collect()
+    }
+
+    /// Prior residual `A · art − b` (unweighted); a diagonal `A` (the open hand, UmeTrack) is
+    /// applied element-wise.
+    fn prior_residual(&self, art: &[f64]) -> DVector<f64> {
+        let (a, b, _) = self.model.prior_system();
+        if let Some(d) = &self.prior_diag {
+            DVector::from_fn(b.len(), |i, _| d[i] * art[i] - b[i])
+        } else {
+            a * DVector::from_column_slice(art) - b
+        }
     }
 
     /// Robust cost at `x` (and the keypoints there).
@@ -214,9 +235,7 @@ impl Terms<'_> {
                 c += self.cfg.smooth_weight.powi(2) * (k[i] - prev[i]).norm_squared();
             }
         }
-        let (a, b, _) = self.model.prior_system();
-        let rp = (a * DVector::from_column_slice(art) - b) * self.cfg.prior_weight;
-        c += rp.norm_squared();
+        c += self.prior_residual(art).norm_squared() * self.cfg.prior_weight.powi(2);
         for (_, e) in self.violations(art) {
             c += (self.cfg.limit_weight * e).powi(2);
         }
@@ -234,9 +253,10 @@ impl Terms<'_> {
         // Data and temporal terms share the keypoint Jacobian rows: H = Σ α_i J_iᵀ J_i,
         // g = Σ J_iᵀ β_i. Each keypoint depends on the 6 global parameters and its own chain
         // only, so accumulate over its nonzero columns (≈ 10× fewer flops than a dense JᵀJ).
-        let mut h = DMatrix::zeros(n, n);
+        let mut hu = vec![0.0f64; n * n];
         let mut g = DVector::zeros(n);
         let mut cols: Vec<usize> = Vec::with_capacity(n);
+        let mut vals: Vec<[f64; 3]> = Vec::with_capacity(n);
         for i in 0..NUM_KEYPOINTS {
             let mut alpha = 0.0;
             let mut beta = Vector3::zeros();
@@ -259,35 +279,53 @@ impl Terms<'_> {
             if alpha <= 0.0 {
                 continue;
             }
+            // Gather this keypoint's nonzero Jacobian columns (column-major storage: the 3 rows
+            // of a column are contiguous), then accumulate the upper triangle.
             let r0 = 3 * i;
+            let rows = jk.nrows();
+            let data = jk.as_slice();
             cols.clear();
+            vals.clear();
             for c in 0..n {
-                if jk[(r0, c)] != 0.0 || jk[(r0 + 1, c)] != 0.0 || jk[(r0 + 2, c)] != 0.0 {
+                let v = &data[c * rows + r0..c * rows + r0 + 3];
+                if v[0] != 0.0 || v[1] != 0.0 || v[2] != 0.0 {
                     cols.push(c);
+                    vals.push([v[0], v[1], v[2]]);
                 }
             }
             for (ia, &ca) in cols.iter().enumerate() {
-                let va = Vector3::new(jk[(r0, ca)], jk[(r0 + 1, ca)], jk[(r0 + 2, ca)]);
-                g[ca] += va.dot(&beta);
-                for &cb in &cols[ia..] {
-                    let v = alpha * (va.x * jk[(r0, cb)] + va.y * jk[(r0 + 1, cb)] + va.z * jk[(r0 + 2, cb)]);
-                    h[(ca, cb)] += v;
-                    if ca != cb {
-                        h[(cb, ca)] += v;
-                    }
+                let va = vals[ia];
+                g[ca] += va[0] * beta.x + va[1] * beta.y + va[2] * beta.z;
+                for (ib, &cb) in cols.iter().enumerate().skip(ia) {
+                    let vb = vals[ib];
+                    hu[ca * n + cb] += alpha * (va[0] * vb[0] + va[1] * vb[1] + va[2] * vb[2]);
                 }
             }
         }
+        let mut h = DMatrix::zeros(n, n);
+        for r in 0..n {
+            for c in r..n {
+                let v = hu[r * n + c];
+                h[(r, c)] = v;
+                h[(c, r)] = v;
+            }
+        }
         // Prior: constant Jacobian A (scaled), AᵀA cached by the model.
-        let (a, b, ata) = self.model.prior_system();
+        let (a, _, ata) = self.model.prior_system();
         let pw2 = self.cfg.prior_weight.powi(2);
-        let art = DVector::from_column_slice(&pose.articulation);
-        let rp = a * &art - b;
+        let rp = self.prior_residual(&pose.articulation);
         let na = n - 6;
-        let mut hv = h.view_mut((6, 6), (na, na));
-        hv += ata * pw2;
-        let mut gv = g.rows_mut(6, na);
-        gv += a.transpose() * rp * pw2;
+        if let Some(d) = &self.prior_diag {
+            for i in 0..na {
+                h[(6 + i, 6 + i)] += d[i] * d[i] * pw2;
+                g[6 + i] += d[i] * rp[i] * pw2;
+            }
+        } else {
+            let mut hv = h.view_mut((6, 6), (na, na));
+            hv += ata * pw2;
+            let mut gv = g.rows_mut(6, na);
+            gv += a.tr_mul(&rp) * pw2;
+        }
         // Limits: hinge residuals on the full articulation.
         let lw2 = self.cfg.limit_weight.powi(2);
         let (_, basis) = self.model.limits();
@@ -356,41 +394,122 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<u
         }
         return a.cholesky().map(|c| c.solve(&(-g)));
     }
-    // S = G − Σ_b C_b D_b⁻¹ C_bᵀ ; rhs_g = −g_g + Σ_b C_b D_b⁻¹ g_b.
-    let mut s = DMatrix::zeros(6, 6);
+    // Small dense kernels on flat row-major buffers: the blocks are 4–9 wide, where nalgebra's
+    // dynamic-size allocations would cost more than the arithmetic.
+    let mut s = [0.0f64; 36];
     for r in 0..6 {
         for c in 0..6 {
-            s[(r, c)] = h[(r, c)];
+            s[r * 6 + c] = h[(r, c)];
         }
-        s[(r, r)] = damp(r);
+        s[r * 6 + r] = damp(r);
     }
-    let mut rhs_g = DVector::from_fn(6, |i, _| -g[i]);
-    let mut factors = Vec::with_capacity(blocks.len());
+    let mut rhs_g = [0.0f64; 6];
+    for i in 0..6 {
+        rhs_g[i] = -g[i];
+    }
+    let maxk = blocks.iter().map(Vec::len).max().unwrap_or(0);
+    let mut d = vec![0.0; maxk * maxk];
+    // Per block: factor L (k×k), X = D⁻¹ Cᵀ (k×6) and y = D⁻¹ g_b, kept for back-substitution.
+    let mut keep: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = Vec::with_capacity(blocks.len());
     for b in blocks {
         let k = b.len();
-        let d = DMatrix::from_fn(k, k, |i, j| if i == j { damp(b[i]) } else { h[(b[i], b[j])] });
-        let ch = d.cholesky()?;
-        let ct = DMatrix::from_fn(k, 6, |i, j| h[(b[i], j)]); // C_bᵀ
-        let x = ch.solve(&ct); // D⁻¹ C_bᵀ
-        let gb = DVector::from_fn(k, |i, _| g[b[i]]);
-        let y = ch.solve(&gb); // D⁻¹ g_b
-        s -= ct.transpose() * &x;
-        rhs_g += ct.transpose() * &y;
-        factors.push((ch, ct, y));
+        for i in 0..k {
+            for j in 0..k {
+                d[i * k + j] = if i == j { damp(b[i]) } else { h[(b[i], b[j])] };
+            }
+        }
+        if !chol_in_place(&mut d[..k * k], k) {
+            return None;
+        }
+        let l = d[..k * k].to_vec();
+        let mut x = vec![0.0; k * 6]; // column-major: column c is D⁻¹ (C_bᵀ)[:, c]
+        for c in 0..6 {
+            let col = &mut x[c * k..(c + 1) * k];
+            for i in 0..k {
+                col[i] = h[(b[i], c)];
+            }
+            chol_solve(&l, k, col);
+        }
+        let mut y: Vec<f64> = b.iter().map(|&i| g[i]).collect();
+        chol_solve(&l, k, &mut y);
+        for r in 0..6 {
+            for c in 0..6 {
+                let mut acc = 0.0;
+                for i in 0..k {
+                    acc += h[(b[i], r)] * x[c * k + i];
+                }
+                s[r * 6 + c] -= acc;
+            }
+            let mut acc = 0.0;
+            for i in 0..k {
+                acc += h[(b[i], r)] * y[i];
+            }
+            rhs_g[r] += acc;
+        }
+        keep.push((l, x, y));
     }
-    let dg = s.cholesky()?.solve(&rhs_g);
+    if !chol_in_place(&mut s, 6) {
+        return None;
+    }
+    chol_solve(&s, 6, &mut rhs_g);
     let mut out = DVector::zeros(n);
     for i in 0..6 {
-        out[i] = dg[i];
+        out[i] = rhs_g[i];
     }
-    for (b, (ch, ct, y)) in blocks.iter().zip(factors) {
+    for (b, (_, x, y)) in blocks.iter().zip(&keep) {
         // δ_b = −D⁻¹ g_b − D⁻¹ C_bᵀ δ_g
-        let db = -(y + ch.solve(&(&ct * &dg)));
-        for (i, &col) in b.iter().enumerate() {
-            out[col] = db[i];
+        let k = b.len();
+        for i in 0..k {
+            let mut v = -y[i];
+            for c in 0..6 {
+                v -= x[c * k + i] * rhs_g[c];
+            }
+            out[b[i]] = v;
         }
     }
     Some(out)
+}
+
+/// In-place Cholesky of a symmetric positive definite k×k row-major matrix (lower triangle
+/// holds L afterwards). False if not positive definite.
+fn chol_in_place(a: &mut [f64], k: usize) -> bool {
+    for j in 0..k {
+        let mut d = a[j * k + j];
+        for p in 0..j {
+            d -= a[j * k + p] * a[j * k + p];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * k + j] = d;
+        for i in j + 1..k {
+            let mut v = a[i * k + j];
+            for p in 0..j {
+                v -= a[i * k + p] * a[j * k + p];
+            }
+            a[i * k + j] = v / d;
+        }
+    }
+    true
+}
+
+/// Solve `L Lᵀ x = b` in place with the factor of [`chol_in_place`].
+fn chol_solve(l: &[f64], k: usize, b: &mut [f64]) {
+    for i in 0..k {
+        let mut v = b[i];
+        for p in 0..i {
+            v -= l[i * k + p] * b[p];
+        }
+        b[i] = v / l[i * k + i];
+    }
+    for i in (0..k).rev() {
+        let mut v = b[i];
+        for p in i + 1..k {
+            v -= l[p * k + i] * b[p];
+        }
+        b[i] = v / l[i * k + i];
+    }
 }
 
 /// Fit one frame from `init`. `previous` (keypoints of the previous frame's fit, or their
@@ -402,7 +521,9 @@ pub fn fit_frame(
     previous: Option<&[Vector3<f64>; NUM_KEYPOINTS]>,
     cfg: &IkConfig,
 ) -> IkResult {
-    let terms = Terms { model, t, previous, cfg };
+    let (a, _, _) = model.prior_system();
+    let prior_diag = is_diagonal(a).then(|| (0..a.nrows()).map(|i| a[(i, i)]).collect());
+    let terms = Terms { prior_diag, model, t, previous, cfg };
     let mut x = init.to_vec();
     let (mut cost, mut k) = terms.cost(&x);
     let mut lambda = 1e-4;
