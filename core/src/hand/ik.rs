@@ -599,12 +599,26 @@ pub fn reject_glitches(frames: &[IkTargets], half_window: usize, threshold: f64)
         let m = v.len() / 2;
         *v.select_nth_unstable_by(m, f64::total_cmp).1
     };
+    let mut step = vec![0.0f64; frames.len()];
     for k in 0..NUM_KEYPOINTS {
+        // Frame-to-frame step lengths (missing neighbours count as large): a window whose steps
+        // all stay below half the threshold cannot hold a point that far off any local line
+        // (a glitch of any length ≤ the half window has its onset or its end inside), so the
+        // Theil–Sen test is skipped there.
+        for t in 1..frames.len() {
+            step[t] = match (frames[t].keypoints[k], frames[t - 1].keypoints[k]) {
+                (Some(a), Some(b)) => (a - b).norm(),
+                _ => f64::INFINITY,
+            };
+        }
         for t in 0..frames.len() {
             let Some(p) = frames[t].keypoints[k] else { continue };
             // Symmetric window (clipped at the ends); the first and last frame are not tested.
             let h = half_window.min(t).min(frames.len() - 1 - t);
             if h == 0 {
+                continue;
+            }
+            if step[t - h + 1..=t + h].iter().all(|&d| d < 0.5 * threshold) {
                 continue;
             }
             // Robust local line (Theil–Sen: median slope over all pairs of the window, then the
