@@ -27,14 +27,8 @@ fn main() {
     let h = open_hand(Side::Right);
     let n = 300;
     let truths: Vec<HandPose> = (0..n).map(truth).collect();
-    let mut seed = 7u64;
-    let mut gauss = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
-        let u1 = ((seed >> 11) as f64 / (1u64 << 53) as f64).max(1e-12);
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
-        let u2 = (seed >> 11) as f64 / (1u64 << 53) as f64;
-        0.002 * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    };
+    let mut rng = hoiprior_core::rng::Lcg::new(7);
+    let mut gauss = || rng.gauss(0.002);
     let clean: Vec<_> = truths.iter().map(|p| h.keypoints(p)).collect();
     let frames: Vec<IkTargets> = clean.iter().map(|k| IkTargets::full(&k.map(|p| p + Vector3::new(gauss(), gauss(), gauss())))).collect();
     let err_to_truth = |poses: &[HandPose]| -> f64 {

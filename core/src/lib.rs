@@ -18,6 +18,7 @@
 pub mod frames;
 pub mod hand;
 pub mod mesh;
+pub mod rng;
 pub mod umetrack;
 
 /// Errors of the core math and parsers.

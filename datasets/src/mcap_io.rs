@@ -241,6 +241,13 @@ pub struct McapFrame {
     pub object_poses: BTreeMap<String, Pose>,
 }
 
+impl McapFrame {
+    /// A frame at `t` with nothing decoded yet.
+    pub fn empty(timestamp_ns: i64) -> Self {
+        McapFrame { timestamp_ns, left: None, right: None, camera_pose: None, camera_frame: None, object_poses: BTreeMap::new() }
+    }
+}
+
 /// An opened canonical recording (memory-mapped; frames decoded on demand).
 pub struct McapEpisode {
     path: PathBuf,
@@ -496,25 +503,7 @@ impl Iterator for FrameIter<'_> {
                 Some(c) if c.timestamp_ns != t => self.current.take(),
                 _ => None,
             };
-            let cur = self.current.get_or_insert_with(|| McapFrame {
-                timestamp_ns: t,
-                left: None,
-                right: None,
-                camera_pose: None,
-                camera_frame: None,
-                object_poses: BTreeMap::new(),
-            });
-            let mut cur_frame = std::mem::replace(
-                cur,
-                McapFrame {
-                    timestamp_ns: t,
-                    left: None,
-                    right: None,
-                    camera_pose: None,
-                    camera_frame: None,
-                    object_poses: BTreeMap::new(),
-                },
-            );
+            let mut cur_frame = self.current.take().unwrap_or_else(|| McapFrame::empty(t));
             if let Err(e) = self.apply(&mut cur_frame, &topic, &data) {
                 self.failed = true;
                 return Some(Err(e));

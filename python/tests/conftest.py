@@ -20,21 +20,20 @@ def egodex_file(tmp_path: Path) -> Path:
     return p
 
 
-@pytest.fixture
-def quest3_clip() -> Path:
-    p = SHARED / "hot3d" / "Quest3" / "P0002_273c2819"
+def _clip(*parts: str) -> Path:
+    p = SHARED.joinpath("hot3d", *parts)
     if not p.exists():
         if os.environ.get("CI"):
             pytest.fail(f"{p}: shared fixtures missing under CI")
         pytest.skip("shared HOT3D fixtures not present")
     return p
+
+
+@pytest.fixture
+def quest3_clip() -> Path:
+    return _clip("Quest3", "P0002_273c2819")
 
 
 @pytest.fixture
 def aria_clip() -> Path:
-    p = SHARED / "hot3d" / "Aria" / "P0003_c701bd11"
-    if not p.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{p}: shared fixtures missing under CI")
-        pytest.skip("shared HOT3D fixtures not present")
-    return p
+    return _clip("Aria", "P0003_c701bd11")

@@ -723,11 +723,8 @@ mod tests {
         // Arrow matrix: 6 global + two 3-blocks.
         let n = 12;
         let mut h = DMatrix::zeros(n, n);
-        let mut seed = 3u64;
-        let mut r = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
-            (seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5
-        };
+        let mut rng = crate::rng::Lcg::new(3);
+        let mut r = || rng.centered();
         let m = DMatrix::from_fn(n, n, |_, _| r());
         let full = &m * m.transpose() + DMatrix::identity(n, n);
         for i in 0..n {
@@ -790,15 +787,8 @@ mod tests {
         let h = open_hand(Side::Left);
         let truth = truth_pose(5);
         let k = h.keypoints(&truth);
-        let mut s = 12345u64;
-        let mut noise = || {
-            // Box–Muller from a small LCG: deterministic 2 mm Gaussian noise.
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
-            let u1 = ((s >> 11) as f64 / (1u64 << 53) as f64).max(1e-12);
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
-            let u2 = (s >> 11) as f64 / (1u64 << 53) as f64;
-            0.002 * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-        };
+        let mut rng = crate::rng::Lcg::new(12345);
+        let mut noise = || rng.gauss(0.002);
         let noisy = k.map(|p| p + Vector3::new(noise(), noise(), noise()));
         let r = fit(&h, &IkTargets::full(&noisy), &IkConfig::default());
         let fitted = h.keypoints(&r.pose);

@@ -231,29 +231,7 @@ pub fn mano_hand(data: &ManoData, side: Side, opts: &ManoOptions) -> Result<Skin
     let pose_blend = PoseBlend { dirs: DMatrix::from_row_slice(3 * nv, 9 * (nj - 1), &data.posedirs) };
     let kp = |j: usize| KeypointDef::Point(SkinnedPoint::rigid(joints_pos[j], j));
     let t = data.tips;
-    let keypoints = vec![
-        kp(0),
-        kp(13),
-        kp(14),
-        kp(15),
-        KeypointDef::Vertex(t[0]),
-        kp(1),
-        kp(2),
-        kp(3),
-        KeypointDef::Vertex(t[1]),
-        kp(4),
-        kp(5),
-        kp(6),
-        KeypointDef::Vertex(t[2]),
-        kp(10),
-        kp(11),
-        kp(12),
-        KeypointDef::Vertex(t[3]),
-        kp(7),
-        kp(8),
-        kp(9),
-        KeypointDef::Vertex(t[4]),
-    ];
+    let keypoints = super::mano_tree_keypoints(kp, |d| KeypointDef::Vertex(t[d]));
     let mean = if opts.flat_hand_mean { DVector::zeros(45) } else { DVector::from_column_slice(&data.hands_mean) };
     let basis = match (opts.pca_components, opts.flat_hand_mean) {
         (Some(n), _) => {
@@ -290,11 +268,8 @@ pub fn mano_hand(data: &ManoData, side: Side, opts: &ManoOptions) -> Result<Skin
 /// only, never a substitute for the real MANO.
 pub fn synthetic_data(seed: u64) -> ManoData {
     let open = super::open::open_hand(Side::Right);
-    let mut rng = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-    let mut rand = move || {
-        rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((rng >> 33) as f64 / (1u64 << 31) as f64) - 0.5
-    };
+    let mut rng = crate::rng::Lcg::new(seed);
+    let mut rand = move || rng.centered();
     let nv = 778;
     let step = open.rest_vertices.len() as f64 / nv as f64;
     let picks: Vec<usize> = (0..nv).map(|i| (i as f64 * step) as usize).collect();

@@ -79,6 +79,32 @@ pub struct ArticulationBasis {
     pub basis: DMatrix<f64>,
 }
 
+/// A keypoint source on a MANO-order skeleton: a joint (MANO index) or a fingertip (digit:
+/// 0 thumb, 1 index, 2 middle, 3 ring, 4 little).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ManoTreeSource {
+    Joint(usize),
+    Tip(usize),
+}
+
+/// Our 21 keypoints on the MANO kinematic tree (joints wrist, index 1–3, middle 4–6, little
+/// 7–9, ring 10–12, thumb 13–15), by name, never by position.
+pub const OURS_FROM_MANO_TREE: [ManoTreeSource; NUM_KEYPOINTS] = {
+    use ManoTreeSource::{Joint as J, Tip as T};
+    [J(0), J(13), J(14), J(15), T(0), J(1), J(2), J(3), T(1), J(4), J(5), J(6), T(2), J(10), J(11), J(12), T(3), J(7), J(8), J(9), T(4)]
+};
+
+/// Build the 21 keypoint definitions of a MANO-tree model from its joints and tips.
+pub fn mano_tree_keypoints(joint: impl Fn(usize) -> KeypointDef, tip: impl Fn(usize) -> KeypointDef) -> Vec<KeypointDef> {
+    OURS_FROM_MANO_TREE
+        .iter()
+        .map(|s| match *s {
+            ManoTreeSource::Joint(j) => joint(j),
+            ManoTreeSource::Tip(d) => tip(d),
+        })
+        .collect()
+}
+
 /// How a keypoint is computed.
 #[derive(Debug, Clone, PartialEq)]
 pub enum KeypointDef {

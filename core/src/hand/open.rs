@@ -282,29 +282,9 @@ pub fn open_hand(side: Side) -> SkinnedHand {
     // Keypoints: our 21 in landmark order from the MANO-order joints.
     let kp = |j: usize| KeypointDef::Point(SkinnedPoint::rigid(joints[j].pivot, j));
     let tip = |d: usize| KeypointDef::Point(SkinnedPoint::rigid(tips[d].1, tips[d].0));
-    let keypoints = vec![
-        kp(0),
-        kp(13),
-        kp(14),
-        kp(15),
-        tip(4),
-        kp(1),
-        kp(2),
-        kp(3),
-        tip(0),
-        kp(4),
-        kp(5),
-        kp(6),
-        tip(1),
-        kp(10),
-        kp(11),
-        kp(12),
-        tip(3),
-        kp(7),
-        kp(8),
-        kp(9),
-        tip(2),
-    ];
+    // `tips` are in MANO digit order (index, middle, little, ring, thumb).
+    let tip_of_digit = [4usize, 0, 1, 3, 2];
+    let keypoints = super::mano_tree_keypoints(kp, |d| tip(tip_of_digit[d]));
 
     // Limits and prior (per joint, per axis x/y/z).
     let finger_limits =
