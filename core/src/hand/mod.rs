@@ -121,6 +121,24 @@ pub struct PoseBlend {
     pub dirs: DMatrix<f64>,
 }
 
+impl PoseBlend {
+    /// Offset of vertex `v` from joint `j`'s pose feature `m` (`R_j − I`, or its derivative):
+    /// `D[3v .. 3v + 3, 9 (j − 1) ..] · vec(m)`.
+    fn offset(&self, v: usize, j: usize, m: &Matrix3<f64>) -> Vector3<f64> {
+        let c0 = 9 * (j - 1);
+        Vector3::from_fn(|a, _| {
+            let row = self.dirs.row(3 * v + a);
+            let mut s = 0.0;
+            for r in 0..3 {
+                for c in 0..3 {
+                    s += row[c0 + 3 * r + c] * m[(r, c)];
+                }
+            }
+            s
+        })
+    }
+}
+
 /// The interface every hand model implements.
 pub trait HandModel: Send + Sync + std::fmt::Debug {
     /// Model name (`open_default`, `mano`, `umetrack`).
@@ -194,18 +212,7 @@ impl SkinnedHand {
         let mut x = self.rest_vertices[v];
         if let Some(pb) = &self.pose_blend {
             for j in 1..self.skeleton.joints.len() {
-                let m = posed.local[j].matrix() - Matrix3::identity();
-                let c0 = 9 * (j - 1);
-                for a in 0..3 {
-                    let row = pb.dirs.row(3 * v + a);
-                    let mut s = 0.0;
-                    for r in 0..3 {
-                        for c in 0..3 {
-                            s += row[c0 + 3 * r + c] * m[(r, c)];
-                        }
-                    }
-                    x[a] += s;
-                }
+                x += pb.offset(v, j, &(posed.local[j].matrix() - Matrix3::identity()));
             }
         }
         x
@@ -228,22 +235,11 @@ impl SkinnedHand {
             if joint.dof != skeleton::Dof::Ball {
                 continue;
             }
-            let c0 = 9 * (k - 1);
             let r = posed.local[k].matrix();
             for i in 0..3 {
                 // ∂R/∂r_i = [J_l e_i]× R.
                 let d = skew(&posed.jl[k].column(i).into_owned()) * r;
-                let mut dx = Vector3::zeros();
-                for a in 0..3 {
-                    let rowv = pb.dirs.row(3 * v + a);
-                    let mut s = 0.0;
-                    for rr in 0..3 {
-                        for cc in 0..3 {
-                            s += rowv[c0 + 3 * rr + cc] * d[(rr, cc)];
-                        }
-                    }
-                    dx[a] = s;
-                }
+                let dx = pb.offset(v, k, &d);
                 let col = 6 + self.skeleton.param_offset(k) + i;
                 let add = lin * dx;
                 for a in 0..3 {
