@@ -128,6 +128,11 @@ fn main() {
         println!("{name:<44} {:>12.3} {:>12.2} {:>10.1}", per * 1e3, err * 1e3, it);
     }
     println!("speed-up vs numeric: warm {:.1}×, cold {:.1}×", warm_n / warm_a, cold_n / cold_a);
+    let pr = hoiprior_core::hand::ik::probe_costs(&h, &frames[0], &truths[0], 3000);
+    println!(
+        "LM parts (µs): jacobian {:.2}, normal equations incl. jacobian {:.2}, block solve {:.2}, cost {:.2}",
+        pr[0], pr[1], pr[2], pr[3]
+    );
     println!("keypoint Jacobian alone: analytic {:.2} µs, numeric {:.1} µs ({:.0}×)", fk_jac * 1e6, num_jac * 1e6, num_jac / fk_jac);
     println!(
         "forward kinematics: keypoints {:.2} µs ({:.0}/s), keypoints + Jacobian {:.2} µs, full mesh ({} vertices) {:.1} µs",

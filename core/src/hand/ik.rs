@@ -253,7 +253,7 @@ impl Terms<'_> {
         // Data and temporal terms share the keypoint Jacobian rows: H = Σ α_i J_iᵀ J_i,
         // g = Σ J_iᵀ β_i. Each keypoint depends on the 6 global parameters and its own chain
         // only, so accumulate over its nonzero columns (≈ 10× fewer flops than a dense JᵀJ).
-        let mut hu = vec![0.0f64; n * n];
+        let mut h = DMatrix::zeros(n, n);
         let mut g = DVector::zeros(n);
         let mut cols: Vec<usize> = Vec::with_capacity(n);
         let mut vals: Vec<[f64; 3]> = Vec::with_capacity(n);
@@ -293,23 +293,20 @@ impl Terms<'_> {
                     vals.push([v[0], v[1], v[2]]);
                 }
             }
+            // Lower triangle of the column-major H: entry (cb, ca) with cb ≥ ca at ca·n + cb.
+            let hs = h.as_mut_slice();
             for (ia, &ca) in cols.iter().enumerate() {
                 let va = vals[ia];
                 g[ca] += va[0] * beta.x + va[1] * beta.y + va[2] * beta.z;
+                let (ax, ay, az) = (alpha * va[0], alpha * va[1], alpha * va[2]);
+                let base = ca * n;
                 for (ib, &cb) in cols.iter().enumerate().skip(ia) {
                     let vb = vals[ib];
-                    hu[ca * n + cb] += alpha * (va[0] * vb[0] + va[1] * vb[1] + va[2] * vb[2]);
+                    hs[base + cb] += ax * vb[0] + ay * vb[1] + az * vb[2];
                 }
             }
         }
-        let mut h = DMatrix::zeros(n, n);
-        for r in 0..n {
-            for c in r..n {
-                let v = hu[r * n + c];
-                h[(r, c)] = v;
-                h[(c, r)] = v;
-            }
-        }
+        h.fill_upper_triangle_with_lower_triangle();
         // Prior: constant Jacobian A (scaled), AᵀA cached by the model.
         let (a, _, ata) = self.model.prior_system();
         let pw2 = self.cfg.prior_weight.powi(2);
@@ -407,46 +404,52 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<u
     for i in 0..6 {
         rhs_g[i] = -g[i];
     }
-    let maxk = blocks.iter().map(Vec::len).max().unwrap_or(0);
-    let mut d = vec![0.0; maxk * maxk];
-    // Per block: factor L (k×k), X = D⁻¹ Cᵀ (k×6) and y = D⁻¹ g_b, kept for back-substitution.
+    // Per block with D = L Lᵀ: W = L⁻¹ C_bᵀ (k×6) and z = L⁻¹ g_b give
+    // C_b D⁻¹ C_bᵀ = Wᵀ W and C_b D⁻¹ g_b = Wᵀ z (forward substitutions only).
     let mut keep: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = Vec::with_capacity(blocks.len());
     for b in blocks {
         let k = b.len();
+        let mut l = vec![0.0; k * k];
         for i in 0..k {
-            for j in 0..k {
-                d[i * k + j] = if i == j { damp(b[i]) } else { h[(b[i], b[j])] };
+            for j in 0..=i {
+                l[i * k + j] = if i == j { damp(b[i]) } else { h[(b[i], b[j])] };
             }
         }
-        if !chol_in_place(&mut d[..k * k], k) {
+        if !chol_in_place(&mut l, k) {
             return None;
         }
-        let l = d[..k * k].to_vec();
-        let mut x = vec![0.0; k * 6]; // column-major: column c is D⁻¹ (C_bᵀ)[:, c]
-        for c in 0..6 {
-            let col = &mut x[c * k..(c + 1) * k];
-            for i in 0..k {
-                col[i] = h[(b[i], c)];
-            }
-            chol_solve(&l, k, col);
-        }
-        let mut y: Vec<f64> = b.iter().map(|&i| g[i]).collect();
-        chol_solve(&l, k, &mut y);
-        for r in 0..6 {
+        // W row-major k×6, gathered from H once.
+        let mut w = vec![0.0; k * 6];
+        for i in 0..k {
             for c in 0..6 {
-                let mut acc = 0.0;
-                for i in 0..k {
-                    acc += h[(b[i], r)] * x[c * k + i];
-                }
-                s[r * 6 + c] -= acc;
+                w[i * 6 + c] = h[(b[i], c)];
             }
-            let mut acc = 0.0;
-            for i in 0..k {
-                acc += h[(b[i], r)] * y[i];
-            }
-            rhs_g[r] += acc;
         }
-        keep.push((l, x, y));
+        let mut z: Vec<f64> = b.iter().map(|&i| g[i]).collect();
+        for i in 0..k {
+            let d = l[i * k + i];
+            for p in 0..i {
+                let lip = l[i * k + p];
+                for c in 0..6 {
+                    w[i * 6 + c] -= lip * w[p * 6 + c];
+                }
+                z[i] -= lip * z[p];
+            }
+            for c in 0..6 {
+                w[i * 6 + c] /= d;
+            }
+            z[i] /= d;
+        }
+        for i in 0..k {
+            let wi = &w[i * 6..i * 6 + 6];
+            for r in 0..6 {
+                for c in 0..6 {
+                    s[r * 6 + c] -= wi[r] * wi[c];
+                }
+                rhs_g[r] += wi[r] * z[i];
+            }
+        }
+        keep.push((l, w, z));
     }
     if !chol_in_place(&mut s, 6) {
         return None;
@@ -456,15 +459,19 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<u
     for i in 0..6 {
         out[i] = rhs_g[i];
     }
-    for (b, (_, x, y)) in blocks.iter().zip(&keep) {
-        // δ_b = −D⁻¹ g_b − D⁻¹ C_bᵀ δ_g
+    for (b, (l, w, z)) in blocks.iter().zip(&keep) {
+        // δ_b = −L⁻ᵀ (z + W δ_g)
         let k = b.len();
-        for i in 0..k {
-            let mut v = -y[i];
-            for c in 0..6 {
-                v -= x[c * k + i] * rhs_g[c];
+        let mut v: Vec<f64> = (0..k).map(|i| z[i] + (0..6).map(|c| w[i * 6 + c] * rhs_g[c]).sum::<f64>()).collect();
+        for i in (0..k).rev() {
+            let mut x = v[i];
+            for p in i + 1..k {
+                x -= l[p * k + i] * v[p];
             }
-            out[b[i]] = v;
+            v[i] = x / l[i * k + i];
+        }
+        for (i, &col) in b.iter().enumerate() {
+            out[col] = -v[i];
         }
     }
     Some(out)
@@ -898,4 +905,30 @@ pub fn fit_arrays(
         }
     }
     out
+}
+
+/// Timing probe of the LM building blocks (µs per call), for the benchmark's breakdown.
+#[doc(hidden)]
+pub fn probe_costs(model: &dyn HandModel, t: &IkTargets, pose: &HandPose, reps: usize) -> [f64; 4] {
+    let cfg = IkConfig::default();
+    let (a, _, _) = model.prior_system();
+    let prior_diag = is_diagonal(a).then(|| (0..a.nrows()).map(|i| a[(i, i)]).collect());
+    let terms = Terms { prior_diag, model, t, previous: None, cfg: &cfg };
+    let x = pose.to_vec();
+    let time = |f: &mut dyn FnMut()| {
+        let s = std::time::Instant::now();
+        for _ in 0..reps {
+            f();
+        }
+        s.elapsed().as_secs_f64() * 1e6 / reps as f64
+    };
+    let mut sink = 0.0;
+    let jac = time(&mut || sink += model.keypoints_jacobian(pose).1[(0, 0)]);
+    let ne = time(&mut || sink += terms.normal_equations(&x).0[(0, 0)]);
+    let (h, g, _) = terms.normal_equations(&x);
+    let blocks = articulation_blocks(&h);
+    let solve = time(&mut || sink += solve_damped(&h, &g, 1e-3, &blocks).map_or(0.0, |v| v[0]));
+    let cost = time(&mut || sink += terms.cost(&x).0);
+    std::hint::black_box(sink);
+    [jac, ne, solve, cost]
 }

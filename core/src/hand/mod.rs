@@ -202,9 +202,14 @@ impl SkinnedHand {
         }
     }
 
-    fn posed(&self, pose: &HandPose) -> (Posed, Vec<f64>) {
+    /// The posed skeleton; `jacobians` prepares it for Jacobian evaluation.
+    fn posed(&self, pose: &HandPose, jacobians: bool) -> Posed {
         let full = self.full_articulation(&pose.articulation);
-        (self.skeleton.pose(&pose.global, &pose.translation, &full), full)
+        if jacobians {
+            self.skeleton.pose(&pose.global, &pose.translation, &full)
+        } else {
+            self.skeleton.pose_fk(&pose.global, &pose.translation, &full)
+        }
     }
 
     /// Rest vertex `v` with pose blend shapes applied.
@@ -289,7 +294,7 @@ impl HandModel for SkinnedHand {
     }
 
     fn keypoints(&self, pose: &HandPose) -> [Vector3<f64>; NUM_KEYPOINTS] {
-        let (posed, _) = self.posed(pose);
+        let posed = self.posed(pose, false);
         let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
         for (o, k) in out.iter_mut().zip(&self.keypoints) {
             *o = match k {
@@ -301,7 +306,7 @@ impl HandModel for SkinnedHand {
     }
 
     fn keypoints_jacobian(&self, pose: &HandPose) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
-        let (posed, _) = self.posed(pose);
+        let posed = self.posed(pose, true);
         let mut jac = DMatrix::zeros(3 * NUM_KEYPOINTS, 6 + self.skeleton.num_params());
         let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
         for (i, k) in self.keypoints.iter().enumerate() {
@@ -319,12 +324,12 @@ impl HandModel for SkinnedHand {
     }
 
     fn vertices(&self, pose: &HandPose) -> Vec<Vector3<f64>> {
-        let (posed, _) = self.posed(pose);
+        let posed = self.posed(pose, false);
         (0..self.rest_vertices.len()).map(|v| self.skeleton.point(&posed, &self.vertex_point(&posed, v))).collect()
     }
 
     fn vertices_jacobian(&self, pose: &HandPose, ids: &[u32]) -> (Vec<Vector3<f64>>, DMatrix<f64>) {
-        let (posed, _) = self.posed(pose);
+        let posed = self.posed(pose, true);
         let mut jac = DMatrix::zeros(3 * ids.len(), 6 + self.skeleton.num_params());
         let mut out = Vec::with_capacity(ids.len());
         for (i, &v) in ids.iter().enumerate() {
@@ -336,7 +341,7 @@ impl HandModel for SkinnedHand {
     }
 
     fn joint_frames(&self, pose: &HandPose) -> Vec<Isometry3<f64>> {
-        let (posed, _) = self.posed(pose);
+        let posed = self.posed(pose, false);
         (0..self.skeleton.joints.len())
             .map(|j| {
                 let r = posed.r_global * posed.rot[j];

@@ -171,7 +171,18 @@ impl Skeleton {
     }
 
     /// Pose the skeleton: `global` rotation vector, root world position `t`, articulation.
+    /// Ready for [`Skeleton::point_jacobian`].
     pub fn pose(&self, global: &Vector3<f64>, t: &Vector3<f64>, art: &[f64]) -> Posed {
+        self.pose_with(global, t, art, true)
+    }
+
+    /// Pose for positions only: skips the left Jacobians (`Posed::jl` stays identity), which
+    /// cost as much as the rotations themselves. Not for [`Skeleton::point_jacobian`].
+    pub fn pose_fk(&self, global: &Vector3<f64>, t: &Vector3<f64>, art: &[f64]) -> Posed {
+        self.pose_with(global, t, art, false)
+    }
+
+    fn pose_with(&self, global: &Vector3<f64>, t: &Vector3<f64>, art: &[f64], jacobians: bool) -> Posed {
         assert_eq!(art.len(), self.num_params, "articulation length");
         let n = self.joints.len();
         let mut rot = Vec::with_capacity(n);
@@ -184,7 +195,7 @@ impl Skeleton {
                 Dof::Fixed => (Rotation3::identity(), Matrix3::identity()),
                 Dof::Ball => {
                     let v = Vector3::new(art[o], art[o + 1], art[o + 2]);
-                    (exp_so3(&v), left_jacobian(&v))
+                    (exp_so3(&v), if jacobians { left_jacobian(&v) } else { Matrix3::identity() })
                 }
                 Dof::Hinge(a) => (Rotation3::from_axis_angle(a, art[o]), Matrix3::identity()),
             };
@@ -203,7 +214,8 @@ impl Skeleton {
             local.push(r);
             jl.push(l);
         }
-        Posed { rot, pivot, local, jl, r_global: exp_so3(global), jl_global: left_jacobian(global), t: *t, c0: self.joints[0].pivot }
+        let jl_global = if jacobians { left_jacobian(global) } else { Matrix3::identity() };
+        Posed { rot, pivot, local, jl, r_global: exp_so3(global), jl_global, t: *t, c0: self.joints[0].pivot }
     }
 
     /// World position of a skinned point.
