@@ -174,6 +174,7 @@ impl UmeTrackHand {
             pose_blend: None,
             basis: None,
             prior_cache: Default::default(),
+            columns_cache: Default::default(),
         };
         left.fingerpads = geometric_fingerpads(&left);
         let right = mirrored_x(&left);
@@ -222,6 +223,7 @@ impl UmeTrackHand {
 /// joint angles pose both hands.
 fn mirrored_x(left: &SkinnedHand) -> SkinnedHand {
     let mut h = left.clone();
+    h.invalidate_caches();
     h.side = Side::Right;
     let s = |v: &Vector3<f64>| Vector3::new(-v.x, v.y, v.z);
     let mut joints = h.skeleton.joints.clone();

@@ -165,6 +165,8 @@ fn is_diagonal(a: &DMatrix<f64>) -> bool {
 
 /// The cost terms of one frame, evaluated at a parameter vector.
 struct Terms<'a> {
+    /// Reused keypoint-Jacobian buffer.
+    jac: std::cell::RefCell<DMatrix<f64>>,
     /// Diagonal of the prior's `A` when it is diagonal (checked once per fit).
     prior_diag: Option<Vec<f64>>,
     model: &'a dyn HandModel,
@@ -246,16 +248,21 @@ impl Terms<'_> {
     fn normal_equations(&self, x: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>, [Vector3<f64>; NUM_KEYPOINTS]) {
         let n = x.len();
         let pose = HandPose::from_slice(x.as_slice());
-        let (k, jk) = match self.cfg.jacobian {
-            JacobianMode::Analytic => self.model.keypoints_jacobian(&pose),
-            JacobianMode::Numeric => numeric_jacobian(self.model, x),
+        let mut jk = self.jac.borrow_mut();
+        let k = match self.cfg.jacobian {
+            JacobianMode::Analytic => self.model.keypoints_jacobian_into(&pose, &mut jk),
+            JacobianMode::Numeric => {
+                let (k, j) = numeric_jacobian(self.model, x);
+                jk.copy_from(&j);
+                k
+            }
         };
         // Data and temporal terms share the keypoint Jacobian rows: H = Σ α_i J_iᵀ J_i,
         // g = Σ J_iᵀ β_i. Each keypoint depends on the 6 global parameters and its own chain
         // only, so accumulate over its nonzero columns (≈ 10× fewer flops than a dense JᵀJ).
         let mut h = DMatrix::zeros(n, n);
         let mut g = DVector::zeros(n);
-        let mut cols: Vec<usize> = Vec::with_capacity(n);
+        let structure = self.model.keypoint_columns();
         let mut vals: Vec<[f64; 3]> = Vec::with_capacity(n);
         for i in 0..NUM_KEYPOINTS {
             let mut alpha = 0.0;
@@ -284,14 +291,11 @@ impl Terms<'_> {
             let r0 = 3 * i;
             let rows = jk.nrows();
             let data = jk.as_slice();
-            cols.clear();
+            let cols = &structure[i];
             vals.clear();
-            for c in 0..n {
+            for &c in cols {
                 let v = &data[c * rows + r0..c * rows + r0 + 3];
-                if v[0] != 0.0 || v[1] != 0.0 || v[2] != 0.0 {
-                    cols.push(c);
-                    vals.push([v[0], v[1], v[2]]);
-                }
+                vals.push([v[0], v[1], v[2]]);
             }
             // Lower triangle of the column-major H: entry (cb, ca) with cb ≥ ca at ca·n + cb.
             let hs = h.as_mut_slice();
@@ -384,7 +388,7 @@ fn articulation_blocks(h: &DMatrix<f64>) -> Vec<Vec<usize>> {
 fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<usize>]) -> Option<DVector<f64>> {
     let n = h.nrows();
     let damp = |i: usize| h[(i, i)] + lambda * h[(i, i)].max(1e-9) + 1e-12;
-    if blocks.len() <= 1 {
+    if blocks.len() <= 1 || blocks.iter().any(|b| b.len() > 64) {
         let mut a = h.clone();
         for d in 0..n {
             a[(d, d)] = damp(d);
@@ -406,26 +410,29 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<u
     }
     // Per block with D = L Lᵀ: W = L⁻¹ C_bᵀ (k×6) and z = L⁻¹ g_b give
     // C_b D⁻¹ C_bᵀ = Wᵀ W and C_b D⁻¹ g_b = Wᵀ z (forward substitutions only).
-    let mut keep: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = Vec::with_capacity(blocks.len());
+    // One scratch buffer holds every block's L, W and z: no per-block allocation.
+    let total: usize = blocks.iter().map(|b| b.len() * (b.len() + 7)).sum();
+    let mut scratch = vec![0.0f64; total];
+    let mut off = 0;
     for b in blocks {
         let k = b.len();
-        let mut l = vec![0.0; k * k];
+        let (l, rest) = scratch[off..off + k * (k + 7)].split_at_mut(k * k);
+        let (w, z) = rest.split_at_mut(6 * k);
+        off += k * (k + 7);
         for i in 0..k {
             for j in 0..=i {
                 l[i * k + j] = if i == j { damp(b[i]) } else { h[(b[i], b[j])] };
             }
         }
-        if !chol_in_place(&mut l, k) {
+        if !chol_in_place(l, k) {
             return None;
         }
-        // W row-major k×6, gathered from H once.
-        let mut w = vec![0.0; k * 6];
         for i in 0..k {
             for c in 0..6 {
                 w[i * 6 + c] = h[(b[i], c)];
             }
+            z[i] = g[b[i]];
         }
-        let mut z: Vec<f64> = b.iter().map(|&i| g[i]).collect();
         for i in 0..k {
             let d = l[i * k + i];
             for p in 0..i {
@@ -449,7 +456,6 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<u
                 rhs_g[r] += wi[r] * z[i];
             }
         }
-        keep.push((l, w, z));
     }
     if !chol_in_place(&mut s, 6) {
         return None;
@@ -459,10 +465,18 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64, blocks: &[Vec<u
     for i in 0..6 {
         out[i] = rhs_g[i];
     }
-    for (b, (l, w, z)) in blocks.iter().zip(&keep) {
+    let mut off = 0;
+    let mut v = [0.0f64; 64];
+    for b in blocks {
         // δ_b = −L⁻ᵀ (z + W δ_g)
         let k = b.len();
-        let mut v: Vec<f64> = (0..k).map(|i| z[i] + (0..6).map(|c| w[i * 6 + c] * rhs_g[c]).sum::<f64>()).collect();
+        let (l, rest) = scratch[off..off + k * (k + 7)].split_at(k * k);
+        let (w, z) = rest.split_at(6 * k);
+        off += k * (k + 7);
+        let v = &mut v[..k];
+        for i in 0..k {
+            v[i] = z[i] + (0..6).map(|c| w[i * 6 + c] * rhs_g[c]).sum::<f64>();
+        }
         for i in (0..k).rev() {
             let mut x = v[i];
             for p in i + 1..k {
@@ -530,7 +544,8 @@ pub fn fit_frame(
 ) -> IkResult {
     let (a, _, _) = model.prior_system();
     let prior_diag = is_diagonal(a).then(|| (0..a.nrows()).map(|i| a[(i, i)]).collect());
-    let terms = Terms { prior_diag, model, t, previous, cfg };
+    let jac = std::cell::RefCell::new(DMatrix::zeros(3 * NUM_KEYPOINTS, 6 + model.num_articulation()));
+    let terms = Terms { jac, prior_diag, model, t, previous, cfg };
     let mut x = init.to_vec();
     let (mut cost, mut k) = terms.cost(&x);
     let mut lambda = 1e-4;
@@ -913,7 +928,8 @@ pub fn probe_costs(model: &dyn HandModel, t: &IkTargets, pose: &HandPose, reps: 
     let cfg = IkConfig::default();
     let (a, _, _) = model.prior_system();
     let prior_diag = is_diagonal(a).then(|| (0..a.nrows()).map(|i| a[(i, i)]).collect());
-    let terms = Terms { prior_diag, model, t, previous: None, cfg: &cfg };
+    let jac = std::cell::RefCell::new(DMatrix::zeros(3 * NUM_KEYPOINTS, 6 + model.num_articulation()));
+    let terms = Terms { jac, prior_diag, model, t, previous: None, cfg: &cfg };
     let x = pose.to_vec();
     let time = |f: &mut dyn FnMut()| {
         let s = std::time::Instant::now();

@@ -258,6 +258,7 @@ pub fn mano_hand(data: &ManoData, side: Side, opts: &ManoOptions) -> Result<Skin
         pose_blend: Some(pose_blend),
         basis,
         prior_cache: Default::default(),
+        columns_cache: Default::default(),
     };
     hand.fingerpads = super::geometric_fingerpads(&hand);
     Ok(hand)
@@ -362,6 +363,28 @@ mod tests {
         let ids: Vec<u32> = (0..778).step_by(37).collect();
         let (ek, ev) = max_jacobian_error(&hand, &pose, &ids);
         assert!(ek < 1e-7 && ev < 1e-7, "keypoints {ek}, vertices {ev}");
+        // The reused-buffer Jacobian equals the fresh one, also after another pose was written.
+        let mut buf = DMatrix::from_element(63, 51, 7.0);
+        let other = HandPose { articulation: vec![0.3; 45], ..pose.clone() };
+        hand.keypoints_jacobian_into(&other, &mut buf);
+        hand.keypoints_jacobian_into(&pose, &mut buf);
+        let (_, fresh) = hand.keypoints_jacobian(&pose);
+        let structure = hand.keypoint_columns();
+        for (i, cols) in structure.iter().enumerate() {
+            for &c in cols {
+                for a in 0..3 {
+                    assert!((buf[(3 * i + a, c)] - fresh[(3 * i + a, c)]).abs() < 1e-12);
+                }
+            }
+        }
+        // Outside the structure the fresh Jacobian is zero.
+        for i in 0..21 {
+            for c in 0..51 {
+                if !structure[i].contains(&c) {
+                    assert_eq!(fresh[(3 * i, c)], 0.0);
+                }
+            }
+        }
         // The wrist keypoint is at the translation (our convention: wrist position).
         assert!((hand.keypoints(&pose)[0] - pose.translation).norm() < 1e-12);
     }

@@ -153,6 +153,13 @@ pub trait HandModel: Send + Sync + std::fmt::Debug {
     fn keypoints(&self, pose: &HandPose) -> [Vector3<f64>; NUM_KEYPOINTS];
     /// Keypoints and their Jacobian `63 × (6 + n)` (rows `3k + axis`).
     fn keypoints_jacobian(&self, pose: &HandPose) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>);
+    /// [`HandModel::keypoints_jacobian`] into a reused `63 × (6 + n)` buffer (solvers call it
+    /// every iteration). Entries outside [`HandModel::keypoint_columns`] are left untouched.
+    fn keypoints_jacobian_into(&self, pose: &HandPose, jac: &mut DMatrix<f64>) -> [Vector3<f64>; NUM_KEYPOINTS] {
+        let (k, j) = self.keypoints_jacobian(pose);
+        jac.copy_from(&j);
+        k
+    }
     /// Posed mesh vertices in the world.
     fn vertices(&self, pose: &HandPose) -> Vec<Vector3<f64>>;
     /// Posed vertices `ids` and their Jacobian `3|ids| × (6 + n)`.
@@ -170,6 +177,9 @@ pub trait HandModel: Send + Sync + std::fmt::Debug {
     /// Joint limits per *full* articulation parameter, and the map from the model's parameters
     /// to the full articulation (`None`: identity).
     fn limits(&self) -> (&[[f64; 2]], Option<&ArticulationBasis>);
+    /// Per keypoint, the columns of [`HandModel::keypoints_jacobian`] that can be nonzero
+    /// (structure, not values): the 6 global columns and the parameters of its chain.
+    fn keypoint_columns(&self) -> &[Vec<usize>];
 }
 
 /// A skinned hand on the generic skeleton: what every shipped model is.
@@ -191,9 +201,17 @@ pub struct SkinnedHand {
     pub basis: Option<ArticulationBasis>,
     /// Cached `(A, b)` of [`HandModel::prior_system`].
     pub prior_cache: std::sync::OnceLock<(DMatrix<f64>, DVector<f64>, DMatrix<f64>)>,
+    /// Cached [`HandModel::keypoint_columns`].
+    pub columns_cache: std::sync::OnceLock<Vec<Vec<usize>>>,
 }
 
 impl SkinnedHand {
+    /// Drop cached derived data; call after editing the model's fields.
+    pub fn invalidate_caches(&mut self) {
+        self.prior_cache = Default::default();
+        self.columns_cache = Default::default();
+    }
+
     /// Full articulation (through the basis when there is one).
     pub fn full_articulation(&self, art: &[f64]) -> Vec<f64> {
         match &self.basis {
@@ -305,6 +323,37 @@ impl HandModel for SkinnedHand {
         out
     }
 
+    fn keypoints_jacobian_into(&self, pose: &HandPose, jac: &mut DMatrix<f64>) -> [Vector3<f64>; NUM_KEYPOINTS] {
+        if self.basis.is_some() {
+            let (k, j) = self.keypoints_jacobian(pose);
+            jac.copy_from(&j);
+            return k;
+        }
+        let posed = self.posed(pose, true);
+        // Clear this keypoint's structural columns, then write them (blend shapes accumulate).
+        let structure = self.keypoint_columns();
+        for (i, cols) in structure.iter().enumerate() {
+            for &c in cols {
+                for a in 0..3 {
+                    jac[(3 * i + a, c)] = 0.0;
+                }
+            }
+        }
+        let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
+        for (i, k) in self.keypoints.iter().enumerate() {
+            out[i] = match k {
+                KeypointDef::Point(p) => self.skeleton.point_jacobian(&posed, p, jac, 3 * i, 0),
+                KeypointDef::Vertex(v) => {
+                    let sp = self.vertex_point(&posed, *v as usize);
+                    let w = self.skeleton.point_jacobian(&posed, &sp, jac, 3 * i, 0);
+                    self.blend_jacobian(&posed, *v as usize, jac, 3 * i);
+                    w
+                }
+            };
+        }
+        out
+    }
+
     fn keypoints_jacobian(&self, pose: &HandPose) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
         let posed = self.posed(pose, true);
         let mut jac = DMatrix::zeros(3 * NUM_KEYPOINTS, 6 + self.skeleton.num_params());
@@ -376,6 +425,36 @@ impl HandModel for SkinnedHand {
     fn limits(&self) -> (&[[f64; 2]], Option<&ArticulationBasis>) {
         (&self.limits, self.basis.as_ref())
     }
+
+    fn keypoint_columns(&self) -> &[Vec<usize>] {
+        self.columns_cache.get_or_init(|| {
+            let n = self.num_articulation();
+            self.keypoints
+                .iter()
+                .map(|k| {
+                    let mut cols: Vec<usize> = (0..6).collect();
+                    if self.basis.is_some() {
+                        // A basis mixes every articulation parameter into every joint.
+                        cols.extend(6..6 + n);
+                    } else {
+                        let joints: Vec<usize> = match k {
+                            KeypointDef::Point(p) => p.weights.iter().map(|(j, _)| *j).collect(),
+                            KeypointDef::Vertex(v) => {
+                                // Pose blend shapes couple a vertex to every ball joint.
+                                if self.pose_blend.is_some() {
+                                    (0..self.skeleton.joints.len()).collect()
+                                } else {
+                                    self.vertex_weights[*v as usize].iter().map(|(j, _)| *j).collect()
+                                }
+                            }
+                        };
+                        cols.extend(self.skeleton.params_moving(joints).into_iter().map(|c| c + 6));
+                    }
+                    cols
+                })
+                .collect()
+        })
+    }
 }
 
 /// Fingerpads from geometry, for models that do not name them (MANO, UmeTrack): per digit,
@@ -386,7 +465,8 @@ impl HandModel for SkinnedHand {
 pub fn geometric_fingerpads(hand: &SkinnedHand) -> BTreeMap<String, Vec<u32>> {
     let rest =
         HandPose { global: Vector3::zeros(), translation: hand.skeleton.joints[0].pivot, articulation: vec![0.0; hand.num_articulation()] };
-    let basis_free = SkinnedHand { basis: None, pose_blend: None, ..hand.clone() };
+    let mut basis_free = SkinnedHand { basis: None, pose_blend: None, ..hand.clone() };
+    basis_free.invalidate_caches();
     let rest = HandPose { articulation: vec![0.0; basis_free.skeleton.num_params()], ..rest };
     let k = basis_free.keypoints(&rest);
     let mut n = (k[17] - k[0]).cross(&(k[5] - k[0])).normalize();

@@ -325,6 +325,7 @@ pub fn open_hand(side: Side) -> SkinnedHand {
         pose_blend: None,
         basis: None,
         prior_cache: Default::default(),
+        columns_cache: Default::default(),
     };
     if side == Side::Left {
         mirror_y(&mut hand);
@@ -339,6 +340,7 @@ pub fn open_hand(side: Side) -> SkinnedHand {
 /// Mirror a right hand into a left one (y ↦ −y). Rotation vectors transform as
 /// `r ↦ (−r_x, r_y, −r_z)`, so x and z limits and means swap sign.
 fn mirror_y(h: &mut SkinnedHand) {
+    h.invalidate_caches();
     let m = |v: &mut Vector3<f64>| v.y = -v.y;
     for j in &mut h.skeleton.joints {
         m(&mut j.pivot);

@@ -165,6 +165,21 @@ impl Skeleton {
         self.num_params
     }
 
+    /// Articulation parameter indices that move a point skinned to `joints` (its joints and
+    /// their ancestors), sorted.
+    pub fn params_moving(&self, joints: impl IntoIterator<Item = usize>) -> Vec<usize> {
+        let mut out: Vec<usize> = Vec::new();
+        for j in joints {
+            for &k in &self.ancestors[j] {
+                let o = self.offsets[k];
+                out.extend(o..o + self.joints[k].dof.len());
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
     /// Offset of joint `j`'s parameters in the articulation vector.
     pub fn param_offset(&self, j: usize) -> usize {
         self.offsets[j]
