@@ -116,6 +116,9 @@ fn main() {
         (warm_n, warm_n_err, warm_n_it),
         (cold_n, cold_n_err, cold_n_it),
     ] = best;
+    // Public MANO IK code's approach: numeric Jacobian through the full forward model (posed
+    // mesh per evaluation). Slow, so 10 frames, once.
+    let (cold_f, cold_f_err, cold_f_it) = run(JacobianMode::NumericFullForward, false, 10);
 
     println!("open default hand (45 DoF + 6), {n}-frame sequence, 2 mm keypoint noise, one core, best of {rounds} interleaved rounds");
     println!("{:<44} {:>12} {:>12} {:>10}", "", "ms / frame", "error (mm)", "iters");
@@ -124,10 +127,12 @@ fn main() {
         ("IK warm-started sequence, numeric (base)", warm_n, warm_n_err, warm_n_it),
         ("IK cold start, analytic", cold_a, cold_a_err, cold_a_it),
         ("IK cold start, numeric (base)", cold_n, cold_n_err, cold_n_it),
+        ("IK cold start, numeric, full forward pass", cold_f, cold_f_err, cold_f_it),
     ] {
         println!("{name:<44} {:>12.3} {:>12.2} {:>10.1}", per * 1e3, err * 1e3, it);
     }
     println!("speed-up vs numeric: warm {:.1}×, cold {:.1}×", warm_n / warm_a, cold_n / cold_a);
+    println!("speed-up vs numeric through the full forward pass (public MANO IK code): cold {:.0}×", cold_f / cold_a);
     let pr = hoiprior_core::hand::ik::probe_costs(&h, &frames[0], &truths[0], 3000);
     println!(
         "LM parts (µs): jacobian {:.2}, normal equations incl. jacobian {:.2}, block solve {:.2}, cost {:.2}",
@@ -143,12 +148,13 @@ fn main() {
         fk_mesh * 1e6
     );
     println!(
-        "{{\"bench\":\"ik\",\"warm_ms\":{:.4},\"cold_ms\":{:.4},\"warm_numeric_ms\":{:.4},\"cold_numeric_ms\":{:.4},\"warm_speedup\":{:.2},\"cold_speedup\":{:.2},\"warm_err_mm\":{:.3},\"warm_numeric_err_mm\":{:.3},\"fk_keypoints_us\":{:.3},\"fk_jacobian_us\":{:.3},\"fk_mesh_us\":{:.1},\"jacobian_speedup\":{:.1}}}",
+        "{{\"bench\":\"ik\",\"warm_ms\":{:.4},\"cold_ms\":{:.4},\"warm_numeric_ms\":{:.4},\"cold_numeric_ms\":{:.4},\"warm_speedup\":{:.2},\"cold_full_forward_speedup\":{:.1},\"cold_speedup\":{:.2},\"warm_err_mm\":{:.3},\"warm_numeric_err_mm\":{:.3},\"fk_keypoints_us\":{:.3},\"fk_jacobian_us\":{:.3},\"fk_mesh_us\":{:.1},\"jacobian_speedup\":{:.1}}}",
         warm_a * 1e3,
         cold_a * 1e3,
         warm_n * 1e3,
         cold_n * 1e3,
         warm_n / warm_a,
+        cold_f / cold_a,
         cold_n / cold_a,
         warm_a_err * 1e3,
         warm_n_err * 1e3,

@@ -19,8 +19,12 @@ use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JacobianMode {
     Analytic,
-    /// Central finite differences (2 forward passes per parameter).
+    /// Central finite differences (2 forward passes per parameter) of the keypoints alone: our
+    /// strongest numeric baseline.
     Numeric,
+    /// Central finite differences where every forward pass poses the whole model (mesh and
+    /// keypoints), as public MANO IK code does (keypoints regressed from the posed mesh).
+    NumericFullForward,
 }
 
 /// IK settings. Lengths in metres, times in seconds.
@@ -135,6 +139,32 @@ pub fn initial_pose(model: &dyn HandModel, t: &IkTargets) -> HandPose {
         (Vector3::zeros(), t.keypoints[0].unwrap_or(c))
     };
     HandPose { global, translation, articulation: art }
+}
+
+/// [`numeric_jacobian`] with a full forward pass (posed mesh, then keypoints) per evaluation.
+pub fn numeric_jacobian_full_forward(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
+    let full = |x: &DVector<f64>| {
+        let pose = HandPose::from_slice(x.as_slice());
+        std::hint::black_box(model.vertices(&pose));
+        model.keypoints(&pose)
+    };
+    let k0 = full(x);
+    let mut j = DMatrix::zeros(3 * NUM_KEYPOINTS, x.len());
+    let h = 1e-6;
+    for c in 0..x.len() {
+        let mut xp = x.clone();
+        let mut xm = x.clone();
+        xp[c] += h;
+        xm[c] -= h;
+        let (kp, km) = (full(&xp), full(&xm));
+        for k in 0..NUM_KEYPOINTS {
+            let d = (kp[k] - km[k]) / (2.0 * h);
+            for a in 0..3 {
+                j[(3 * k + a, c)] = d[a];
+            }
+        }
+    }
+    (k0, j)
 }
 
 /// Central-difference keypoint Jacobian (the numeric baseline; 2 forward passes per parameter).
@@ -253,6 +283,11 @@ impl Terms<'_> {
             JacobianMode::Analytic => self.model.keypoints_jacobian_into(&pose, &mut jk),
             JacobianMode::Numeric => {
                 let (k, j) = numeric_jacobian(self.model, x);
+                jk.copy_from(&j);
+                k
+            }
+            JacobianMode::NumericFullForward => {
+                let (k, j) = numeric_jacobian_full_forward(self.model, x);
                 jk.copy_from(&j);
                 k
             }
