@@ -44,6 +44,17 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Fit a hand model to an episode's tracked keypoints (IK) and report the fit per hand.
+    Ik {
+        /// Any supported episode source.
+        path: PathBuf,
+        /// `open` (default), `mano:PATH.npz[,pca=N][,flat=false]` or `umetrack:PATH.json`.
+        #[arg(long, default_value = "open")]
+        model: String,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Run the demo on embedded data: generate EgoDex- and GRAB-layout episodes, convert them
     /// (and the HOT3D sample clips when `../shared/data/hot3d` is present) to MCAP, inspect all.
     Demo {
@@ -121,6 +132,71 @@ fn convert(path: &Path, out: &Path, force: bool) -> Result<InspectReport> {
     Ok(report)
 }
 
+/// Per-hand IK summary (what `hoi ik --json` prints).
+#[derive(Debug, serde::Serialize)]
+struct IkSummary {
+    side: String,
+    frames: usize,
+    fitted: usize,
+    bridged: usize,
+    mean_error_mm: Option<f64>,
+    max_error_mm: Option<f64>,
+    ms_per_frame: f64,
+}
+
+#[derive(Debug, serde::Serialize)]
+struct IkReport {
+    id: String,
+    model: String,
+    hands: Vec<IkSummary>,
+}
+
+fn ik(path: &Path, model: &str) -> Result<IkReport> {
+    use hoiprior_core::hand::{HandModel, ModelSpec, ik as hik};
+    let loaded = load_episode(path)?;
+    let ep = &loaded.episode;
+    let spec = ModelSpec::parse(model)?;
+    let mut hands = Vec::new();
+    for side in hoiprior_schemas::Side::BOTH {
+        let hand = spec.load(side)?;
+        let track = ep.hand(side);
+        let kp: Vec<f64> = track.iter().flat_map(|f| f.keypoints.iter().flat_map(|k| k.unwrap_or([f64::NAN; 3]))).collect();
+        let conf: Vec<f64> = track.iter().flat_map(|f| f.confidence.iter().map(|c| *c as f64)).collect();
+        let t = std::time::Instant::now();
+        let r = hik::fit_arrays(&hand, &kp, Some(&conf), ep.meta.fps, true, &hik::IkConfig::default());
+        let ms = t.elapsed().as_secs_f64() * 1e3 / r.frames.max(1) as f64;
+        let errs: Vec<f64> = r.mean_error.iter().copied().filter(|e| e.is_finite()).collect();
+        hands.push(IkSummary {
+            side: side.as_str().into(),
+            frames: r.frames,
+            fitted: r.mean_error.iter().zip(&r.observed).filter(|(e, o)| e.is_finite() && **o > 0).count(),
+            bridged: r.observed.iter().zip(&r.global).filter(|(o, g)| **o == 0 && g.is_finite()).count(),
+            mean_error_mm: (!errs.is_empty()).then(|| errs.iter().sum::<f64>() / errs.len() as f64 * 1e3),
+            max_error_mm: errs.iter().copied().reduce(f64::max).map(|e| e * 1e3),
+            ms_per_frame: ms,
+        });
+        let _ = hand.name();
+    }
+    Ok(IkReport { id: ep.meta.id.clone(), model: model.to_string(), hands })
+}
+
+fn print_ik(r: &IkReport) {
+    println!("{}  IK with model {}", r.id, r.model);
+    for h in &r.hands {
+        let f = |v: Option<f64>| v.map(|x| format!("{x:.2} mm")).unwrap_or_else(|| "-".into());
+        println!(
+            "  {:<5}  {:>5} frames, {:>5} fitted, {:>3} bridged, mean error {}, max {}, {:.3} ms/frame",
+            h.side,
+            h.frames,
+            h.fitted,
+            h.bridged,
+            f(h.mean_error_mm),
+            f(h.max_error_mm),
+            h.ms_per_frame
+        );
+    }
+}
+
 fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the demo folder", out.display()))?;
     let mut sources: Vec<PathBuf> = Vec::new();
@@ -174,6 +250,18 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
         mcap_dir.display(),
         failures
     );
+    // Hand models: fit the open default hand to every episode that has tracked keypoints.
+    println!("\nIK of the open default hand to the tracked keypoints:");
+    for src in &sources {
+        match ik(src, "open") {
+            Ok(r) if r.hands.iter().any(|h| h.fitted > 0) => print_ik(&r),
+            Ok(_) => {}
+            Err(e) => {
+                failures += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
     if failures > 0 {
         bail!("{failures} demo episodes failed");
     }
@@ -209,6 +297,13 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
+        Command::Ik { path, model, json } => ik(&path, &model).map(|r| {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+            } else {
+                print_ik(&r);
+            }
+        }),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -79,3 +79,22 @@ fn version_and_help() {
         assert!(String::from_utf8_lossy(&h.stdout).contains("Usage: hoi"));
     }
 }
+
+#[test]
+fn ik_fits_the_open_hand_to_an_episode() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = egodex(tmp.path());
+    let out = hoi(&["ik", p.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["model"], "open");
+    for h in v["hands"].as_array().unwrap() {
+        assert_eq!(h["frames"], 30);
+        assert_eq!(h["fitted"], 30);
+        // The generated skeleton is not the open hand's, but close: within a centimetre.
+        assert!(h["mean_error_mm"].as_f64().unwrap() < 10.0, "{h}");
+    }
+    let bad = hoi(&["ik", p.to_str().unwrap(), "--model", "smplx"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("smplx"));
+}
