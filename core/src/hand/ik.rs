@@ -643,9 +643,11 @@ pub fn fit(model: &dyn HandModel, t: &IkTargets, cfg: &IkConfig) -> IkResult {
     fit_frame(model, t, &initial_pose(model, t), None, cfg)
 }
 
-/// Drop keypoints that jump away from their temporal median (Hampel test over
-/// `±half_window` frames, symmetric, clipped at the sequence ends): returns the confidences to
-/// use. A glitch needs fewer than `half_window + 1` consecutive frames to be caught.
+/// Drop keypoints that jump away from their robust local trajectory (Hampel-style test over
+/// `±half_window` frames, symmetric, clipped at the sequence ends): a keypoint is dropped when it
+/// lies farther than `threshold` plus the window's median step from the Theil–Sen line. Returns
+/// the confidences to use. A glitch needs fewer than `half_window + 1` consecutive frames to be
+/// caught.
 pub fn reject_glitches(frames: &[IkTargets], half_window: usize, threshold: f64) -> Vec<[f64; NUM_KEYPOINTS]> {
     let mut out: Vec<[f64; NUM_KEYPOINTS]> = frames.iter().map(|f| f.confidence).collect();
     // Reused buffers; medians by selection (O(n)), not sorting.
@@ -700,7 +702,12 @@ pub fn reject_glitches(frames: &[IkTargets], half_window: usize, threshold: f64)
                 resid.extend(pts.iter().map(|(dt, q)| q - v * dt));
                 expected[a] = median(&mut resid);
             }
-            if (p - expected).norm() > threshold {
+            // Fast, curved motion (a finger closing in 0.2 s) strays from any line by about a
+            // step: allow the window's median step on top of the threshold.
+            resid.clear();
+            resid.extend(step[t - h + 1..=t + h].iter().copied().filter(|d| d.is_finite()));
+            let typical = if resid.is_empty() { 0.0 } else { median(&mut resid) };
+            if (p - expected).norm() > threshold + typical {
                 out[t][k] = 0.0;
             }
         }
@@ -870,6 +877,29 @@ mod tests {
             let err = fitted.iter().zip(&truth).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
             assert!(err < 0.01, "frame {i}: max error {err}");
         }
+    }
+
+    #[test]
+    fn fast_finger_closure_is_not_a_glitch() {
+        // All fingers curl from open to a fist (1.3 rad per joint) in 0.3 s (9 frames at 30 Hz,
+        // smoothstep profile) while the hand moves at 0.6 m/s.
+        let h = open_hand(Side::Right);
+        let frames: Vec<IkTargets> = (0..30)
+            .map(|i| {
+                let u = ((i as f64 - 12.0) / 9.0).clamp(0.0, 1.0);
+                let c = u * u * (3.0 - 2.0 * u);
+                let art: Vec<f64> = (0..45).map(|k| if k % 3 == 1 { 1.3 * c } else { 0.0 }).collect();
+                let pose = HandPose {
+                    global: Vector3::new(0.0, 0.3, 0.0),
+                    translation: Vector3::new(0.02 * i as f64, 0.0, 1.0),
+                    articulation: art,
+                };
+                IkTargets::full(&h.keypoints(&pose))
+            })
+            .collect();
+        let kept = reject_glitches(&frames, 5, 0.02);
+        let dropped: usize = kept.iter().map(|c| c.iter().filter(|&&v| v == 0.0).count()).sum();
+        assert_eq!(dropped, 0, "a fast but smooth closure must not be rejected");
     }
 
     #[test]
