@@ -413,6 +413,27 @@ mod tests {
     }
 
     #[test]
+    fn folder_spec_picks_the_side_and_fixes_the_left_model() {
+        let dir = std::env::temp_dir().join(format!("hoiprior-mano-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let right = synthetic_data(11);
+        let mut left = right.clone();
+        for v in &mut left.v_template {
+            v.y = -v.y; // a different (mirrored) template, with the buggy unmirrored shapedirs
+        }
+        std::fs::write(dir.join("MANO_RIGHT.npz"), write_npz(&right)).unwrap();
+        std::fs::write(dir.join("MANO_LEFT.npz"), write_npz(&left)).unwrap();
+        let spec = crate::hand::ModelSpec::parse(&format!("mano:{}", dir.display())).unwrap();
+        let (r, l) = (spec.load(Side::Right).unwrap(), spec.load(Side::Left).unwrap());
+        assert!((r.rest_vertices[0].y + l.rest_vertices[0].y).abs() < 1e-12, "each side reads its own file");
+        let mut fixed = ManoData::from_npz(std::io::Cursor::new(std::fs::read(dir.join("MANO_LEFT.npz")).unwrap())).unwrap();
+        assert!(fixed.left_shapedirs_need_fix(&right));
+        fixed.fix_left_shapedirs();
+        assert!(!fixed.left_shapedirs_need_fix(&right));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn left_shapedirs_bug_is_detected_and_fixed() {
         let right = synthetic_data(7);
         let mut buggy_left = right.clone();

@@ -497,7 +497,9 @@ pub fn geometric_fingerpads(hand: &SkinnedHand) -> BTreeMap<String, Vec<u32>> {
 }
 
 /// Which model to use, as written in configs and on the command line:
-/// `open` (default), `mano:PATH.npz[,pca=N][,flat=false]`, `umetrack:PATH.json`.
+/// `open` (default), `mano:PATH[,pca=N][,flat=false]`, `umetrack:PATH.json`. A MANO `PATH` is an
+/// `.npz` file or a folder holding `MANO_RIGHT.npz` and `MANO_LEFT.npz` (picked by side); for
+/// the left hand the shapedirs bug is fixed automatically when `MANO_RIGHT.npz` is beside it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ModelSpec {
     Open,
@@ -550,7 +552,20 @@ impl ModelSpec {
                 Ok(m.hand(side).clone())
             }
             ModelSpec::Mano { path, pca, flat_hand_mean } => {
-                let data = mano::ManoData::from_npz(std::io::Cursor::new(read(path)?)).map_err(|e| with_path(path, e))?;
+                // A folder holds both sides as MANO_RIGHT.npz / MANO_LEFT.npz.
+                let file = |s: Side| {
+                    if path.is_dir() { path.join(if s == Side::Right { "MANO_RIGHT.npz" } else { "MANO_LEFT.npz" }) } else { path.clone() }
+                };
+                let path = &file(side);
+                let mut data = mano::ManoData::from_npz(std::io::Cursor::new(read(path)?)).map_err(|e| with_path(path, e))?;
+                // The left model's shapedirs sign bug, detected against the right model beside it.
+                let right = path.with_file_name("MANO_RIGHT.npz");
+                if side == Side::Left && right != *path && right.exists() {
+                    let r = mano::ManoData::from_npz(std::io::Cursor::new(read(&right)?)).map_err(|e| with_path(&right, e))?;
+                    if data.left_shapedirs_need_fix(&r) {
+                        data.fix_left_shapedirs();
+                    }
+                }
                 let opts = mano::ManoOptions { betas: vec![], pca_components: *pca, flat_hand_mean: *flat_hand_mean };
                 mano::mano_hand(&data, side, &opts).map_err(|e| with_path(path, e))
             }
