@@ -141,14 +141,12 @@ pub fn initial_pose(model: &dyn HandModel, t: &IkTargets) -> HandPose {
     HandPose { global, translation, articulation: art }
 }
 
-/// [`numeric_jacobian`] with a full forward pass (posed mesh, then keypoints) per evaluation.
-pub fn numeric_jacobian_full_forward(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
-    let full = |x: &DVector<f64>| {
-        let pose = HandPose::from_slice(x.as_slice());
-        std::hint::black_box(model.vertices(&pose));
-        model.keypoints(&pose)
-    };
-    let k0 = full(x);
+/// Central differences of `forward` (parameter vector → 21 keypoints): 2 passes per parameter.
+fn central_differences(
+    x: &DVector<f64>,
+    forward: impl Fn(&DVector<f64>) -> [Vector3<f64>; NUM_KEYPOINTS],
+) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
+    let k0 = forward(x);
     let mut j = DMatrix::zeros(3 * NUM_KEYPOINTS, x.len());
     let h = 1e-6;
     for c in 0..x.len() {
@@ -156,7 +154,7 @@ pub fn numeric_jacobian_full_forward(model: &dyn HandModel, x: &DVector<f64>) ->
         let mut xm = x.clone();
         xp[c] += h;
         xm[c] -= h;
-        let (kp, km) = (full(&xp), full(&xm));
+        let (kp, km) = (forward(&xp), forward(&xm));
         for k in 0..NUM_KEYPOINTS {
             let d = (kp[k] - km[k]) / (2.0 * h);
             for a in 0..3 {
@@ -167,26 +165,18 @@ pub fn numeric_jacobian_full_forward(model: &dyn HandModel, x: &DVector<f64>) ->
     (k0, j)
 }
 
+/// [`numeric_jacobian`] with a full forward pass (posed mesh, then keypoints) per evaluation.
+pub fn numeric_jacobian_full_forward(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
+    central_differences(x, |x| {
+        let pose = HandPose::from_slice(x.as_slice());
+        std::hint::black_box(model.vertices(&pose));
+        model.keypoints(&pose)
+    })
+}
+
 /// Central-difference keypoint Jacobian (the numeric baseline; 2 forward passes per parameter).
 pub fn numeric_jacobian(model: &dyn HandModel, x: &DVector<f64>) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
-    let k0 = model.keypoints(&HandPose::from_slice(x.as_slice()));
-    let mut j = DMatrix::zeros(3 * NUM_KEYPOINTS, x.len());
-    let h = 1e-6;
-    for c in 0..x.len() {
-        let mut xp = x.clone();
-        let mut xm = x.clone();
-        xp[c] += h;
-        xm[c] -= h;
-        let kp = model.keypoints(&HandPose::from_slice(xp.as_slice()));
-        let km = model.keypoints(&HandPose::from_slice(xm.as_slice()));
-        for k in 0..NUM_KEYPOINTS {
-            let d = (kp[k] - km[k]) / (2.0 * h);
-            for a in 0..3 {
-                j[(3 * k + a, c)] = d[a];
-            }
-        }
-    }
-    (k0, j)
+    central_differences(x, |x| model.keypoints(&HandPose::from_slice(x.as_slice())))
 }
 
 fn is_diagonal(a: &DMatrix<f64>) -> bool {
