@@ -5,7 +5,8 @@
 //! * [`frames`]: poses (`T_a_from_b`) as nalgebra isometries, conversion of source worlds
 //!   (y up, millimetres) into ours (z up, metres).
 //! * [`mesh`]: triangle meshes: glTF binary (`.glb`) import, OBJ/PLY import and export,
-//!   duplicate-vertex merging, watertightness check, bounding box.
+//!   duplicate-vertex merging, watertightness check, bounding box, marching tetrahedra.
+//! * [`sdf`]: signed-distance primitives for generated closed meshes.
 //! * [`hand`]: the [`hand::HandModel`] interface and its models (open default hand, MANO from a
 //!   converted npz, UmeTrack), a generic skeleton with linear blend skinning and analytic
 //!   Jacobians, and IK to tracked keypoints.
@@ -19,6 +20,7 @@ pub mod frames;
 pub mod hand;
 pub mod mesh;
 pub mod rng;
+pub mod sdf;
 pub mod umetrack;
 
 /// Errors of the core math and parsers.

@@ -5,7 +5,7 @@
 //! (triangles, positions only), so no extra dependency is pulled for them.
 
 use crate::CoreError;
-use nalgebra::{Matrix4, Point3};
+use nalgebra::{Matrix4, Point3, Vector3};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 
@@ -70,6 +70,18 @@ impl TriMesh {
             }
         }
         edges.values().all(|&c| c == 2)
+    }
+
+    /// Enclosed volume (m³) by the divergence theorem: positive for a closed mesh with outward
+    /// normals.
+    pub fn signed_volume(&self) -> f64 {
+        self.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| Vector3::from(self.vertices[i as usize]));
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum()
     }
 
     /// Check indices and values.
@@ -259,6 +271,95 @@ impl TriMesh {
         m.validate("ply")?;
         Ok(m)
     }
+}
+
+/// Marching tetrahedra over the signed distance `f` (negative inside) on a grid of pitch `h`
+/// covering `[lo, hi]`; returns the vertices and triangles of a closed, 2-manifold, consistently
+/// oriented surface (normals toward positive `f`) when the surface stays inside the box. Kuhn
+/// decomposition (6 tetrahedra along the cube diagonal) keeps neighbouring cubes consistent; the
+/// classic marching-cubes table would leave holes in ambiguous cases.
+pub fn marching_tetrahedra(
+    f: impl Fn(&Vector3<f64>) -> f64,
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+    h: f64,
+) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
+    let n = ((hi - lo) / h).map(|v| v.ceil() as usize + 1);
+    let idx = |i: usize, j: usize, k: usize| (k * (n.y + 1) + j) * (n.x + 1) + i;
+    let pos = |i: usize, j: usize, k: usize| lo + Vector3::new(i as f64, j as f64, k as f64) * h;
+    let mut val = vec![0.0; (n.x + 1) * (n.y + 1) * (n.z + 1)];
+    for k in 0..=n.z {
+        for j in 0..=n.y {
+            for i in 0..=n.x {
+                let v = f(&pos(i, j, k));
+                // Never exactly zero: keeps every crossing strictly inside an edge.
+                val[idx(i, j, k)] = if v.abs() < 1e-12 { 1e-12 } else { v };
+            }
+        }
+    }
+    let mut verts = Vec::new();
+    let mut tris = Vec::new();
+    let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::new();
+    let corner = |c: usize| ((c & 1), (c >> 1) & 1, (c >> 2) & 1);
+    // Kuhn decomposition along the 0–7 diagonal: consistent across neighbouring cubes.
+    const TETS: [[usize; 4]; 6] = [[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]];
+    for k in 0..n.z {
+        for j in 0..n.y {
+            for i in 0..n.x {
+                let gid = |c: usize| {
+                    let (a, b, d) = corner(c);
+                    idx(i + a, j + b, k + d)
+                };
+                let gpos = |c: usize| {
+                    let (a, b, d) = corner(c);
+                    pos(i + a, j + b, k + d)
+                };
+                for t in TETS {
+                    let ids = t.map(gid);
+                    let inside: Vec<usize> = (0..4).filter(|&q| val[ids[q]] < 0.0).collect();
+                    if inside.is_empty() || inside.len() == 4 {
+                        continue;
+                    }
+                    let outside: Vec<usize> = (0..4).filter(|&q| val[ids[q]] >= 0.0).collect();
+                    let mut ev = |a: usize, b: usize| -> u32 {
+                        let (ga, gb) = (ids[a], ids[b]);
+                        let key = (ga.min(gb), ga.max(gb));
+                        *edge_vertex.entry(key).or_insert_with(|| {
+                            let (fa, fb) = (val[ga], val[gb]);
+                            let s = fa / (fa - fb);
+                            verts.push(gpos(t[a]) + (gpos(t[b]) - gpos(t[a])) * s);
+                            (verts.len() - 1) as u32
+                        })
+                    };
+                    let ci: Vector3<f64> = inside.iter().map(|&q| gpos(t[q])).sum::<Vector3<f64>>() / inside.len() as f64;
+                    let co: Vector3<f64> = outside.iter().map(|&q| gpos(t[q])).sum::<Vector3<f64>>() / outside.len() as f64;
+                    let mut new = Vec::new();
+                    match inside.len() {
+                        1 | 3 => {
+                            let (single, others) =
+                                if inside.len() == 1 { (inside[0], outside.clone()) } else { (outside[0], inside.clone()) };
+                            new.push([ev(single, others[0]), ev(single, others[1]), ev(single, others[2])]);
+                        }
+                        _ => {
+                            let (a, b) = (inside[0], inside[1]);
+                            let (c, d) = (outside[0], outside[1]);
+                            let (ac, ad, bd, bc) = (ev(a, c), ev(a, d), ev(b, d), ev(b, c));
+                            new.push([ac, ad, bd]);
+                            new.push([ac, bd, bc]);
+                        }
+                    }
+                    for mut tri in new {
+                        let [p0, p1, p2] = tri.map(|v| verts[v as usize]);
+                        if (p1 - p0).cross(&(p2 - p0)).dot(&(co - ci)) < 0.0 {
+                            tri.swap(1, 2);
+                        }
+                        tris.push(tri);
+                    }
+                }
+            }
+        }
+    }
+    (verts, tris)
 }
 
 #[cfg(test)]

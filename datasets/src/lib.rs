@@ -20,6 +20,7 @@ pub mod grab;
 pub mod hot3d;
 pub mod inspect;
 pub mod mcap_io;
+pub mod objects;
 pub mod validate;
 
 pub use error::{DatasetError, Result};

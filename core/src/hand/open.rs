@@ -20,9 +20,10 @@
 
 use super::skeleton::{Dof, Joint, Skeleton, SkinnedPoint};
 use super::{KeypointDef, PosePrior, SkinnedHand};
+use crate::sdf::{segment_distance as seg_dist, smooth_min as smin};
 use hoiprior_schemas::Side;
 use nalgebra::{DVector, Vector3};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 
 /// One finger's parametric description (right hand, metres).
 #[derive(Debug, Clone, Copy)]
@@ -68,25 +69,8 @@ struct Bone {
     r: f64,
 }
 
-fn seg_dist(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> (f64, f64) {
-    let ab = b - a;
-    let t = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-    ((p - (a + ab * t)).norm(), t)
-}
-
-fn smin(a: f64, b: f64, k: f64) -> f64 {
-    let h = (0.5 + 0.5 * (b - a) / k).clamp(0.0, 1.0);
-    b + (a - b) * h - k * h * (1.0 - h)
-}
-
 fn rounded_box(p: &Vector3<f64>) -> f64 {
-    let q = Vector3::new(
-        (p.x - PALM_CENTER[0]).abs() - (PALM_HALF[0] - PALM_ROUND),
-        (p.y - PALM_CENTER[1]).abs() - (PALM_HALF[1] - PALM_ROUND),
-        (p.z - PALM_CENTER[2]).abs() - (PALM_HALF[2] - PALM_ROUND),
-    );
-    let outside = Vector3::new(q.x.max(0.0), q.y.max(0.0), q.z.max(0.0)).norm();
-    outside + q.x.max(q.y).max(q.z).min(0.0) - PALM_ROUND
+    crate::sdf::rounded_box(p, &Vector3::from(PALM_CENTER), &Vector3::from(PALM_HALF), PALM_ROUND)
 }
 
 /// Joints, tips and bones of the right hand.
@@ -139,87 +123,6 @@ fn sdf(p: &Vector3<f64>, bones: &[Bone]) -> f64 {
     d
 }
 
-/// Marching tetrahedra over `f` on a grid; returns a closed, consistently oriented mesh
-/// (outward normals toward positive `f`).
-fn marching_tetrahedra(f: impl Fn(&Vector3<f64>) -> f64, lo: Vector3<f64>, hi: Vector3<f64>, h: f64) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
-    let n = ((hi - lo) / h).map(|v| v.ceil() as usize + 1);
-    let idx = |i: usize, j: usize, k: usize| (k * (n.y + 1) + j) * (n.x + 1) + i;
-    let pos = |i: usize, j: usize, k: usize| lo + Vector3::new(i as f64, j as f64, k as f64) * h;
-    let mut val = vec![0.0; (n.x + 1) * (n.y + 1) * (n.z + 1)];
-    for k in 0..=n.z {
-        for j in 0..=n.y {
-            for i in 0..=n.x {
-                let v = f(&pos(i, j, k));
-                // Never exactly zero: keeps every crossing strictly inside an edge.
-                val[idx(i, j, k)] = if v.abs() < 1e-12 { 1e-12 } else { v };
-            }
-        }
-    }
-    let mut verts = Vec::new();
-    let mut tris = Vec::new();
-    let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::new();
-    let corner = |c: usize| ((c & 1), (c >> 1) & 1, (c >> 2) & 1);
-    // Kuhn decomposition along the 0–7 diagonal: consistent across neighbouring cubes.
-    const TETS: [[usize; 4]; 6] = [[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]];
-    for k in 0..n.z {
-        for j in 0..n.y {
-            for i in 0..n.x {
-                let gid = |c: usize| {
-                    let (a, b, d) = corner(c);
-                    idx(i + a, j + b, k + d)
-                };
-                let gpos = |c: usize| {
-                    let (a, b, d) = corner(c);
-                    pos(i + a, j + b, k + d)
-                };
-                for t in TETS {
-                    let ids = t.map(gid);
-                    let inside: Vec<usize> = (0..4).filter(|&q| val[ids[q]] < 0.0).collect();
-                    if inside.is_empty() || inside.len() == 4 {
-                        continue;
-                    }
-                    let outside: Vec<usize> = (0..4).filter(|&q| val[ids[q]] >= 0.0).collect();
-                    let mut ev = |a: usize, b: usize| -> u32 {
-                        let (ga, gb) = (ids[a], ids[b]);
-                        let key = (ga.min(gb), ga.max(gb));
-                        *edge_vertex.entry(key).or_insert_with(|| {
-                            let (fa, fb) = (val[ga], val[gb]);
-                            let s = fa / (fa - fb);
-                            verts.push(gpos(t[a]) + (gpos(t[b]) - gpos(t[a])) * s);
-                            (verts.len() - 1) as u32
-                        })
-                    };
-                    let ci: Vector3<f64> = inside.iter().map(|&q| gpos(t[q])).sum::<Vector3<f64>>() / inside.len() as f64;
-                    let co: Vector3<f64> = outside.iter().map(|&q| gpos(t[q])).sum::<Vector3<f64>>() / outside.len() as f64;
-                    let mut new = Vec::new();
-                    match inside.len() {
-                        1 | 3 => {
-                            let (single, others) =
-                                if inside.len() == 1 { (inside[0], outside.clone()) } else { (outside[0], inside.clone()) };
-                            new.push([ev(single, others[0]), ev(single, others[1]), ev(single, others[2])]);
-                        }
-                        _ => {
-                            let (a, b) = (inside[0], inside[1]);
-                            let (c, d) = (outside[0], outside[1]);
-                            let (ac, ad, bd, bc) = (ev(a, c), ev(a, d), ev(b, d), ev(b, c));
-                            new.push([ac, ad, bd]);
-                            new.push([ac, bd, bc]);
-                        }
-                    }
-                    for mut tri in new {
-                        let [p0, p1, p2] = tri.map(|v| verts[v as usize]);
-                        if (p1 - p0).cross(&(p2 - p0)).dot(&(co - ci)) < 0.0 {
-                            tri.swap(1, 2);
-                        }
-                        tris.push(tri);
-                    }
-                }
-            }
-        }
-    }
-    (verts, tris)
-}
-
 /// The open default hand for `side`, built once per process.
 pub fn open_hand_cached(side: Side) -> &'static SkinnedHand {
     static LEFT: std::sync::OnceLock<SkinnedHand> = std::sync::OnceLock::new();
@@ -234,7 +137,7 @@ pub fn open_hand_cached(side: Side) -> &'static SkinnedHand {
 pub fn open_hand(side: Side) -> SkinnedHand {
     let (joints, tips, bones) = layout();
     let (lo, hi) = (Vector3::new(-0.03, -0.06, -0.065), Vector3::new(0.205, 0.125, 0.035));
-    let (verts, mut faces) = marching_tetrahedra(|p| sdf(p, &bones), lo, hi, GRID_PITCH);
+    let (verts, mut faces) = crate::mesh::marching_tetrahedra(|p| sdf(p, &bones), lo, hi, GRID_PITCH);
 
     // Skinning: inverse-distance weights (4th power) over the 3 nearest bones, by joint.
     let mut weights = Vec::with_capacity(verts.len());
