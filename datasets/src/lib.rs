@@ -17,6 +17,7 @@ pub mod egodex;
 pub mod error;
 pub mod fixtures;
 pub mod grab;
+pub mod grasp;
 pub mod hot3d;
 pub mod inspect;
 pub mod mcap_io;

@@ -272,6 +272,22 @@ impl SkinnedHand {
         }
     }
 
+    /// World positions of the vertices `ids` (forward kinematics only).
+    pub fn vertex_positions(&self, pose: &HandPose, ids: &[u32]) -> Vec<Vector3<f64>> {
+        let posed = self.posed(pose, false);
+        ids.iter().map(|&v| self.skeleton.point(&posed, &self.vertex_point(&posed, v as usize))).collect()
+    }
+
+    /// Vertices whose largest skinning weight is on one of `joints`.
+    pub fn vertices_of_joints(&self, joints: &[usize]) -> Vec<u32> {
+        (0..self.rest_vertices.len() as u32)
+            .filter(|&v| {
+                let w = &self.vertex_weights[v as usize];
+                w.iter().max_by(|a, b| a.1.total_cmp(&b.1)).is_some_and(|(j, _)| joints.contains(j))
+            })
+            .collect()
+    }
+
     /// Map a full-space Jacobian (`rows × (6 + n_full)`) into the model's parameter space.
     fn reduce(&self, jac: DMatrix<f64>) -> DMatrix<f64> {
         match &self.basis {
