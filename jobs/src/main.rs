@@ -44,6 +44,25 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Generate synthetic episodes with ground truth: `DIR/<id>.mcap` and `DIR/<id>.truth.json`
+    /// (rendered images are not written yet).
+    Synth {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 4)]
+        episodes: usize,
+        /// Seed: the same seed gives the same episodes on any machine.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Frames per episode (30 Hz; at least 60).
+        #[arg(long, default_value_t = 150)]
+        frames_per_episode: usize,
+        /// Camera resolution `WxH` (intrinsics; images are not rendered yet).
+        #[arg(long, default_value = "320x240")]
+        size: String,
+    },
     /// Fit a hand model to an episode's tracked keypoints (IK) and report the fit per hand.
     Ik {
         /// Any supported episode source.
@@ -55,8 +74,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Run the demo on embedded data: generate EgoDex- and GRAB-layout episodes, convert them
-    /// (and the HOT3D sample clips when `../shared/data/hot3d` is present) to MCAP, inspect all.
+    /// Run the demo on embedded data: generate EgoDex- and GRAB-layout episodes and two synthetic
+    /// episodes, convert them (and the HOT3D sample clips when `../shared/data/hot3d` is present)
+    /// to MCAP, inspect all, and fit the open hand to every tracked hand.
     Demo {
         /// Output folder.
         #[arg(long, default_value = "demo-out")]
@@ -130,6 +150,39 @@ fn convert(path: &Path, out: &Path, force: bool) -> Result<InspectReport> {
     pb.finish_and_clear();
     let report = inspect::summarize(&loaded, out, hoiprior_schemas::SourceKind::Mcap);
     Ok(report)
+}
+
+fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str) -> Result<()> {
+    let (w, h) = size
+        .split_once('x')
+        .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+        .filter(|(w, h)| *w > 0 && *h > 0)
+        .with_context(|| format!("--size {size:?}: expected WxH, e.g. 320x240"))?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let cfg = hoiprior_datasets::synth::SynthConfig { frames: frames.max(60), width: w, height: h, ..Default::default() };
+    let pb = if std::io::stderr().is_terminal() { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
+    for i in 0..episodes {
+        let ep = hoiprior_datasets::synth::generate(seed, i, &cfg);
+        let id = ep.truth.id.clone();
+        mcap_io::write_episode_file(&ep.loaded, &out.join(format!("{id}.mcap")))?;
+        let truth = out.join(format!("{id}.truth.json"));
+        let tmp = out.join(format!(".{id}.truth.json.tmp"));
+        std::fs::write(&tmp, serde_json::to_vec_pretty(&ep.truth).expect("truth serializes"))
+            .with_context(|| format!("{}: cannot write", tmp.display()))?;
+        std::fs::rename(&tmp, &truth).with_context(|| format!("{}: cannot rename into place", truth.display()))?;
+        println!(
+            "{id}: {} frames, {} ({}, {} grasp of the {}), transition frame {}",
+            ep.loaded.episode.len(),
+            ep.truth.instruction,
+            ep.truth.intent,
+            ep.truth.style,
+            ep.truth.region,
+            ep.truth.transitions["right"][0]
+        );
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    Ok(())
 }
 
 /// Per-hand IK summary (what `hoi ik --json` prints).
@@ -211,6 +264,15 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     let grab = grab_dir.join("mug_drink_1.npz");
     fixtures::write_grab_flat(&grab, 240).with_context(|| format!("{}: cannot write the GRAB demo file", grab.display()))?;
     sources.push(grab);
+    let synth_dir = out.join("synth");
+    synth(&synth_dir, 2, 0, 150, "320x240")?;
+    let mut synth_files: Vec<PathBuf> = std::fs::read_dir(&synth_dir)
+        .with_context(|| format!("{}: cannot list", synth_dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    synth_files.sort();
+    sources.extend(synth_files);
     for headset in ["Quest3", "Aria"] {
         let dir = hot3d.join(headset);
         if let Ok(rd) = std::fs::read_dir(&dir) {
@@ -224,8 +286,7 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     println!("{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  file", "episode", "source", "frames", "left", "right", "objects");
     for src in &sources {
         let kind = detect_source(src).map(|k| k.as_str()).unwrap_or("?");
-        let name =
-            src.file_name().and_then(|s| s.to_str()).unwrap_or("episode").trim_end_matches(".hdf5").trim_end_matches(".npz").to_string();
+        let name = src.file_stem().and_then(|s| s.to_str()).unwrap_or("episode").to_string();
         let target = mcap_dir.join(format!("{kind}-{name}.mcap"));
         match convert(src, &target, true).and_then(|_| Ok(inspect::inspect(&target)?)) {
             Ok(r) => println!(
@@ -297,6 +358,7 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
+        Command::Synth { out, episodes, seed, frames_per_episode, size } => synth(&out, episodes, seed, frames_per_episode, &size),
         Command::Ik { path, model, json } => ik(&path, &model).map(|r| {
             if json {
                 println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));

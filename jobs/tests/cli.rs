@@ -98,3 +98,29 @@ fn ik_fits_the_open_hand_to_an_episode() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("smplx"));
 }
+
+#[test]
+fn synth_writes_recordings_and_truth_deterministically() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |dir: &Path| {
+        let out = hoi(&["synth", "--out", dir.to_str().unwrap(), "--episodes", "2", "--seed", "5", "--frames-per-episode", "90"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let mut names: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        names.sort();
+        names
+    };
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let names = run(&a);
+    assert_eq!(names, run(&b));
+    assert_eq!(names.len(), 4, "{names:?}");
+    for n in names.iter().filter(|n| n.ends_with(".truth.json")) {
+        assert_eq!(std::fs::read(a.join(n)).unwrap(), std::fs::read(b.join(n)).unwrap(), "same seed, same truth");
+    }
+    let mcap = names.iter().find(|n| n.ends_with(".mcap")).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&hoi(&["inspect", a.join(mcap).to_str().unwrap(), "--json"]).stdout).unwrap();
+    assert_eq!(v["frames"], 90);
+    assert_eq!(v["origin"], "synthetic");
+    assert!(v["hands"]["right"]["valid_frames"].as_u64().unwrap() >= 86);
+    let bad = hoi(&["synth", "--out", a.to_str().unwrap(), "--size", "big"]);
+    assert_eq!(bad.status.code(), Some(2));
+}

@@ -1,0 +1,537 @@
+//! Synthetic egocentric episodes with exact ground truth (the episode script of `hoi synth`).
+//!
+//! One episode: a table (top at [`TABLE_HEIGHT`]), 1–3 objects from [`crate::objects`], a
+//! head-mounted pinhole camera drifting like a head, the right hand performing one scripted
+//! interaction — reach (minimum-jerk), close onto the object (physical contact from
+//! [`crate::grasp`]), lift/carry/rotate with the object attached rigidly, put down, release,
+//! retreat — and the left hand as a distractor (reach into the air, pause with an open hand,
+//! return). Intent (`use` / `hold`) picks the grasp region and style (handle/neck pinch vs body
+//! power grasp) and the instruction text. Tracks get realistic noise: keypoint jitter, per-joint
+//! confidence, one short glitch and one dropout outside the grasp window.
+//!
+//! Deterministic for a seed on every machine ([`hoiprior_core::rng::Lcg`]). Rendering and the
+//! EgoDex-layout output are not implemented yet (see the README).
+
+use crate::grasp::{self, Approach, GraspConfig, GraspStyle};
+use crate::objects::ObjectKind;
+use crate::{LoadedEpisode, MeshBlob};
+use hoiprior_core::frames::pose_from_iso;
+use hoiprior_core::hand::open::open_hand_cached;
+use hoiprior_core::hand::{HandModel, HandPose, SkinnedHand};
+use hoiprior_core::rng::Lcg;
+use hoiprior_schemas::{
+    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, MeshRef, ObjectInfo, Pose, SCHEMA_VERSION, Side,
+    SourceFrame, SourceKind,
+};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Height of the table top (m).
+pub const TABLE_HEIGHT: f64 = 0.75;
+
+/// Episode settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthConfig {
+    pub frames: usize,
+    pub fps: f64,
+    pub width: u32,
+    pub height: u32,
+    /// Keypoint jitter (m, standard deviation).
+    pub jitter: f64,
+    /// Add one 3-frame, 5 cm glitch and one 4-frame dropout outside the grasp window.
+    pub glitches: bool,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig { frames: 150, fps: 30.0, width: 320, height: 240, jitter: 0.002, glitches: true }
+    }
+}
+
+/// Ground truth of one episode (`<id>.truth.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    pub schema_version: String,
+    pub id: String,
+    pub seed: u64,
+    pub intent: String,
+    pub instruction: String,
+    /// Uid of the grasped object, the grasp region and style.
+    pub target: String,
+    pub region: String,
+    pub style: String,
+    /// Per hand: grasp-transition frames (grasp established, manipulation starts).
+    pub transitions: BTreeMap<String, Vec<usize>>,
+    /// Per hand: release frames (fingers start opening after the carry).
+    pub releases: BTreeMap<String, Vec<usize>>,
+    /// Digits whose fingerpad is within 2 mm of the surface at the transition.
+    pub contact_fingerpads: Vec<String>,
+    /// Deepest hand vertex inside the object at the transition (m).
+    pub transition_penetration: f64,
+    /// Per object uid: `T_world_from_object` per frame.
+    pub object_poses: BTreeMap<String, Vec<Pose>>,
+    /// Per hand: true pose parameters per frame (`global` rotation vector, wrist `translation`,
+    /// 45 `articulation` values) and clean keypoints (21 × 3).
+    pub hand_poses: BTreeMap<String, Vec<TruthHandPose>>,
+    /// Frames with an injected glitch / dropout per hand.
+    pub glitch_frames: BTreeMap<String, Vec<usize>>,
+    pub dropout_frames: BTreeMap<String, Vec<usize>>,
+}
+
+/// One hand's true pose at one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthHandPose {
+    pub global: [f64; 3],
+    pub translation: [f64; 3],
+    pub articulation: Vec<f64>,
+    pub keypoints: Vec<[f64; 3]>,
+}
+
+/// A generated episode.
+#[derive(Debug, Clone)]
+pub struct SynthEpisode {
+    pub loaded: LoadedEpisode,
+    pub truth: Truth,
+}
+
+/// Minimum-jerk profile on [0, 1].
+fn min_jerk(s: f64) -> f64 {
+    let s = s.clamp(0.0, 1.0);
+    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+}
+
+fn lerp_iso(a: &Isometry3<f64>, b: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)), a.rotation.slerp(&b.rotation, s))
+}
+
+fn lerp_vec(a: &[f64], b: &[f64], s: f64) -> Vec<f64> {
+    a.iter().zip(b).map(|(x, y)| x + (y - x) * s).collect()
+}
+
+fn pose_of(iso: &Isometry3<f64>, art: Vec<f64>) -> HandPose {
+    HandPose { global: iso.rotation.scaled_axis(), translation: iso.translation.vector, articulation: art }
+}
+
+/// The grasp plan for an object and intent.
+fn plan(kind: ObjectKind, intent: &str, side: Side, world_from_object: &Isometry3<f64>) -> (Approach, GraspStyle, &'static str) {
+    use std::f64::consts::PI;
+    let toward_body = PI; // approach from the side facing the person (−x)
+    match (kind, intent) {
+        (ObjectKind::Mug, "use") => {
+            // Wrap the fingers round the handle's outer bar from the handle side (+x), fingers
+            // horizontal: a hook grasp of a 12 mm bar.
+            let target = world_from_object * nalgebra::Point3::new(0.07, 0.0, 0.05);
+            let n = world_from_object.rotation * -Vector3::x();
+            let sign = if side == Side::Right { 1.0 } else { -1.0 };
+            let f = world_from_object.rotation * (Vector3::y() * sign);
+            (Approach { target: target.coords, palm_normal: n, finger_dir: f }, GraspStyle::Power, "handle")
+        }
+        (ObjectKind::Bottle, "use") => (grasp::side_approach(world_from_object, 0.19, toward_body, side), GraspStyle::Pinch, "neck"),
+        (ObjectKind::Ball | ObjectKind::Phone | ObjectKind::Spatula | ObjectKind::Bowl, _) => {
+            let top = match kind {
+                ObjectKind::Ball => Vector3::new(0.0, 0.0, 0.07),
+                ObjectKind::Phone => Vector3::new(0.0, 0.0, 0.008),
+                ObjectKind::Spatula => Vector3::new(-0.06, 0.0, 0.016),
+                _ => Vector3::new(-0.075, 0.0, 0.07),
+            };
+            let style = if intent == "use" { GraspStyle::Pinch } else { GraspStyle::Power };
+            let region = match kind {
+                ObjectKind::Spatula => "handle",
+                ObjectKind::Bowl => "rim",
+                _ => "body",
+            };
+            (grasp::top_approach(world_from_object, top, 0.0), style, region)
+        }
+        (k, _) => {
+            let h = match k {
+                ObjectKind::Mug => 0.05,
+                ObjectKind::Bottle => 0.08,
+                ObjectKind::Box => 0.09,
+                ObjectKind::Can => 0.06,
+                _ => 0.075,
+            };
+            (grasp::side_approach(world_from_object, h, toward_body, side), GraspStyle::Power, "body")
+        }
+    }
+}
+
+fn instruction(kind: ObjectKind, intent: &str, region: &str) -> String {
+    let name = kind.name();
+    match (intent, region) {
+        ("use", "handle") => format!("pick up the {name} by its handle"),
+        ("use", "neck") => format!("grab the {name} by the neck to pour"),
+        ("use", _) => format!("pick up the {name} with the fingertips to use it"),
+        (_, _) => format!("pick up the {name} and hold it"),
+    }
+}
+
+/// Generate episode `index` of the set with `seed`.
+pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
+    let mut rng = Lcg::new(seed.wrapping_mul(1_000_003).wrapping_add(index as u64));
+    let n = cfg.frames.max(60);
+    let dt = 1.0 / cfg.fps;
+    let id = format!("synth-{seed}-{index:04}");
+
+    // Objects on the table, spaced; the first is the target.
+    let count = 1 + (rng.next_u64() % 3) as usize;
+    // Flat or open objects (phone, bowl) are distractors only until their grasps (edge pinch,
+    // rim pinch) exist.
+    let graspable = [
+        ObjectKind::Mug,
+        ObjectKind::Bottle,
+        ObjectKind::Box,
+        ObjectKind::Can,
+        ObjectKind::Ball,
+        ObjectKind::Cylinder,
+        ObjectKind::Spatula,
+    ];
+    let mut kinds = vec![graspable[(rng.next_u64() % graspable.len() as u64) as usize]];
+    while kinds.len() < count {
+        let k = ObjectKind::ALL[(rng.next_u64() % ObjectKind::ALL.len() as u64) as usize];
+        if !kinds.contains(&k) {
+            kinds.push(k);
+        }
+    }
+    let target_kind = kinds[0];
+    let intent = if rng.uniform() < 0.5 { "use" } else { "hold" };
+    let mut placements: Vec<Isometry3<f64>> = Vec::new();
+    for (i, _) in kinds.iter().enumerate() {
+        let p = if i == 0 {
+            Vector3::new(0.42 + 0.04 * rng.centered(), -0.12 + 0.06 * rng.centered(), TABLE_HEIGHT)
+        } else {
+            Vector3::new(0.5 + 0.05 * rng.centered(), 0.12 * i as f64 + 0.04 * rng.centered(), TABLE_HEIGHT)
+        };
+        placements.push(Isometry3::from_parts(Translation3::from(p), UnitQuaternion::identity()));
+    }
+    let uids: Vec<String> = kinds.iter().enumerate().map(|(i, k)| format!("{}-{i}", k.name())).collect();
+
+    // Right hand: rest, reach, close, carry, put down, release, retreat.
+    let hand_r: &SkinnedHand = open_hand_cached(Side::Right);
+    let hand_l: &SkinnedHand = open_hand_cached(Side::Left);
+    let obj0 = placements[0];
+    let (approach, style, region) = plan(target_kind, intent, Side::Right, &obj0);
+    let g = grasp::synthesize(hand_r, target_kind, &obj0, &approach, style, &GraspConfig::default())
+        .expect("synthetic objects are always reachable");
+    let grasp_iso = Isometry3::from_parts(Translation3::from(g.pose.translation), UnitQuaternion::from_scaled_axis(g.pose.global));
+    let pre_iso = Isometry3::from_parts(Translation3::from(grasp_iso.translation.vector - approach.palm_normal * 0.08), grasp_iso.rotation);
+    let rest_r = Isometry3::from_parts(Translation3::new(0.15, -0.22, 0.9), UnitQuaternion::from_euler_angles(0.0, 0.4, 0.3));
+    let open = vec![0.0; 45];
+    let preshape = lerp_vec(&open, &g.pose.articulation, 0.35);
+    let sec = |s: f64| (s * cfg.fps).round() as usize;
+    let t_reach0 = sec(0.5) + (rng.next_u64() % 6) as usize;
+    let t_pre = t_reach0 + sec(0.9);
+    let t_touch = t_pre + sec(0.4);
+    let t_transition = t_touch + sec(0.25);
+    let t_lift_end = t_transition + sec(0.6);
+    let t_carry_end = t_lift_end + sec(0.6);
+    let t_down = t_carry_end + sec(0.5);
+    let t_release = t_down + sec(0.1);
+    let t_open_end = t_release + sec(0.3);
+    let t_retreat_end = (t_open_end + sec(0.8)).min(n - 1);
+    let carry_offset = Vector3::new(0.02, 0.12, 0.0);
+    let lift = Vector3::new(0.0, 0.0, 0.12);
+    let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.35);
+    let hand_from_object = grasp_iso.inverse() * obj0;
+    let mut right = Vec::with_capacity(n);
+    let mut target_track = Vec::with_capacity(n);
+    for f in 0..n {
+        let (iso, art) = if f < t_reach0 {
+            (rest_r, open.clone())
+        } else if f < t_pre {
+            let s = min_jerk((f - t_reach0) as f64 / (t_pre - t_reach0) as f64);
+            (lerp_iso(&rest_r, &pre_iso, s), lerp_vec(&open, &preshape, s))
+        } else if f < t_touch {
+            let s = min_jerk((f - t_pre) as f64 / (t_touch - t_pre) as f64);
+            (lerp_iso(&pre_iso, &grasp_iso, s), preshape.clone())
+        } else if f < t_transition {
+            let s = min_jerk((f - t_touch) as f64 / (t_transition - t_touch) as f64);
+            (grasp_iso, lerp_vec(&preshape, &g.pose.articulation, s))
+        } else if f < t_down {
+            // Carry: lift, move and turn, put down.
+            let (dp, rot) = if f < t_lift_end {
+                let s = min_jerk((f - t_transition) as f64 / (t_lift_end - t_transition) as f64);
+                (lift * s, UnitQuaternion::identity().slerp(&yaw, s * 0.3))
+            } else if f < t_carry_end {
+                let s = min_jerk((f - t_lift_end) as f64 / (t_carry_end - t_lift_end) as f64);
+                (lift + carry_offset * s, UnitQuaternion::identity().slerp(&yaw, 0.3 + 0.7 * s))
+            } else {
+                let s = min_jerk((f - t_carry_end) as f64 / (t_down - t_carry_end) as f64);
+                (lift * (1.0 - s) + carry_offset, yaw)
+            };
+            // Rotate about the object's base centre so the object stays upright.
+            let pivot = obj0.translation.vector;
+            let moved = Isometry3::from_parts(Translation3::from(pivot + dp), rot)
+                * Isometry3::from_parts(Translation3::from(-pivot), UnitQuaternion::identity())
+                * grasp_iso;
+            (moved, g.pose.articulation.clone())
+        } else if f < t_open_end {
+            let s = min_jerk((f - t_down) as f64 / (t_open_end - t_down) as f64);
+            let placed = right
+                .last()
+                .map(|p: &HandPose| Isometry3::from_parts(Translation3::from(p.translation), UnitQuaternion::from_scaled_axis(p.global)))
+                .unwrap_or(grasp_iso);
+            let art = if f < t_release { g.pose.articulation.clone() } else { lerp_vec(&g.pose.articulation, &preshape, s) };
+            (placed, art)
+        } else {
+            let start = right
+                .get(t_open_end.saturating_sub(1))
+                .map(|p: &HandPose| Isometry3::from_parts(Translation3::from(p.translation), UnitQuaternion::from_scaled_axis(p.global)))
+                .unwrap_or(grasp_iso);
+            let backed = Isometry3::from_parts(Translation3::from(start.translation.vector - approach.palm_normal * 0.08), start.rotation);
+            let s = min_jerk((f - t_open_end) as f64 / (t_retreat_end.max(t_open_end + 1) - t_open_end) as f64);
+            let iso = if s < 0.5 { lerp_iso(&start, &backed, s * 2.0) } else { lerp_iso(&backed, &rest_r, (s - 0.5) * 2.0) };
+            (iso, lerp_vec(&preshape, &open, s))
+        };
+        let pose = pose_of(&iso, art);
+        // The object rides with the hand between the transition and the release.
+        let obj = if f >= t_transition && f < t_release {
+            pose.world_from_wrist() * hand_from_object
+        } else if f >= t_release {
+            *target_track.last().unwrap_or(&obj0)
+        } else {
+            obj0
+        };
+        target_track.push(obj);
+        right.push(pose);
+    }
+
+    // Left hand: distractor — reach into the air, pause open, come back, idle drift.
+    let rest_l = Isometry3::from_parts(Translation3::new(0.12, 0.25, 0.88), UnitQuaternion::from_euler_angles(0.0, 0.4, -0.3));
+    let air = Isometry3::from_parts(Translation3::new(0.35, 0.28, 0.98), UnitQuaternion::from_euler_angles(0.2, 0.5, -0.2));
+    let (p0, p1, p2) = (sec(1.0), sec(1.8), sec(2.6));
+    let left: Vec<HandPose> = (0..n)
+        .map(|f| {
+            let drift =
+                Vector3::new(0.004 * (f as f64 * dt * 1.3).sin(), 0.003 * (f as f64 * dt * 0.9).cos(), 0.002 * (f as f64 * dt * 2.1).sin());
+            let iso = if f < p0 {
+                rest_l
+            } else if f < p1 {
+                lerp_iso(&rest_l, &air, min_jerk((f - p0) as f64 / (p1 - p0) as f64))
+            } else if f < p2 {
+                air
+            } else {
+                lerp_iso(&air, &rest_l, min_jerk((f - p2) as f64 / sec(0.8) as f64))
+            };
+            let iso = Isometry3::from_parts(Translation3::from(iso.translation.vector + drift), iso.rotation);
+            pose_of(&iso, vec![0.0; 45])
+        })
+        .collect();
+
+    // Head camera: above and behind the table edge, looking down at the table, drifting.
+    let cam_phase = rng.uniform() * 6.0;
+    let camera_poses: Vec<Option<Pose>> = (0..n)
+        .map(|f| {
+            let t = f as f64 * dt;
+            let pos =
+                Vector3::new(-0.05 + 0.02 * (0.3 * t + cam_phase).sin(), 0.01 * (0.5 * t).sin(), 1.45 + 0.01 * (0.7 * t + cam_phase).cos());
+            // OpenCV camera: z forward, pitched 50° down toward +x, small yaw/roll wobble.
+            let look = UnitQuaternion::from_euler_angles(0.02 * (0.9 * t).sin(), 0.0, 0.03 * (0.4 * t + cam_phase).sin());
+            let base = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -std::f64::consts::FRAC_PI_2)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2 - 0.87);
+            Some(pose_from_iso(&Isometry3::from_parts(Translation3::from(pos), look * base)))
+        })
+        .collect();
+
+    // Tracks with realistic noise.
+    let grasp_window = t_pre.saturating_sub(sec(0.3))..(t_release + sec(0.4)).min(n);
+    let mut glitch_frames: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    let mut dropout_frames: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    let timestamps: Vec<i64> = (0..n).map(|f| (f as f64 * dt * 1e9).round() as i64).collect();
+    let mut hand_tracks: BTreeMap<Side, Vec<HandFrame>> = BTreeMap::new();
+    let mut truth_poses: BTreeMap<String, Vec<TruthHandPose>> = BTreeMap::new();
+    for (side, poses, model) in [(Side::Left, &left, hand_l), (Side::Right, &right, hand_r)] {
+        let pick = |rng: &mut Lcg, len: usize| -> Vec<usize> {
+            for _ in 0..50 {
+                let s = (rng.next_u64() % (n - len) as u64) as usize;
+                if (s..s + len).all(|f| !grasp_window.contains(&f) && f > 2) {
+                    return (s..s + len).collect();
+                }
+            }
+            vec![]
+        };
+        let glitch = if cfg.glitches { pick(&mut rng, 3) } else { vec![] };
+        let dropout = if cfg.glitches { pick(&mut rng, 4).into_iter().filter(|f| !glitch.contains(f)).collect() } else { vec![] };
+        let offset = Vector3::new(0.05 * rng.centered().signum(), 0.03, 0.0);
+        let mut frames = Vec::with_capacity(n);
+        let mut truth_list = Vec::with_capacity(n);
+        for (f, pose) in poses.iter().enumerate() {
+            let k = model.keypoints(pose);
+            truth_list.push(TruthHandPose {
+                global: pose.global.into(),
+                translation: pose.translation.into(),
+                articulation: pose.articulation.clone(),
+                keypoints: k.iter().map(|p| [p.x, p.y, p.z]).collect(),
+            });
+            let t = timestamps[f];
+            if dropout.contains(&f) {
+                frames.push(HandFrame::missing(t, side));
+                continue;
+            }
+            let mut hf = HandFrame::missing(t, side);
+            for (i, p) in k.iter().enumerate() {
+                let mut q = p + Vector3::new(rng.gauss(cfg.jitter), rng.gauss(cfg.jitter), rng.gauss(cfg.jitter));
+                if glitch.contains(&f) {
+                    q += offset;
+                }
+                hf.keypoints[i] = Some([q.x, q.y, q.z]);
+                let tip = matches!(i, 4 | 8 | 12 | 16 | 20);
+                hf.confidence[i] = (if tip { 0.8 } else { 0.93 } + 0.06 * rng.centered()) as f32;
+            }
+            hf.wrist = Some(pose_from_iso(&pose.world_from_wrist()));
+            hf.params = Some(HandParams::Mano { pose: pose.articulation.clone(), betas: vec![], pca: false });
+            frames.push(hf);
+        }
+        glitch_frames.insert(side.as_str().into(), glitch);
+        dropout_frames.insert(side.as_str().into(), dropout);
+        hand_tracks.insert(side, frames);
+        truth_poses.insert(side.as_str().into(), truth_list);
+    }
+
+    // Objects: meshes (OBJ text: exact, small) and poses.
+    let mut meshes = Vec::new();
+    let mut objects = Vec::new();
+    let mut object_poses: BTreeMap<String, Vec<Option<Pose>>> = BTreeMap::new();
+    let mut truth_objects: BTreeMap<String, Vec<Pose>> = BTreeMap::new();
+    for (i, (kind, uid)) in kinds.iter().zip(&uids).enumerate() {
+        let mesh = kind.mesh();
+        let bytes = mesh.to_obj().into_bytes();
+        let (lo, hi) = mesh.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
+        objects.push(ObjectInfo {
+            uid: uid.clone(),
+            name: kind.name().into(),
+            mesh: Some(MeshRef {
+                uri: format!("attachment:mesh/{uid}.obj"),
+                format: "obj".into(),
+                units: "m".into(),
+                vertices: mesh.vertices.len() as u64,
+                triangles: mesh.triangles.len() as u64,
+                bbox_min: lo,
+                bbox_max: hi,
+                watertight: mesh.is_watertight(),
+                sha256: crate::sha256_hex(&bytes),
+            }),
+            mesh_missing_reason: None,
+        });
+        meshes.push(MeshBlob { uid: uid.clone(), format: "obj".into(), bytes });
+        let track: Vec<Pose> =
+            if i == 0 { target_track.iter().map(pose_from_iso).collect() } else { vec![pose_from_iso(&placements[i]); n] };
+        object_poses.insert(uid.clone(), track.iter().copied().map(Some).collect());
+        truth_objects.insert(uid.clone(), track);
+    }
+
+    // Contact at the transition, from the exact SDF.
+    let contact_fingerpads = g.digits.iter().filter(|d| d.fingerpad_distance <= 0.002).map(|d| d.digit.to_string()).collect();
+    let instruction_text = instruction(target_kind, intent, region);
+    let meta = EpisodeMeta {
+        schema_version: SCHEMA_VERSION.into(),
+        id: id.clone(),
+        source: SourceKind::Synthetic,
+        source_path: format!("synth:seed={seed},index={index}"),
+        source_frame: SourceFrame {
+            name: "synthetic_world".into(),
+            up_axis: "+z".into(),
+            units: "m".into(),
+            world_from_source: Pose::IDENTITY,
+            note: "generated in our world frame".into(),
+        },
+        fps: cfg.fps,
+        instruction: Some(instruction_text.clone()),
+        annotations: BTreeMap::from([("intent".to_string(), intent.to_string()), ("target".to_string(), uids[0].clone())]),
+        cameras: vec![CameraCalibration {
+            id: "main".into(),
+            label: "synthetic-head".into(),
+            model: CameraModelKind::Pinhole,
+            width: cfg.width,
+            height: cfg.height,
+            fx: 0.9 * cfg.width as f64,
+            fy: 0.9 * cfg.width as f64,
+            cx: cfg.width as f64 / 2.0,
+            cy: cfg.height as f64 / 2.0,
+            distortion: vec![],
+            device_from_camera: None,
+        }],
+        objects,
+        hand_source: "open_default".into(),
+        warnings: vec![],
+    };
+    let episode = Episode {
+        meta,
+        timestamps_ns: timestamps,
+        left: hand_tracks.remove(&Side::Left).unwrap_or_default(),
+        right: hand_tracks.remove(&Side::Right).unwrap_or_default(),
+        camera_poses,
+        camera_frames: vec![None; n],
+        object_poses,
+    };
+    let truth = Truth {
+        schema_version: SCHEMA_VERSION.into(),
+        id,
+        seed,
+        intent: intent.into(),
+        instruction: instruction_text,
+        target: uids[0].clone(),
+        region: region.into(),
+        style: format!("{style:?}").to_lowercase(),
+        transitions: BTreeMap::from([("right".into(), vec![t_transition]), ("left".into(), vec![])]),
+        releases: BTreeMap::from([("right".into(), vec![t_release]), ("left".into(), vec![])]),
+        contact_fingerpads,
+        transition_penetration: g.max_penetration,
+        object_poses: truth_objects,
+        hand_poses: truth_poses,
+        glitch_frames,
+        dropout_frames,
+    };
+    SynthEpisode { loaded: LoadedEpisode { episode, meshes }, truth }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hoiprior_core::frames::iso_from_pose;
+
+    #[test]
+    fn episodes_are_deterministic_and_physically_consistent() {
+        let cfg = SynthConfig::default();
+        for index in 0..16 {
+            let a = generate(7, index, &cfg);
+            let b = generate(7, index, &cfg);
+            assert_eq!(a.truth, b.truth, "deterministic for a seed");
+            let t = &a.truth;
+            let tr = t.transitions["right"][0];
+            let rel = t.releases["right"][0];
+            assert!(tr < rel && rel < cfg.frames, "{}: transition {tr}, release {rel}", t.id);
+            // Contact at the transition: the grasp touches with fingerpads, without penetration.
+            assert!(t.contact_fingerpads.len() >= 2, "{}: contacts {:?}", t.id, t.contact_fingerpads);
+            assert!(t.transition_penetration <= 0.002, "{}: penetration {}", t.id, t.transition_penetration);
+            // The object does not move before the grasp, and moves during the carry.
+            let track = &t.object_poses[&t.target];
+            for f in 0..tr {
+                assert_eq!(track[f], track[0], "{}: object moved at frame {f}", t.id);
+            }
+            let lifted = iso_from_pose(&track[(tr + rel) / 2]).translation.vector - iso_from_pose(&track[0]).translation.vector;
+            assert!(lifted.norm() > 0.05, "{}: object should move with the hand", t.id);
+            // The hand at the transition is exactly the synthesized grasp (keypoints are stored).
+            assert_eq!(t.hand_poses["right"][tr].keypoints.len(), 21);
+            // Noise: glitches and dropouts stay outside the grasp window.
+            for f in t.glitch_frames["right"].iter().chain(&t.dropout_frames["right"]) {
+                assert!(*f + 5 < tr || *f > rel, "{}: corruption at {f} near the grasp ({tr}..{rel})", t.id);
+            }
+        }
+    }
+
+    #[test]
+    fn mcap_round_trip_reports_frames_and_hands() {
+        let ep = generate(3, 0, &SynthConfig { frames: 90, ..Default::default() });
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join(format!("{}.mcap", ep.truth.id));
+        crate::mcap_io::write_episode_file(&ep.loaded, &path).unwrap();
+        let r = crate::inspect::inspect(&path).unwrap();
+        assert_eq!(r.frames, 90);
+        assert_eq!(r.origin, SourceKind::Synthetic);
+        let dropped = ep.truth.dropout_frames["right"].len();
+        assert_eq!(r.hands["right"].valid_frames, 90 - dropped);
+        assert_eq!(r.objects.len(), ep.loaded.episode.meta.objects.len());
+        assert!(r.objects.iter().all(|o| o.mesh.as_ref().is_some_and(|m| m.watertight)));
+    }
+}
