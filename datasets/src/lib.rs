@@ -22,6 +22,7 @@ pub mod hot3d;
 pub mod inspect;
 pub mod mcap_io;
 pub mod objects;
+pub mod render;
 pub mod synth;
 pub mod validate;
 

@@ -16,7 +16,7 @@ use crate::error::{DatasetError, Result};
 use crate::{LoadedEpisode, MeshBlob};
 use base64::Engine as _;
 use hoiprior_schemas::foxglove::{self, FrameTransform, Time};
-use hoiprior_schemas::{CameraFrame, Episode, EpisodeMeta, HandFrame, Pose, SCHEMA_VERSION, Side, topics};
+use hoiprior_schemas::{CameraFrame, Episode, EpisodeMeta, FrameRef, HandFrame, Pose, SCHEMA_VERSION, Side, topics};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
@@ -87,9 +87,24 @@ impl Channels {
     }
 }
 
+/// Encoded images of one frame (PNG bytes), written next to the frame's other messages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameImages {
+    pub rgb_png: Vec<u8>,
+    /// 16-bit PNG, millimetres.
+    pub depth_png: Vec<u8>,
+    /// 8-bit PNG of instance ids.
+    pub mask_png: Vec<u8>,
+}
+
 /// Write an episode (and its meshes as attachments) as a canonical MCAP recording.
 /// `path` is only used in error messages.
 pub fn write_episode<W: Write + Seek>(loaded: &LoadedEpisode, out: W, path: &Path) -> Result<()> {
+    write_episode_with_images(loaded, &[], out, path)
+}
+
+/// [`write_episode`] plus per-frame images (`images[i]` for frame `i`; may be shorter).
+pub fn write_episode_with_images<W: Write + Seek>(loaded: &LoadedEpisode, images: &[FrameImages], out: W, path: &Path) -> Result<()> {
     let ep = &loaded.episode;
     crate::validate::check_timestamps(path, "timestamps_ns", &ep.timestamps_ns)?;
     let err = |e: mcap::McapError| mcap_err(path, e);
@@ -100,14 +115,16 @@ pub fn write_episode<W: Write + Seek>(loaded: &LoadedEpisode, out: W, path: &Pat
         .library(format!("hoiprior {}", env!("CARGO_PKG_VERSION")))
         .create(out)
         .map_err(err)?;
-    let plan: [(&'static str, &'static str); 7] = [
+    let plan: [(&'static str, &'static str); 9] = [
         (topics::HAND_LEFT, "hoiprior.HandFrame"),
         (topics::HAND_RIGHT, "hoiprior.HandFrame"),
         (topics::TF, "foxglove.FrameTransform"),
         (topics::CAMERA_FRAMES, "hoiprior.CameraFrame"),
         (topics::CAMERA_CALIBRATION, "foxglove.CameraCalibration"),
         (topics::SCENE, "foxglove.SceneUpdate"),
-        (topics::CAMERA_DEPTH, "foxglove.RawImage"),
+        (topics::CAMERA_IMAGE, "foxglove.CompressedImage"),
+        (topics::CAMERA_DEPTH, "foxglove.CompressedImage"),
+        (topics::CAMERA_MASK, "foxglove.CompressedImage"),
     ];
     let mut ids = BTreeMap::new();
     let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
@@ -186,7 +203,27 @@ pub fn write_episode<W: Write + Seek>(loaded: &LoadedEpisode, out: W, path: &Pat
                 ch.write(&mut w, topics::TF, t, &FrameTransform::from_pose(t, "world", &object_frame_id(uid), p)).map_err(err)?;
             }
         }
-        if let Some(Some(cf)) = ep.camera_frames.get(i) {
+        if let Some(img) = images.get(i) {
+            let frame_id = camera_frame_id(&cam_id);
+            for (topic, bytes) in
+                [(topics::CAMERA_IMAGE, &img.rgb_png), (topics::CAMERA_DEPTH, &img.depth_png), (topics::CAMERA_MASK, &img.mask_png)]
+            {
+                let msg = foxglove::CompressedImage {
+                    timestamp: Time::from_ns(t),
+                    frame_id: frame_id.clone(),
+                    data: b64.encode(bytes),
+                    format: "png".into(),
+                };
+                ch.write(&mut w, topic, t, &msg).map_err(err)?;
+            }
+            let cf = CameraFrame {
+                timestamp_ns: t,
+                camera_id: cam_id.clone(),
+                image: Some(FrameRef::Channel { topic: topics::CAMERA_IMAGE.into(), log_time_ns: t }),
+                depth: Some(FrameRef::Channel { topic: topics::CAMERA_DEPTH.into(), log_time_ns: t }),
+            };
+            ch.write(&mut w, topics::CAMERA_FRAMES, t, &cf).map_err(err)?;
+        } else if let Some(Some(cf)) = ep.camera_frames.get(i) {
             ch.write(&mut w, topics::CAMERA_FRAMES, t, cf).map_err(err)?;
         }
     }
@@ -212,13 +249,18 @@ pub fn write_episode<W: Write + Seek>(loaded: &LoadedEpisode, out: W, path: &Pat
 /// Write to `path` through a temporary file in the same folder, renamed into place at the end:
 /// a crash never leaves a half-written recording under the final name.
 pub fn write_episode_file(loaded: &LoadedEpisode, path: &Path) -> Result<()> {
+    write_episode_file_with_images(loaded, &[], path)
+}
+
+/// [`write_episode_file`] with per-frame images.
+pub fn write_episode_file_with_images(loaded: &LoadedEpisode, images: &[FrameImages], path: &Path) -> Result<()> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, "create folder", e))?;
     let tmp = dir.join(format!(".{}.tmp-{}", path.file_name().and_then(|s| s.to_str()).unwrap_or("out"), std::process::id()));
     let result = (|| {
         let f = std::fs::File::create(&tmp).map_err(|e| DatasetError::io(&tmp, "create", e))?;
         let mut buf = std::io::BufWriter::new(f);
-        write_episode(loaded, &mut buf, path)?;
+        write_episode_with_images(loaded, images, &mut buf, path)?;
         let f = buf.into_inner().map_err(|e| DatasetError::io(&tmp, "write", e.into_error()))?;
         f.sync_all().map_err(|e| DatasetError::io(&tmp, "sync", e))?;
         std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, "rename into place", e))

@@ -9,8 +9,9 @@
 //! power grasp) and the instruction text. Tracks get realistic noise: keypoint jitter, per-joint
 //! confidence, one short glitch and one dropout outside the grasp window.
 //!
-//! Deterministic for a seed on every machine ([`hoiprior_core::rng::Lcg`]). Rendering and the
-//! EgoDex-layout output are not implemented yet (see the README).
+//! Frames are ray-cast into RGB, depth and instance masks ([`crate::render`]). Deterministic for a
+//! seed on every machine ([`hoiprior_core::rng::Lcg`]). The EgoDex-layout output is not
+//! implemented yet (see the README).
 
 use crate::grasp::{self, Approach, GraspConfig, GraspStyle};
 use crate::objects::ObjectKind;
@@ -41,11 +42,13 @@ pub struct SynthConfig {
     pub jitter: f64,
     /// Add one 3-frame, 5 cm glitch and one 4-frame dropout outside the grasp window.
     pub glitches: bool,
+    /// Ray-cast RGB, depth and instance masks for every frame.
+    pub render: bool,
 }
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        SynthConfig { frames: 150, fps: 30.0, width: 320, height: 240, jitter: 0.002, glitches: true }
+        SynthConfig { frames: 150, fps: 30.0, width: 320, height: 240, jitter: 0.002, glitches: true, render: true }
     }
 }
 
@@ -93,6 +96,8 @@ pub struct TruthHandPose {
 pub struct SynthEpisode {
     pub loaded: LoadedEpisode,
     pub truth: Truth,
+    /// Encoded frames (empty when rendering is off).
+    pub images: Vec<crate::mcap_io::FrameImages>,
 }
 
 /// Minimum-jerk profile on [0, 1].
@@ -482,7 +487,60 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         glitch_frames,
         dropout_frames,
     };
-    SynthEpisode { loaded: LoadedEpisode { episode, meshes }, truth }
+    let images = if cfg.render { render_episode(&episode, &kinds, hand_l, hand_r, &left, &right) } else { vec![] };
+    SynthEpisode { loaded: LoadedEpisode { episode, meshes }, truth, images }
+}
+
+/// Ray-cast every frame of a generated episode (objects, both posed hands, the table).
+fn render_episode(
+    episode: &Episode,
+    kinds: &[ObjectKind],
+    hand_l: &SkinnedHand,
+    hand_r: &SkinnedHand,
+    left: &[HandPose],
+    right: &[HandPose],
+) -> Vec<crate::mcap_io::FrameImages> {
+    use crate::render::{self, SceneMesh};
+    use hoiprior_core::frames::iso_from_pose;
+    let cam = &episode.meta.cameras[0];
+    let k = render::Intrinsics { width: cam.width, height: cam.height, fx: cam.fx, fy: cam.fy, cx: cam.cx, cy: cam.cy };
+    let table = render::Table { z: TABLE_HEIGHT, x: [0.1, 0.9], y: [-0.6, 0.6] };
+    let palette = [[0.85, 0.25, 0.2], [0.2, 0.55, 0.85], [0.3, 0.75, 0.35]];
+    let mut objects: Vec<SceneMesh> = kinds
+        .iter()
+        .enumerate()
+        .filter_map(|(i, kind)| {
+            let m = kind.mesh();
+            SceneMesh::new(&m.vertices, &m.triangles, Isometry3::identity(), render::MASK_OBJECT0 + i as u8, palette[i % 3])
+        })
+        .collect();
+    let uids: Vec<&String> = episode.object_poses.keys().collect();
+    let mut out = Vec::with_capacity(episode.len());
+    for f in 0..episode.len() {
+        for (i, o) in objects.iter_mut().enumerate() {
+            // object_poses is keyed by uid (sorted); find this object's track by its index suffix.
+            let uid = uids.iter().find(|u| u.ends_with(&format!("-{i}"))).expect("object track");
+            if let Some(Some(p)) = episode.object_poses[*uid].get(f) {
+                o.world_from_mesh = iso_from_pose(p);
+            }
+        }
+        let mut meshes: Vec<SceneMesh> = Vec::with_capacity(objects.len() + 2);
+        for (hand, poses, id) in [(hand_l, left, render::MASK_LEFT_HAND), (hand_r, right, render::MASK_RIGHT_HAND)] {
+            let v: Vec<[f64; 3]> = hand.vertices(&poses[f]).iter().map(|p| [p.x, p.y, p.z]).collect();
+            if let Some(m) = SceneMesh::new(&v, &hand.faces, Isometry3::identity(), id, [0.93, 0.76, 0.64]) {
+                meshes.push(m);
+            }
+        }
+        let cam_pose = episode.camera_poses[f].map(|p| iso_from_pose(&p)).unwrap_or_else(Isometry3::identity);
+        let all: Vec<&SceneMesh> = objects.iter().chain(meshes.iter()).collect();
+        let r = render::render_refs(&cam_pose, &k, &table, &all);
+        out.push(crate::mcap_io::FrameImages {
+            rgb_png: render::png8(r.width, r.height, 3, &r.rgb),
+            depth_png: render::png_depth_mm(r.width, r.height, &r.depth),
+            mask_png: render::png8(r.width, r.height, 1, &r.mask),
+        });
+    }
+    out
 }
 
 #[cfg(test)]
@@ -492,7 +550,7 @@ mod tests {
 
     #[test]
     fn episodes_are_deterministic_and_physically_consistent() {
-        let cfg = SynthConfig::default();
+        let cfg = SynthConfig { render: false, ..Default::default() };
         for index in 0..16 {
             let a = generate(7, index, &cfg);
             let b = generate(7, index, &cfg);
@@ -522,15 +580,17 @@ mod tests {
 
     #[test]
     fn mcap_round_trip_reports_frames_and_hands() {
-        let ep = generate(3, 0, &SynthConfig { frames: 90, ..Default::default() });
+        let ep = generate(3, 0, &SynthConfig { frames: 60, width: 80, height: 60, ..Default::default() });
+        assert_eq!(ep.images.len(), 60);
         let tmp = tempfile::tempdir().unwrap();
         let path = tmp.path().join(format!("{}.mcap", ep.truth.id));
-        crate::mcap_io::write_episode_file(&ep.loaded, &path).unwrap();
+        crate::mcap_io::write_episode_file_with_images(&ep.loaded, &ep.images, &path).unwrap();
         let r = crate::inspect::inspect(&path).unwrap();
-        assert_eq!(r.frames, 90);
+        assert_eq!(r.frames, 60);
         assert_eq!(r.origin, SourceKind::Synthetic);
         let dropped = ep.truth.dropout_frames["right"].len();
-        assert_eq!(r.hands["right"].valid_frames, 90 - dropped);
+        assert_eq!(r.hands["right"].valid_frames, 60 - dropped);
+        assert_eq!(r.camera.as_ref().unwrap().image_frames, 60, "every frame references its rendered image");
         assert_eq!(r.objects.len(), ep.loaded.episode.meta.objects.len());
         assert!(r.objects.iter().all(|o| o.mesh.as_ref().is_some_and(|m| m.watertight)));
     }

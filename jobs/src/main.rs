@@ -44,8 +44,8 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// Generate synthetic episodes with ground truth: `DIR/<id>.mcap` and `DIR/<id>.truth.json`
-    /// (rendered images are not written yet).
+    /// Generate synthetic episodes with ground truth: `DIR/<id>.mcap` (tracks, poses, meshes and
+    /// ray-cast RGB / depth / instance-mask PNGs) and `DIR/<id>.truth.json`.
     Synth {
         /// Output folder.
         #[arg(long)]
@@ -59,7 +59,7 @@ enum Command {
         /// Frames per episode (30 Hz; at least 60).
         #[arg(long, default_value_t = 150)]
         frames_per_episode: usize,
-        /// Camera resolution `WxH` (intrinsics; images are not rendered yet).
+        /// Rendered image size `WxH`.
         #[arg(long, default_value = "320x240")]
         size: String,
     },
@@ -164,7 +164,7 @@ fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str) -> R
     for i in 0..episodes {
         let ep = hoiprior_datasets::synth::generate(seed, i, &cfg);
         let id = ep.truth.id.clone();
-        mcap_io::write_episode_file(&ep.loaded, &out.join(format!("{id}.mcap")))?;
+        mcap_io::write_episode_file_with_images(&ep.loaded, &ep.images, &out.join(format!("{id}.mcap")))?;
         let truth = out.join(format!("{id}.truth.json"));
         let tmp = out.join(format!(".{id}.truth.json.tmp"));
         std::fs::write(&tmp, serde_json::to_vec_pretty(&ep.truth).expect("truth serializes"))

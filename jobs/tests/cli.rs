@@ -103,7 +103,19 @@ fn ik_fits_the_open_hand_to_an_episode() {
 fn synth_writes_recordings_and_truth_deterministically() {
     let tmp = tempfile::tempdir().unwrap();
     let run = |dir: &Path| {
-        let out = hoi(&["synth", "--out", dir.to_str().unwrap(), "--episodes", "2", "--seed", "5", "--frames-per-episode", "90"]);
+        let out = hoi(&[
+            "synth",
+            "--out",
+            dir.to_str().unwrap(),
+            "--episodes",
+            "2",
+            "--seed",
+            "5",
+            "--frames-per-episode",
+            "90",
+            "--size",
+            "96x72",
+        ]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let mut names: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
         names.sort();

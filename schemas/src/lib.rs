@@ -67,10 +67,13 @@ pub mod topics {
     pub const CAMERA_FRAMES: &str = "/camera/frames";
     /// `foxglove.CameraCalibration`, once per camera at the start.
     pub const CAMERA_CALIBRATION: &str = "/camera/calibration";
-    /// `foxglove.CompressedImage`, embedded images (when the source has decoded pixels).
+    /// `foxglove.CompressedImage` (PNG), embedded RGB images (when the source has pixels).
     pub const CAMERA_IMAGE: &str = "/camera/image";
-    /// `foxglove.RawImage` (`32FC1`, metres), embedded metric depth.
+    /// `foxglove.CompressedImage` (16-bit PNG, millimetres; 0 = no hit), embedded metric depth.
     pub const CAMERA_DEPTH: &str = "/camera/depth";
+    /// `foxglove.CompressedImage` (8-bit PNG): instance ids (0 background, 1 table, 10 + i object
+    /// i, 100 left hand, 101 right hand).
+    pub const CAMERA_MASK: &str = "/camera/mask";
     /// `foxglove.SceneUpdate` with the object meshes, once at the start (for viewing).
     pub const SCENE: &str = "/scene";
     /// Name of the MCAP metadata record holding the [`crate::EpisodeMeta`] JSON.
