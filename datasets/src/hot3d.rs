@@ -19,8 +19,8 @@ use hoiprior_core::frames::{iso_from_pose, pose_from_iso, world_from_gravity, wo
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::umetrack::UmeTrackHand;
 use hoiprior_schemas::{
-    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, MeshRef, NUM_KEYPOINTS, ObjectInfo, Pose,
-    SCHEMA_VERSION, Side, SourceFrame, SourceKind,
+    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, NUM_KEYPOINTS, ObjectInfo, Pose, SCHEMA_VERSION, Side,
+    SourceFrame, SourceKind,
 };
 use nalgebra::{Isometry3, Vector3};
 use serde::Deserialize;
@@ -532,19 +532,7 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
             Some(p) => {
                 let bytes = read_file(&p)?;
                 let m = TriMesh::from_glb(&bytes).map_err(|e| DatasetError::invalid(&p, "mesh", e.to_string()))?;
-                let (lo, hi) = m.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
-                let merged = m.merged(1e-6);
-                let r = MeshRef {
-                    uri: p.to_string_lossy().into_owned(),
-                    format: "glb".into(),
-                    units: "m".into(),
-                    vertices: m.vertices.len() as u64,
-                    triangles: m.triangles.len() as u64,
-                    bbox_min: lo,
-                    bbox_max: hi,
-                    watertight: merged.is_watertight(),
-                    sha256: crate::sha256_hex(&bytes),
-                };
+                let r = crate::mesh_ref(&m, p.to_string_lossy().into_owned(), "glb", &bytes);
                 meshes.push(MeshBlob { uid: uid.clone(), format: "glb".into(), bytes });
                 (Some(r), None)
             }

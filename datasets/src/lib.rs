@@ -80,6 +80,23 @@ pub fn load_episode(path: &Path) -> Result<LoadedEpisode> {
     }
 }
 
+/// The [`hoiprior_schemas::MeshRef`] of a mesh stored as `bytes` at `uri`: counts, bounding box,
+/// watertightness (after merging duplicate vertices within 1 µm) and the bytes' SHA-256.
+pub fn mesh_ref(mesh: &hoiprior_core::mesh::TriMesh, uri: String, format: &str, bytes: &[u8]) -> hoiprior_schemas::MeshRef {
+    let (lo, hi) = mesh.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
+    hoiprior_schemas::MeshRef {
+        uri,
+        format: format.into(),
+        units: "m".into(),
+        vertices: mesh.vertices.len() as u64,
+        triangles: mesh.triangles.len() as u64,
+        bbox_min: lo,
+        bbox_max: hi,
+        watertight: mesh.merged(1e-6).is_watertight(),
+        sha256: sha256_hex(bytes),
+    }
+}
+
 /// SHA-256 of bytes as lowercase hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest as _;

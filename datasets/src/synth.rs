@@ -21,8 +21,8 @@ use hoiprior_core::hand::open::open_hand_cached;
 use hoiprior_core::hand::{HandModel, HandPose, SkinnedHand};
 use hoiprior_core::rng::Lcg;
 use hoiprior_schemas::{
-    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, MeshRef, ObjectInfo, Pose, SCHEMA_VERSION, Side,
-    SourceFrame, SourceKind,
+    CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, ObjectInfo, Pose, SCHEMA_VERSION, Side, SourceFrame,
+    SourceKind,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -401,21 +401,10 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     for (i, (kind, uid)) in kinds.iter().zip(&uids).enumerate() {
         let mesh = kind.mesh();
         let bytes = mesh.to_obj().into_bytes();
-        let (lo, hi) = mesh.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
         objects.push(ObjectInfo {
             uid: uid.clone(),
             name: kind.name().into(),
-            mesh: Some(MeshRef {
-                uri: format!("attachment:mesh/{uid}.obj"),
-                format: "obj".into(),
-                units: "m".into(),
-                vertices: mesh.vertices.len() as u64,
-                triangles: mesh.triangles.len() as u64,
-                bbox_min: lo,
-                bbox_max: hi,
-                watertight: mesh.is_watertight(),
-                sha256: crate::sha256_hex(&bytes),
-            }),
+            mesh: Some(crate::mesh_ref(&mesh, format!("attachment:mesh/{uid}.obj"), "obj", &bytes)),
             mesh_missing_reason: None,
         });
         meshes.push(MeshBlob { uid: uid.clone(), format: "obj".into(), bytes });
