@@ -5,16 +5,16 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
-# 1. Debian packages: HDF5 for the EgoDex adapter.
+# 1. Debian packages: HDF5 for the EgoDex adapter, ffmpeg for the EgoDex-layout MP4s.
 need=()
-for p in libhdf5-dev pkg-config; do
+for p in libhdf5-dev pkg-config ffmpeg; do
     dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ]; then
     echo "==> installing ${need[*]}"
     SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
     $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
 fi
 
 # 2. Cargo target dir: reuse one outside the clone when it exists (CI and fresh clones share it).

@@ -14,6 +14,7 @@
 
 pub mod arrays;
 pub mod egodex;
+pub mod egodex_export;
 pub mod error;
 pub mod fixtures;
 pub mod grab;

@@ -9,9 +9,9 @@
 //! power grasp) and the instruction text. Tracks get realistic noise: keypoint jitter, per-joint
 //! confidence, one short glitch and one dropout outside the grasp window.
 //!
-//! Frames are ray-cast into RGB, depth and instance masks ([`crate::render`]). Deterministic for a
-//! seed on every machine ([`hoiprior_core::rng::Lcg`]). The EgoDex-layout output is not
-//! implemented yet (see the README).
+//! Frames are ray-cast into RGB, depth and instance masks ([`crate::render`]); the EgoDex layout
+//! is written by [`crate::egodex_export`]. Deterministic for a seed on every machine
+//! ([`hoiprior_core::rng::Lcg`]).
 
 use crate::grasp::{self, Approach, GraspConfig, GraspStyle};
 use crate::objects::ObjectKind;
@@ -564,6 +564,37 @@ mod tests {
             for f in t.glitch_frames["right"].iter().chain(&t.dropout_frames["right"]) {
                 assert!(*f + 5 < tr || *f > rel, "{}: corruption at {f} near the grasp ({tr}..{rel})", t.id);
             }
+        }
+    }
+
+    #[test]
+    fn egodex_layout_reads_back_to_the_same_tracks() {
+        let ep = generate(4, 1, &SynthConfig { frames: 60, render: false, ..Default::default() });
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("synthetic");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("1.hdf5");
+        crate::egodex_export::write_hdf5(&ep.loaded.episode, &path).unwrap();
+        let back = crate::egodex::read(&path).unwrap().episode;
+        let src = &ep.loaded.episode;
+        assert_eq!(back.len(), src.len());
+        assert_eq!(back.meta.instruction, src.meta.instruction);
+        for side in Side::BOTH {
+            for (a, b) in src.hand(side).iter().zip(back.hand(side)) {
+                if !a.is_valid() {
+                    assert!(b.confidence.iter().all(|c| *c == 0.0), "a dropout reads back with confidence 0");
+                    continue;
+                }
+                for (p, q) in a.keypoints.iter().zip(&b.keypoints) {
+                    let (p, q) = (p.unwrap(), q.unwrap());
+                    let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+                    assert!(d < 1e-5, "{side:?}: keypoint moved by {d} m through the EgoDex layout");
+                }
+            }
+        }
+        for (a, b) in src.camera_poses.iter().zip(&back.camera_poses) {
+            let (a, b) = (iso_from_pose(&a.unwrap()), iso_from_pose(&b.unwrap()));
+            assert!((a.translation.vector - b.translation.vector).norm() < 1e-5 && a.rotation.angle_to(&b.rotation) < 1e-5);
         }
     }
 

@@ -62,6 +62,14 @@ enum Command {
         /// Rendered image size `WxH`.
         #[arg(long, default_value = "320x240")]
         size: String,
+        /// `mcap` (canonical recordings) or `egodex` (`DIR/synthetic/<n>.hdf5` + `<n>.mp4`,
+        /// ARKit joint names, y-up world; needs the `ffmpeg` command for the MP4).
+        #[arg(long, default_value = "mcap")]
+        format: String,
+        /// With `--format egodex`: write a deliberate mistake for negative tests: `mm`
+        /// (millimetres) or `frame` (z-up world written as ARKit's y-up).
+        #[arg(long)]
+        mistake: Option<String>,
     },
     /// Fit a hand model to an episode's tracked keypoints (IK) and report the fit per hand.
     Ik {
@@ -152,7 +160,20 @@ fn convert(path: &Path, out: &Path, force: bool) -> Result<InspectReport> {
     Ok(report)
 }
 
-fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str) -> Result<()> {
+fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
+    use hoiprior_datasets::egodex_export::Mistake;
+    if format != "mcap" && format != "egodex" {
+        bail!("--format {format:?}: expected mcap or egodex");
+    }
+    let mistake = match mistake {
+        None => None,
+        Some("mm") => Some(Mistake::Millimetres),
+        Some("frame") => Some(Mistake::ZUpAsYUp),
+        Some(other) => bail!("--mistake {other:?}: expected mm or frame"),
+    };
+    if mistake.is_some() && format != "egodex" {
+        bail!("--mistake needs --format egodex");
+    }
     let (w, h) = size
         .split_once('x')
         .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
@@ -164,9 +185,20 @@ fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str) -> R
     for i in 0..episodes {
         let ep = hoiprior_datasets::synth::generate(seed, i, &cfg);
         let id = ep.truth.id.clone();
-        mcap_io::write_episode_file_with_images(&ep.loaded, &ep.images, &out.join(format!("{id}.mcap")))?;
-        let truth = out.join(format!("{id}.truth.json"));
-        let tmp = out.join(format!(".{id}.truth.json.tmp"));
+        let (dir, stem) = if format == "egodex" {
+            // EgoDex layout: task folder `synthetic`, episodes numbered.
+            let dir = out.join("synthetic");
+            std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+            hoiprior_datasets::egodex_export::write_hdf5_with(&ep.loaded.episode, &dir.join(format!("{i}.hdf5")), mistake)?;
+            let frames: Vec<Vec<u8>> = ep.images.iter().map(|f| f.rgb_png.clone()).collect();
+            hoiprior_datasets::egodex_export::write_mp4(&frames, cfg.fps, &dir.join(format!("{i}.mp4")))?;
+            (dir, i.to_string())
+        } else {
+            mcap_io::write_episode_file_with_images(&ep.loaded, &ep.images, &out.join(format!("{id}.mcap")))?;
+            (out.to_path_buf(), id.clone())
+        };
+        let truth = dir.join(format!("{stem}.truth.json"));
+        let tmp = dir.join(format!(".{stem}.truth.json.tmp"));
         std::fs::write(&tmp, serde_json::to_vec_pretty(&ep.truth).expect("truth serializes"))
             .with_context(|| format!("{}: cannot write", tmp.display()))?;
         std::fs::rename(&tmp, &truth).with_context(|| format!("{}: cannot rename into place", truth.display()))?;
@@ -265,7 +297,7 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     fixtures::write_grab_flat(&grab, 240).with_context(|| format!("{}: cannot write the GRAB demo file", grab.display()))?;
     sources.push(grab);
     let synth_dir = out.join("synth");
-    synth(&synth_dir, 2, 0, 150, "320x240")?;
+    synth(&synth_dir, 2, 0, 150, "320x240", "mcap", None)?;
     let mut synth_files: Vec<PathBuf> = std::fs::read_dir(&synth_dir)
         .with_context(|| format!("{}: cannot list", synth_dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -358,7 +390,9 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
-        Command::Synth { out, episodes, seed, frames_per_episode, size } => synth(&out, episodes, seed, frames_per_episode, &size),
+        Command::Synth { out, episodes, seed, frames_per_episode, size, format, mistake } => {
+            synth(&out, episodes, seed, frames_per_episode, &size, &format, mistake.as_deref())
+        }
         Command::Ik { path, model, json } => ik(&path, &model).map(|r| {
             if json {
                 println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));

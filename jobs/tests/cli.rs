@@ -136,3 +136,92 @@ fn synth_writes_recordings_and_truth_deterministically() {
     let bad = hoi(&["synth", "--out", a.to_str().unwrap(), "--size", "big"]);
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn synth_egodex_layout_reads_through_the_egodex_adapter() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = hoi(&[
+        "synth",
+        "--out",
+        tmp.path().to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--seed",
+        "2",
+        "--frames-per-episode",
+        "60",
+        "--size",
+        "64x48",
+        "--format",
+        "egodex",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let dir = tmp.path().join("synthetic");
+    assert!(dir.join("0.mp4").metadata().unwrap().len() > 0, "the MP4 is written next to the HDF5");
+    assert!(dir.join("0.truth.json").exists());
+    let v: serde_json::Value = serde_json::from_slice(&hoi(&["inspect", dir.join("0.hdf5").to_str().unwrap(), "--json"]).stdout).unwrap();
+    assert_eq!(v["source"], "egodex");
+    assert_eq!(v["frames"], 60);
+    assert_eq!(v["camera"]["image_frames"], 60);
+    assert!(!v["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("video")), "{}", v["warnings"]);
+    let bad = hoi(&["synth", "--out", tmp.path().to_str().unwrap(), "--format", "avi"]);
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn synth_mistakes_make_negative_test_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let make = |name: &str, mistake: &str| {
+        let dir = tmp.path().join(name);
+        let out = hoi(&[
+            "synth",
+            "--out",
+            dir.to_str().unwrap(),
+            "--episodes",
+            "1",
+            "--frames-per-episode",
+            "60",
+            "--size",
+            "32x24",
+            "--format",
+            "egodex",
+            "--mistake",
+            mistake,
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        dir.join("synthetic/0.hdf5")
+    };
+    // Millimetres: the EgoDex adapter refuses the file, naming it and the unit problem.
+    let mm = make("mm", "mm");
+    let out = hoi(&["inspect", mm.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("0.hdf5") && err.contains("millimetres"), "{err}");
+    // Frame mistake: readable, but the world is rotated: the hands end up beside the head, not below.
+    let fr = make("frame", "frame");
+    let good = tmp.path().join("good");
+    assert!(
+        hoi(&[
+            "synth",
+            "--out",
+            good.to_str().unwrap(),
+            "--episodes",
+            "1",
+            "--frames-per-episode",
+            "60",
+            "--size",
+            "32x24",
+            "--format",
+            "egodex"
+        ])
+        .status
+        .success()
+    );
+    let height = |p: &Path| {
+        let ep = hoiprior_datasets::load_episode(p).unwrap().episode;
+        ep.right.iter().find_map(|f| f.keypoints[0]).unwrap()[2]
+    };
+    let (bad_z, good_z) = (height(&fr), height(&good.join("synthetic/0.hdf5")));
+    assert!((bad_z - good_z).abs() > 0.3, "frame mistake should move the hands: {bad_z} vs {good_z}");
+    assert_eq!(hoi(&["synth", "--out", good.to_str().unwrap(), "--mistake", "mm"]).status.code(), Some(2));
+}
