@@ -4,7 +4,11 @@ use std::path::Path;
 use std::process::Command;
 
 fn hoi(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_hoi")).args(args).output().expect("run hoi")
+    // Tests run in parallel threads: a child spawned while another thread is writing its HDF5
+    // fixture inherits that file's descriptor (the HDF5 C library does not set close-on-exec) and
+    // with it the writer's lock, so a later reader of that file would fail to lock it. Readers
+    // here do not need HDF5's file locking.
+    Command::new(env!("CARGO_BIN_EXE_hoi")).env("HDF5_USE_FILE_LOCKING", "FALSE").args(args).output().expect("run hoi")
 }
 
 fn egodex(dir: &Path) -> std::path::PathBuf {
