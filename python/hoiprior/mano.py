@@ -65,6 +65,7 @@ Command line: ``python -m hoiprior.mano MANO_RIGHT.pkl MANO_RIGHT.npz``.
 
 from __future__ import annotations
 
+import abc
 import importlib
 import os
 import pickle
@@ -140,8 +141,9 @@ def _state_dict(state: object) -> dict[str, Any]:
     raise pickle.UnpicklingError(f"unsupported pickled state of type {type(state).__name__}")
 
 
-class _StandIn:
-    """Base of the stand-ins: an object that only stores the state it was unpickled with."""
+class _StandIn(abc.ABC):
+    """Base of the stand-ins: an object that only stores the state it was unpickled with.
+    Subclasses say how their state becomes a dense array (`to_array`)."""
 
     pickled_module: ClassVar[str] = ""
     pickled_name: ClassVar[str] = ""
@@ -164,9 +166,9 @@ class _StandIn:
     def __repr__(self) -> str:
         return f"<stand-in for {self.pickled_class}, state keys {sorted(self.state)}>"
 
+    @abc.abstractmethod
     def to_array(self, _depth: int = 0) -> FloatArray:
         """The value as a dense float64 numpy array."""
-        raise NotImplementedError
 
 
 def _dense(value: object, what: str, depth: int) -> FloatArray:
@@ -323,7 +325,7 @@ def _safe_bytearray(*args: object) -> bytearray:
 
 
 def _safe_reconstruct(subtype: object, shape: object, dtype: object) -> object:
-    """numpy's ``_reconstruct`` for plain ``ndarray`` only, with the placeholder shape ``(0,)``.
+    """numpy's ``_reconstruct`` for plain ``ndarray`` only, always with the empty shape ``(0,)``.
 
     Pickled arrays always pass ``(0,)`` here and get their real shape and data from
     ``__setstate__``; forcing it means a crafted pickle cannot make numpy allocate by shape alone.
