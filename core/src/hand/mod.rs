@@ -288,6 +288,28 @@ impl SkinnedHand {
             .collect()
     }
 
+    /// Position of vertex `v` and its full-space Jacobian rows `row..row + 3` (skinning plus pose
+    /// blend shapes). The rows' structural columns must be zero on entry (blend shapes add).
+    fn write_vertex_jacobian(&self, posed: &Posed, v: usize, jac: &mut DMatrix<f64>, row: usize) -> Vector3<f64> {
+        let sp = self.vertex_point(posed, v);
+        let w = self.skeleton.point_jacobian(posed, &sp, jac, row, 0);
+        self.blend_jacobian(posed, v, jac, row);
+        w
+    }
+
+    /// The 21 keypoints and their full-space Jacobian written into `jac` (structural columns
+    /// zero on entry).
+    fn write_keypoint_jacobian(&self, posed: &Posed, jac: &mut DMatrix<f64>) -> [Vector3<f64>; NUM_KEYPOINTS] {
+        let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
+        for (i, k) in self.keypoints.iter().enumerate() {
+            out[i] = match k {
+                KeypointDef::Point(p) => self.skeleton.point_jacobian(posed, p, jac, 3 * i, 0),
+                KeypointDef::Vertex(v) => self.write_vertex_jacobian(posed, *v as usize, jac, 3 * i),
+            };
+        }
+        out
+    }
+
     /// Map a full-space Jacobian (`rows × (6 + n_full)`) into the model's parameter space.
     fn reduce(&self, jac: DMatrix<f64>) -> DMatrix<f64> {
         match &self.basis {
@@ -355,36 +377,13 @@ impl HandModel for SkinnedHand {
                 }
             }
         }
-        let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
-        for (i, k) in self.keypoints.iter().enumerate() {
-            out[i] = match k {
-                KeypointDef::Point(p) => self.skeleton.point_jacobian(&posed, p, jac, 3 * i, 0),
-                KeypointDef::Vertex(v) => {
-                    let sp = self.vertex_point(&posed, *v as usize);
-                    let w = self.skeleton.point_jacobian(&posed, &sp, jac, 3 * i, 0);
-                    self.blend_jacobian(&posed, *v as usize, jac, 3 * i);
-                    w
-                }
-            };
-        }
-        out
+        self.write_keypoint_jacobian(&posed, jac)
     }
 
     fn keypoints_jacobian(&self, pose: &HandPose) -> ([Vector3<f64>; NUM_KEYPOINTS], DMatrix<f64>) {
         let posed = self.posed(pose, true);
         let mut jac = DMatrix::zeros(3 * NUM_KEYPOINTS, 6 + self.skeleton.num_params());
-        let mut out = [Vector3::zeros(); NUM_KEYPOINTS];
-        for (i, k) in self.keypoints.iter().enumerate() {
-            out[i] = match k {
-                KeypointDef::Point(p) => self.skeleton.point_jacobian(&posed, p, &mut jac, 3 * i, 0),
-                KeypointDef::Vertex(v) => {
-                    let sp = self.vertex_point(&posed, *v as usize);
-                    let w = self.skeleton.point_jacobian(&posed, &sp, &mut jac, 3 * i, 0);
-                    self.blend_jacobian(&posed, *v as usize, &mut jac, 3 * i);
-                    w
-                }
-            };
-        }
+        let out = self.write_keypoint_jacobian(&posed, &mut jac);
         (out, self.reduce(jac))
     }
 
@@ -398,9 +397,7 @@ impl HandModel for SkinnedHand {
         let mut jac = DMatrix::zeros(3 * ids.len(), 6 + self.skeleton.num_params());
         let mut out = Vec::with_capacity(ids.len());
         for (i, &v) in ids.iter().enumerate() {
-            let sp = self.vertex_point(&posed, v as usize);
-            out.push(self.skeleton.point_jacobian(&posed, &sp, &mut jac, 3 * i, 0));
-            self.blend_jacobian(&posed, v as usize, &mut jac, 3 * i);
+            out.push(self.write_vertex_jacobian(&posed, v as usize, &mut jac, 3 * i));
         }
         (out, self.reduce(jac))
     }
