@@ -218,7 +218,7 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     let (approach, style, region) = plan(target_kind, intent, Side::Right, &obj0);
     let g = grasp::synthesize(hand_r, target_kind, &obj0, &approach, style, &GraspConfig::default())
         .expect("synthetic objects are always reachable");
-    let grasp_iso = Isometry3::from_parts(Translation3::from(g.pose.translation), UnitQuaternion::from_scaled_axis(g.pose.global));
+    let grasp_iso = g.pose.world_from_wrist();
     let pre_iso = Isometry3::from_parts(Translation3::from(grasp_iso.translation.vector - approach.palm_normal * 0.08), grasp_iso.rotation);
     let rest_r = Isometry3::from_parts(Translation3::new(0.15, -0.22, 0.9), UnitQuaternion::from_euler_angles(0.0, 0.4, 0.3));
     let open = vec![0.0; 45];
@@ -272,17 +272,11 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
             (moved, g.pose.articulation.clone())
         } else if f < t_open_end {
             let s = min_jerk((f - t_down) as f64 / (t_open_end - t_down) as f64);
-            let placed = right
-                .last()
-                .map(|p: &HandPose| Isometry3::from_parts(Translation3::from(p.translation), UnitQuaternion::from_scaled_axis(p.global)))
-                .unwrap_or(grasp_iso);
+            let placed = right.last().map(HandPose::world_from_wrist).unwrap_or(grasp_iso);
             let art = if f < t_release { g.pose.articulation.clone() } else { lerp_vec(&g.pose.articulation, &preshape, s) };
             (placed, art)
         } else {
-            let start = right
-                .get(t_open_end.saturating_sub(1))
-                .map(|p: &HandPose| Isometry3::from_parts(Translation3::from(p.translation), UnitQuaternion::from_scaled_axis(p.global)))
-                .unwrap_or(grasp_iso);
+            let start = right.get(t_open_end.saturating_sub(1)).map(HandPose::world_from_wrist).unwrap_or(grasp_iso);
             let backed = Isometry3::from_parts(Translation3::from(start.translation.vector - approach.palm_normal * 0.08), start.rotation);
             let s = min_jerk((f - t_open_end) as f64 / (t_retreat_end.max(t_open_end + 1) - t_open_end) as f64);
             let iso = if s < 0.5 { lerp_iso(&start, &backed, s * 2.0) } else { lerp_iso(&backed, &rest_r, (s - 0.5) * 2.0) };

@@ -237,7 +237,7 @@ struct IkReport {
 }
 
 fn ik(path: &Path, model: &str) -> Result<IkReport> {
-    use hoiprior_core::hand::{HandModel, ModelSpec, ik as hik};
+    use hoiprior_core::hand::{ModelSpec, ik as hik};
     let loaded = load_episode(path)?;
     let ep = &loaded.episode;
     let spec = ModelSpec::parse(model)?;
@@ -260,7 +260,6 @@ fn ik(path: &Path, model: &str) -> Result<IkReport> {
             max_error_mm: errs.iter().copied().reduce(f64::max).map(|e| e * 1e3),
             ms_per_frame: ms,
         });
-        let _ = hand.name();
     }
     Ok(IkReport { id: ep.meta.id.clone(), model: model.to_string(), hands })
 }
