@@ -63,6 +63,13 @@ pub const ARKIT_DROPPED: [&str; 4] = ["IndexFingerMetacarpal", "MiddleFingerMeta
 pub const ATTRIBUTES: [&str; 7] =
     ["llm_description", "llm_description2", "which_llm_description", "llm_verbs", "llm_objects", "task", "environment"];
 
+/// A rigid transform as EgoDex stores it: row-major 4×4 float32, translations times `scale`
+/// (1 for metres; 1000 writes the millimetre mistake of negative tests).
+pub(crate) fn row_major_f32(iso: &Isometry3<f64>, scale: f64) -> [f32; 16] {
+    let m = iso.to_homogeneous();
+    std::array::from_fn(|i| (if i % 4 == 3 && i < 12 { m[(i / 4, 3)] * scale } else { m[(i / 4, i % 4)] }) as f32)
+}
+
 /// Full joint name, e.g. `leftIndexFingerTip`.
 pub fn joint_name(side: Side, joint: &str) -> String {
     format!("{}{joint}", side.as_str())

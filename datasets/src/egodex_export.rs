@@ -9,17 +9,12 @@
 //! The MP4 is encoded from PNG frames by the `ffmpeg` command (Debian's package; the set-up
 //! scripts install it).
 
-use crate::egodex::{ARKIT_DROPPED, ARKIT_JOINTS, joint_name};
+use crate::egodex::{ARKIT_DROPPED, ARKIT_JOINTS, joint_name, row_major_f32};
 use crate::error::{DatasetError, Result};
 use hoiprior_core::frames::{iso_from_pose, world_from_y_up};
 use hoiprior_schemas::{Episode, Side};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use std::path::Path;
-
-fn row_major(iso: &Isometry3<f64>) -> [f32; 16] {
-    let m = iso.to_homogeneous();
-    std::array::from_fn(|i| m[(i / 4, i % 4)] as f32)
-}
 
 /// A deliberate mistake in the written file, for negative tests of readers and QA.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -66,13 +61,7 @@ fn write_hdf5_at(ep: &Episode, file_path: &Path, path: &Path, mistake: Option<Mi
     let cg = file.create_group("confidences").map_err(err)?;
     let src_from_world = if mistake == Some(Mistake::ZUpAsYUp) { Isometry3::identity() } else { world_from_y_up().inverse() };
     let scale = if mistake == Some(Mistake::Millimetres) { 1000.0 } else { 1.0 };
-    let row_major = |iso: &Isometry3<f64>| {
-        let mut a = row_major(iso);
-        for r in 0..3 {
-            a[r * 4 + 3] *= scale as f32;
-        }
-        a
-    };
+    let row_major = |iso: &Isometry3<f64>| row_major_f32(iso, scale);
     let arkit_from_cv = Isometry3::from_parts(
         Translation3::identity(),
         UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)))),
@@ -85,13 +74,16 @@ fn write_hdf5_at(ep: &Episode, file_path: &Path, path: &Path, mistake: Option<Mi
     tg.new_dataset::<f32>().shape([n, 4, 4]).create("camera").map_err(err)?.write_raw(&data).map_err(err)?;
     for side in Side::BOTH {
         let track = ep.hand(side);
-        let mut last: Option<usize> = None;
+        // The frame whose keypoints each frame writes: itself, or the last tracked one (the first
+        // tracked one before any was seen).
+        let first = (0..n).find(|&g| track[g].is_valid()).unwrap_or(0);
+        let mut last = first;
         let frames: Vec<usize> = (0..n)
             .map(|f| {
                 if track[f].is_valid() {
-                    last = Some(f);
+                    last = f;
                 }
-                last.unwrap_or_else(|| (0..n).find(|&g| track[g].is_valid()).unwrap_or(f))
+                last
             })
             .collect();
         let iso_of = |f: usize, k: usize| -> Isometry3<f64> {

@@ -65,20 +65,6 @@ fn wrist_pose(s: f64, side: Side) -> Isometry3<f64> {
     Isometry3::from_parts(t, r)
 }
 
-fn row_major(iso: &Isometry3<f64>, scale: f64) -> [f32; 16] {
-    let mut m = iso.to_homogeneous();
-    for r in 0..3 {
-        m[(r, 3)] *= scale;
-    }
-    let mut out = [0f32; 16];
-    for r in 0..4 {
-        for c in 0..4 {
-            out[r * 4 + c] = m[(r, c)] as f32;
-        }
-    }
-    out
-}
-
 /// Write an EgoDex-layout file. `float32` datasets, as EgoDex stores them.
 pub fn write_egodex(path: &Path, fx: &EgodexFixture) -> hdf5::Result<()> {
     let file = hdf5::File::create(path)?;
@@ -96,7 +82,7 @@ pub fn write_egodex(path: &Path, fx: &EgodexFixture) -> hdf5::Result<()> {
             Translation3::new(0.02 * (3.0 * s).sin(), 1.6 + 0.01 * (5.0 * s).sin(), 0.0),
             UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.5 - 0.05 * s),
         );
-        data.extend_from_slice(&row_major(&head, fx.scale));
+        data.extend_from_slice(&crate::egodex::row_major_f32(&head, fx.scale));
     }
     tg.new_dataset::<f32>().shape([n, 4, 4]).create("camera")?.write_raw(&data)?;
     for side in Side::BOTH {
@@ -110,7 +96,7 @@ pub fn write_egodex(path: &Path, fx: &EgodexFixture) -> hdf5::Result<()> {
                 let w = wrist_pose(s, side);
                 let local = hand_local(joint, closure, side);
                 let pose = Isometry3::from_parts(Translation3::from(w.translation.vector + w.rotation * local), w.rotation);
-                data.extend_from_slice(&row_major(&pose, fx.scale));
+                data.extend_from_slice(&crate::egodex::row_major_f32(&pose, fx.scale));
                 conf.push(if joint.ends_with("Tip") { 0.8f32 } else { 0.95 });
             }
             tg.new_dataset::<f32>().shape([n, 4, 4]).create(name.as_str())?.write_raw(&data)?;
