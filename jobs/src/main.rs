@@ -147,7 +147,7 @@ fn print_report(r: &InspectReport) {
     }
 }
 
-fn convert(path: &Path, out: &Path, force: bool) -> Result<InspectReport> {
+fn convert(path: &Path, out: &Path, force: bool) -> Result<(hoiprior_datasets::LoadedEpisode, InspectReport)> {
     if out.exists() && !force {
         bail!("{}: output exists (pass --force to replace it)", out.display());
     }
@@ -157,7 +157,7 @@ fn convert(path: &Path, out: &Path, force: bool) -> Result<InspectReport> {
     mcap_io::write_episode_file(&loaded, out)?;
     pb.finish_and_clear();
     let report = inspect::summarize(&loaded, out, hoiprior_schemas::SourceKind::Mcap);
-    Ok(report)
+    Ok((loaded, report))
 }
 
 fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
@@ -237,9 +237,11 @@ struct IkReport {
 }
 
 fn ik(path: &Path, model: &str) -> Result<IkReport> {
+    ik_episode(&load_episode(path)?.episode, model)
+}
+
+fn ik_episode(ep: &hoiprior_schemas::Episode, model: &str) -> Result<IkReport> {
     use hoiprior_core::hand::{ModelSpec, ik as hik};
-    let loaded = load_episode(path)?;
-    let ep = &loaded.episode;
     let spec = ModelSpec::parse(model)?;
     let mut hands = Vec::new();
     for side in hoiprior_schemas::Side::BOTH {
@@ -314,22 +316,28 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     }
     let mcap_dir = out.join("mcap");
     let mut failures = 0;
+    let mut fits = Vec::new();
     println!("{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  file", "episode", "source", "frames", "left", "right", "objects");
     for src in &sources {
         let kind = detect_source(src).map(|k| k.as_str()).unwrap_or("?");
         let name = src.file_stem().and_then(|s| s.to_str()).unwrap_or("episode").to_string();
         let target = mcap_dir.join(format!("{kind}-{name}.mcap"));
-        match convert(src, &target, true).and_then(|_| Ok(inspect::inspect(&target)?)) {
-            Ok(r) => println!(
-                "{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  {}",
-                r.id,
-                r.origin.as_str(),
-                r.frames,
-                r.hands["left"].valid_frames,
-                r.hands["right"].valid_frames,
-                r.objects.len(),
-                target.display()
-            ),
+        // Inspect the written recording (not the source) to show the file reads back; fit the
+        // hands on the episode already in memory.
+        match convert(src, &target, true).and_then(|(loaded, _)| Ok((inspect::inspect(&target)?, ik_episode(&loaded.episode, "open")))) {
+            Ok((r, fit)) => {
+                fits.push(fit);
+                println!(
+                    "{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  {}",
+                    r.id,
+                    r.origin.as_str(),
+                    r.frames,
+                    r.hands["left"].valid_frames,
+                    r.hands["right"].valid_frames,
+                    r.objects.len(),
+                    target.display()
+                )
+            }
             Err(e) => {
                 failures += 1;
                 eprintln!("error: {e:#}");
@@ -344,8 +352,8 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     );
     // Hand models: fit the open default hand to every episode that has tracked keypoints.
     println!("\nIK of the open default hand to the tracked keypoints:");
-    for src in &sources {
-        match ik(src, "open") {
+    for fit in fits {
+        match fit {
             Ok(r) if r.hands.iter().any(|h| h.fitted > 0) => print_ik(&r),
             Ok(_) => {}
             Err(e) => {
@@ -379,7 +387,7 @@ fn main() -> std::process::ExitCode {
                 print_report(&r);
             }
         }),
-        Command::Convert { path, out, force } => convert(&path, &out, force).map(|r| {
+        Command::Convert { path, out, force } => convert(&path, &out, force).map(|(_, r)| {
             println!(
                 "wrote {} ({} frames; valid frames left {}, right {})",
                 out.display(),
