@@ -10,6 +10,8 @@
 //! * [`hand`]: the [`hand::HandModel`] interface and its models (open default hand, MANO from a
 //!   converted npz, UmeTrack), a generic skeleton with linear blend skinning and analytic
 //!   Jacobians, and IK to tracked keypoints.
+//! * [`stage`]: what every stage shares: the warning [`stage::Reporter`] and the run key
+//!   (hash of stage, version, config and inputs) for incremental reprocessing.
 //! * [`umetrack`]: the UmeTrack hand model (JSON, millimetres) and its forward kinematics to the
 //!   21 keypoints of our landmark order.
 //!
@@ -21,6 +23,7 @@ pub mod hand;
 pub mod mesh;
 pub mod rng;
 pub mod sdf;
+pub mod stage;
 pub mod umetrack;
 
 /// Errors of the core math and parsers.

@@ -86,3 +86,38 @@ pub fn episode_arrays(loaded: &LoadedEpisode) -> EpisodeArrays {
         object_poses,
     }
 }
+
+/// The inverse for one hand: frames from N×21×3 keypoints (NaN = missing) and N×21
+/// confidences, one per timestamp. Errors name the array and the expected length.
+pub fn hand_frames(
+    timestamps_ns: &[i64],
+    side: Side,
+    keypoints: &[f64],
+    confidence: &[f32],
+) -> Result<Vec<hoiprior_schemas::HandFrame>, crate::DatasetError> {
+    let n = timestamps_ns.len();
+    let bad = |what: &str, got: usize, want: usize| crate::DatasetError::Invalid {
+        path: std::path::PathBuf::from("<arrays>"),
+        field: format!("{}.{what}", side.as_str()),
+        reason: format!("has {got} values, expected {want} ({n} frames)"),
+    };
+    if keypoints.len() != n * NUM_KEYPOINTS * 3 {
+        return Err(bad("keypoints", keypoints.len(), n * NUM_KEYPOINTS * 3));
+    }
+    if confidence.len() != n * NUM_KEYPOINTS {
+        return Err(bad("confidence", confidence.len(), n * NUM_KEYPOINTS));
+    }
+    Ok((0..n)
+        .map(|f| {
+            let mut hf = hoiprior_schemas::HandFrame::missing(timestamps_ns[f], side);
+            for k in 0..NUM_KEYPOINTS {
+                let p = &keypoints[(f * NUM_KEYPOINTS + k) * 3..][..3];
+                if p.iter().all(|v| v.is_finite()) {
+                    hf.keypoints[k] = Some([p[0], p[1], p[2]]);
+                    hf.confidence[k] = confidence[f * NUM_KEYPOINTS + k];
+                }
+            }
+            hf
+        })
+        .collect())
+}

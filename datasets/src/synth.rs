@@ -5,7 +5,7 @@
 //! interaction — reach (minimum-jerk), close onto the object (physical contact from
 //! [`crate::grasp`]), lift/carry/rotate with the object attached rigidly, put down, release,
 //! retreat — and the left hand as a distractor (reach into the air, pause with an open hand,
-//! return). Intent (`use` / `hold`) picks the grasp region and style (handle/neck pinch vs body
+//! return); 40 % of the right hand's reaches hesitate mid-air first. Intent (`use` / `hold`) picks the grasp region and style (handle/neck pinch vs body
 //! power grasp) and the instruction text. Tracks get realistic noise: keypoint jitter, per-joint
 //! confidence, one short glitch and one dropout outside the grasp window.
 //!
@@ -34,6 +34,7 @@ pub const TABLE_HEIGHT: f64 = 0.75;
 /// Episode settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthConfig {
+    /// Frames per episode; raised to what the script needs (about 4.6 s).
     pub frames: usize,
     pub fps: f64,
     pub width: u32,
@@ -44,11 +45,13 @@ pub struct SynthConfig {
     pub glitches: bool,
     /// Ray-cast RGB, depth and instance masks for every frame.
     pub render: bool,
+    /// Let some reaches (40 %) hesitate mid-air before going on to the object.
+    pub hesitations: bool,
 }
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        SynthConfig { frames: 150, fps: 30.0, width: 320, height: 240, jitter: 0.002, glitches: true, render: true }
+        SynthConfig { frames: 150, fps: 30.0, width: 320, height: 240, jitter: 0.002, glitches: true, render: true, hesitations: true }
     }
 }
 
@@ -77,6 +80,13 @@ pub struct Truth {
     /// Per hand: true pose parameters per frame (`global` rotation vector, wrist `translation`,
     /// 45 `articulation` values) and clean keypoints (21 × 3).
     pub hand_poses: BTreeMap<String, Vec<TruthHandPose>>,
+    /// Per hand: grasp dwells `[touch, transition]` (the hand rests on the object while the
+    /// fingers close; a detection inside counts as correct).
+    #[serde(default)]
+    pub dwells: BTreeMap<String, Vec<[usize; 2]>>,
+    /// Per hand: mid-air pauses `[start, end]` with an open hand (not grasps).
+    #[serde(default)]
+    pub pauses: BTreeMap<String, Vec<[usize; 2]>>,
     /// Frames with an injected glitch / dropout per hand.
     pub glitch_frames: BTreeMap<String, Vec<usize>>,
     pub dropout_frames: BTreeMap<String, Vec<usize>>,
@@ -225,7 +235,20 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     let preshape = lerp_vec(&open, &g.pose.articulation, 0.35);
     let sec = |s: f64| (s * cfg.fps).round() as usize;
     let t_reach0 = sec(0.5) + (rng.next_u64() % 6) as usize;
-    let t_pre = t_reach0 + sec(0.9);
+    // Some reaches hesitate: the open hand stops mid-air off the straight path, then goes on
+    // (a speed minimum with a direction change that is not a grasp). Drawn from its own stream
+    // so the rest of the episode does not depend on it.
+    let mut hes_rng = Lcg::new(seed.wrapping_mul(7_919).wrapping_add(index as u64).wrapping_add(0x5eed));
+    let hesitation = cfg.hesitations && hes_rng.uniform() < 0.4;
+    let hover = Isometry3::from_parts(
+        Translation3::from(
+            rest_r.translation.vector.lerp(&pre_iso.translation.vector, 0.5)
+                + Vector3::new(0.0, -0.06 * hes_rng.uniform(), 0.08 + 0.04 * hes_rng.uniform()),
+        ),
+        rest_r.rotation.slerp(&pre_iso.rotation, 0.5),
+    );
+    let (t_hover, t_hover_end) = if hesitation { (t_reach0 + sec(0.45), t_reach0 + sec(0.75)) } else { (t_reach0, t_reach0) };
+    let t_pre = t_hover_end + if hesitation { sec(0.6) } else { sec(0.9) };
     let t_touch = t_pre + sec(0.4);
     let t_transition = t_touch + sec(0.25);
     let t_lift_end = t_transition + sec(0.6);
@@ -233,6 +256,8 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     let t_down = t_carry_end + sec(0.5);
     let t_release = t_down + sec(0.1);
     let t_open_end = t_release + sec(0.3);
+    // The script needs the release and the opening inside the episode.
+    let n = n.max(t_open_end + sec(0.3));
     let t_retreat_end = (t_open_end + sec(0.8)).min(n - 1);
     let carry_offset = Vector3::new(0.02, 0.12, 0.0);
     let lift = Vector3::new(0.0, 0.0, 0.12);
@@ -243,9 +268,15 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     for f in 0..n {
         let (iso, art) = if f < t_reach0 {
             (rest_r, open.clone())
+        } else if f < t_hover {
+            let s = min_jerk((f - t_reach0) as f64 / (t_hover - t_reach0) as f64);
+            (lerp_iso(&rest_r, &hover, s), open.clone())
+        } else if f < t_hover_end {
+            (hover, open.clone())
         } else if f < t_pre {
-            let s = min_jerk((f - t_reach0) as f64 / (t_pre - t_reach0) as f64);
-            (lerp_iso(&rest_r, &pre_iso, s), lerp_vec(&open, &preshape, s))
+            let s = min_jerk((f - t_hover_end) as f64 / (t_pre - t_hover_end) as f64);
+            let from = if hesitation { &hover } else { &rest_r };
+            (lerp_iso(from, &pre_iso, s), lerp_vec(&open, &preshape, s))
         } else if f < t_touch {
             let s = min_jerk((f - t_pre) as f64 / (t_touch - t_pre) as f64);
             (lerp_iso(&pre_iso, &grasp_iso, s), preshape.clone())
@@ -463,6 +494,11 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         style: format!("{style:?}").to_lowercase(),
         transitions: BTreeMap::from([("right".into(), vec![t_transition]), ("left".into(), vec![])]),
         releases: BTreeMap::from([("right".into(), vec![t_release]), ("left".into(), vec![])]),
+        dwells: BTreeMap::from([("right".into(), vec![[t_touch, t_transition]]), ("left".into(), vec![])]),
+        pauses: BTreeMap::from([
+            ("right".into(), if hesitation { vec![[t_hover, t_hover_end]] } else { vec![] }),
+            ("left".into(), vec![[p1, p2]]),
+        ]),
         contact_fingerpads,
         transition_penetration: g.max_penetration,
         object_poses: truth_objects,
@@ -541,7 +577,12 @@ mod tests {
             let t = &a.truth;
             let tr = t.transitions["right"][0];
             let rel = t.releases["right"][0];
-            assert!(tr < rel && rel < cfg.frames, "{}: transition {tr}, release {rel}", t.id);
+            assert!(tr < rel && rel < a.loaded.episode.len(), "{}: transition {tr}, release {rel}", t.id);
+            let [touch, end] = t.dwells["right"][0];
+            assert!(touch < end && end == tr, "{}: dwell {touch}..{end} ends at the transition {tr}", t.id);
+            for [p0, p1] in &t.pauses["right"] {
+                assert!(p1 < &touch && p0 < p1, "{}: the hesitation comes before the grasp", t.id);
+            }
             // Contact at the transition: the grasp touches with fingerpads, without penetration.
             assert!(t.contact_fingerpads.len() >= 2, "{}: contacts {:?}", t.id, t.contact_fingerpads);
             assert!(t.transition_penetration <= 0.002, "{}: penetration {}", t.id, t.transition_penetration);
@@ -595,16 +636,18 @@ mod tests {
     #[test]
     fn mcap_round_trip_reports_frames_and_hands() {
         let ep = generate(3, 0, &SynthConfig { frames: 60, width: 80, height: 60, ..Default::default() });
-        assert_eq!(ep.images.len(), 60);
+        let n = ep.loaded.episode.len();
+        assert!((60..=150).contains(&n), "the script needs about 4.6 s: {n} frames");
+        assert_eq!(ep.images.len(), n);
         let tmp = tempfile::tempdir().unwrap();
         let path = tmp.path().join(format!("{}.mcap", ep.truth.id));
         crate::mcap_io::write_episode_file_with_images(&ep.loaded, &ep.images, &path).unwrap();
         let r = crate::inspect::inspect(&path).unwrap();
-        assert_eq!(r.frames, 60);
+        assert_eq!(r.frames, n);
         assert_eq!(r.origin, SourceKind::Synthetic);
         let dropped = ep.truth.dropout_frames["right"].len();
-        assert_eq!(r.hands["right"].valid_frames, 60 - dropped);
-        assert_eq!(r.camera.as_ref().unwrap().image_frames, 60, "every frame references its rendered image");
+        assert_eq!(r.hands["right"].valid_frames, n - dropped);
+        assert_eq!(r.camera.as_ref().unwrap().image_frames, n, "every frame references its rendered image");
         assert_eq!(r.objects.len(), ep.loaded.episode.meta.objects.len());
         assert!(r.objects.iter().all(|o| o.mesh.as_ref().is_some_and(|m| m.watertight)));
     }

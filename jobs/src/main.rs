@@ -13,6 +13,8 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+mod transitions_cmd;
+
 #[derive(Parser, Debug)]
 #[command(name = "hoi", version, about = "hoiprior: aligned hand-object interaction priors from egocentric recordings")]
 struct Cli {
@@ -56,9 +58,15 @@ enum Command {
         /// Seed: the same seed gives the same episodes on any machine.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Frames per episode (30 Hz; at least 60).
+        /// Frames per episode (raised to what the script needs, about 4.6 s).
         #[arg(long, default_value_t = 150)]
         frames_per_episode: usize,
+        /// Frame rate (Hz).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// Skip ray-casting images (tracks, poses and truth only; much faster).
+        #[arg(long)]
+        no_render: bool,
         /// Rendered image size `WxH`.
         #[arg(long, default_value = "320x240")]
         size: String,
@@ -70,6 +78,26 @@ enum Command {
         /// (millimetres) or `frame` (z-up world written as ARKit's y-up).
         #[arg(long)]
         mistake: Option<String>,
+    },
+    /// Detect grasp-to-manipulation transitions per hand (stage `transitions`).
+    Transitions {
+        /// Any supported episode source.
+        path: PathBuf,
+        /// `default` (scored on finger closure, approach and carry; cleaned tracks) or `paper`
+        /// (FlowHOI's heuristic: speed minima with a direction or orientation change).
+        #[arg(long, default_value = "default")]
+        mode: String,
+        /// Print one JSON object (key `transitions`: list of {hand, frame, timestamp_ns, score, features}).
+        #[arg(long)]
+        json: bool,
+        /// Write an SVG of wrist speed and finger aperture over time with the transitions.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// Score a stage against ground truth (`<id>.truth.json` files from `hoi synth`).
+    Eval {
+        #[command(subcommand)]
+        what: EvalWhat,
     },
     /// Fit a hand model to an episode's tracked keypoints (IK) and report the fit per hand.
     Ik {
@@ -92,6 +120,24 @@ enum Command {
         /// Folder holding HOT3D clips (`Quest3/*`, `Aria/*`); skipped when absent.
         #[arg(long, default_value = "../shared/data/hot3d")]
         hot3d: PathBuf,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum EvalWhat {
+    /// Precision, recall and F1 of transition detection on every episode of DIR with truth.
+    Transitions {
+        dir: PathBuf,
+        /// `paper`, `default` or `both`.
+        #[arg(long, default_value = "both")]
+        mode: String,
+        /// A detection within this many frames of the true transition is correct (as is one
+        /// inside the grasp dwell).
+        #[arg(long, default_value_t = 5)]
+        tolerance: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -160,7 +206,24 @@ fn convert(path: &Path, out: &Path, force: bool) -> Result<(hoiprior_datasets::L
     Ok((loaded, report))
 }
 
-fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
+/// What `hoi synth` generates.
+#[derive(Debug, Clone, Copy)]
+struct SynthOpts {
+    episodes: usize,
+    seed: u64,
+    frames: usize,
+    fps: f64,
+    render: bool,
+}
+
+fn synth(out: &Path, o: &SynthOpts, size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
+    let (episodes, seed) = (o.episodes, o.seed);
+    if !(o.fps.is_finite() && o.fps > 0.0) {
+        bail!("--fps {}: expected a positive frame rate", o.fps);
+    }
+    if format == "egodex" && !o.render {
+        bail!("--format egodex writes the MP4 from rendered frames: drop --no-render");
+    }
     use hoiprior_datasets::egodex_export::Mistake;
     if format != "mcap" && format != "egodex" {
         bail!("--format {format:?}: expected mcap or egodex");
@@ -180,7 +243,8 @@ fn synth(out: &Path, episodes: usize, seed: u64, frames: usize, size: &str, form
         .filter(|(w, h)| *w > 0 && *h > 0)
         .with_context(|| format!("--size {size:?}: expected WxH, e.g. 320x240"))?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let cfg = hoiprior_datasets::synth::SynthConfig { frames: frames.max(60), width: w, height: h, ..Default::default() };
+    let cfg =
+        hoiprior_datasets::synth::SynthConfig { frames: o.frames, fps: o.fps, width: w, height: h, render: o.render, ..Default::default() };
     let pb = if std::io::stderr().is_terminal() { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
     for i in 0..episodes {
         let ep = hoiprior_datasets::synth::generate(seed, i, &cfg);
@@ -298,7 +362,7 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     fixtures::write_grab_flat(&grab, 240).with_context(|| format!("{}: cannot write the GRAB demo file", grab.display()))?;
     sources.push(grab);
     let synth_dir = out.join("synth");
-    synth(&synth_dir, 2, 0, 150, "320x240", "mcap", None)?;
+    synth(&synth_dir, &SynthOpts { episodes: 2, seed: 0, frames: 150, fps: 30.0, render: true }, "320x240", "mcap", None)?;
     let mut synth_files: Vec<PathBuf> = std::fs::read_dir(&synth_dir)
         .with_context(|| format!("{}: cannot list", synth_dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -397,8 +461,32 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
-        Command::Synth { out, episodes, seed, frames_per_episode, size, format, mistake } => {
-            synth(&out, episodes, seed, frames_per_episode, &size, &format, mistake.as_deref())
+        Command::Synth { out, episodes, seed, frames_per_episode, fps, no_render, size, format, mistake } => {
+            let opts = SynthOpts { episodes, seed, frames: frames_per_episode, fps, render: !no_render };
+            synth(&out, &opts, &size, &format, mistake.as_deref())
+        }
+        Command::Transitions { path, mode, json, plot } => {
+            transitions_cmd::parse_mode(&mode).and_then(|m| transitions_cmd::detect(&path, m, plot.as_deref())).map(|r| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                } else {
+                    transitions_cmd::print(&r);
+                }
+            })
+        }
+        Command::Eval { what: EvalWhat::Transitions { dir, mode, tolerance, json } } => {
+            let modes = if mode == "both" {
+                Ok(vec![hoiprior_transitions::TransitionMode::Paper, hoiprior_transitions::TransitionMode::Default])
+            } else {
+                transitions_cmd::parse_mode(&mode).map(|m| vec![m])
+            };
+            modes.and_then(|m| transitions_cmd::eval(&dir, &m, tolerance)).map(|r| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                } else {
+                    transitions_cmd::print_eval(&r);
+                }
+            })
         }
         Command::Ik { path, model, json } => ik(&path, &model).map(|r| {
             if json {
