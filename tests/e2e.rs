@@ -478,3 +478,25 @@ fn inspect_report_snapshot_hot3d_quest3() {
     }
     insta::assert_json_snapshot!(r);
 }
+
+#[test]
+fn transitions_run_on_the_real_hot3d_clips() {
+    let Some(shared) = shared_data() else { return };
+    for clip in ["hot3d/Quest3/P0002_273c2819", "hot3d/Aria/P0003_c701bd11"] {
+        let path = shared.join(clip);
+        if !path.exists() {
+            continue;
+        }
+        let ep = hoiprior_datasets::load_episode(&path).expect("clip loads").episode;
+        let mut rep = hoiprior_core::stage::Collect::default();
+        let out =
+            hoiprior_transitions::run(&hoiprior_transitions::Config::default(), &hoiprior_transitions::Input::from_episode(&ep), &mut rep)
+                .expect("transitions run");
+        for h in out.hands.values() {
+            assert_eq!(h.stats.frames, ep.len());
+            for t in &h.transitions {
+                assert!(t.frame < ep.len() && (0.0..=1.0).contains(&t.score));
+            }
+        }
+    }
+}

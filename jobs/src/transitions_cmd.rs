@@ -73,7 +73,7 @@ pub fn print(r: &TransitionsReport) {
             x.speed_mps,
             x.direction_change_deg,
             x.orientation_change_deg,
-            x.curl_change_deg,
+            x.curl_change_deg.unwrap_or(f64::NAN),
             x.carry_m * 100.0
         );
     }

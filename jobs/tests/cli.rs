@@ -116,7 +116,7 @@ fn synth_writes_recordings_and_truth_deterministically() {
             "--seed",
             "5",
             "--frames-per-episode",
-            "90",
+            "150",
             "--size",
             "96x72",
         ]);
@@ -134,7 +134,7 @@ fn synth_writes_recordings_and_truth_deterministically() {
     }
     let mcap = names.iter().find(|n| n.ends_with(".mcap")).unwrap();
     let v: serde_json::Value = serde_json::from_slice(&hoi(&["inspect", a.join(mcap).to_str().unwrap(), "--json"]).stdout).unwrap();
-    assert_eq!(v["frames"], 90);
+    assert_eq!(v["frames"], 150);
     assert_eq!(v["origin"], "synthetic");
     assert!(v["hands"]["right"]["valid_frames"].as_u64().unwrap() >= 86);
     let bad = hoi(&["synth", "--out", a.to_str().unwrap(), "--size", "big"]);
@@ -153,7 +153,7 @@ fn synth_egodex_layout_reads_through_the_egodex_adapter() {
         "--seed",
         "2",
         "--frames-per-episode",
-        "60",
+        "150",
         "--size",
         "64x48",
         "--format",
@@ -165,8 +165,8 @@ fn synth_egodex_layout_reads_through_the_egodex_adapter() {
     assert!(dir.join("0.truth.json").exists());
     let v: serde_json::Value = serde_json::from_slice(&hoi(&["inspect", dir.join("0.hdf5").to_str().unwrap(), "--json"]).stdout).unwrap();
     assert_eq!(v["source"], "egodex");
-    assert_eq!(v["frames"], 60);
-    assert_eq!(v["camera"]["image_frames"], 60);
+    assert_eq!(v["frames"], 150);
+    assert_eq!(v["camera"]["image_frames"], 150);
     assert!(!v["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("video")), "{}", v["warnings"]);
     let bad = hoi(&["synth", "--out", tmp.path().to_str().unwrap(), "--format", "avi"]);
     assert_eq!(bad.status.code(), Some(2));
@@ -228,4 +228,67 @@ fn synth_mistakes_make_negative_test_files() {
     let (bad_z, good_z) = (height(&fr), height(&good.join("synthetic/0.hdf5")));
     assert!((bad_z - good_z).abs() > 0.3, "frame mistake should move the hands: {bad_z} vs {good_z}");
     assert_eq!(hoi(&["synth", "--out", good.to_str().unwrap(), "--mistake", "mm"]).status.code(), Some(2));
+}
+
+#[test]
+fn transitions_json_plot_and_eval_on_generated_episodes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("set");
+    let d = dir.to_str().unwrap();
+    let out = hoi(&["synth", "--out", d, "--episodes", "6", "--seed", "4", "--no-render"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut mcaps: Vec<_> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "mcap")).collect();
+    mcaps.sort();
+    let first = mcaps[0].to_str().unwrap();
+    let svg = tmp.path().join("plot.svg");
+    let out = hoi(&["transitions", first, "--json", "--plot", svg.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let list = v["transitions"].as_array().unwrap();
+    assert_eq!(list.len(), 1, "{v}");
+    let t = &list[0];
+    assert_eq!(t["hand"], "right");
+    assert!(t["frame"].as_u64().is_some() && t["timestamp_ns"].as_i64().is_some());
+    let score = t["score"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&score));
+    assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+    // Text output and the paper mode.
+    let out = hoi(&["transitions", first, "--mode", "paper"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("mode paper"));
+    let out = hoi(&["transitions", first, "--mode", "fancy"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("paper or default"));
+    let out = hoi(&["transitions", first, "--plot", tmp.path().join("p.png").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "only SVG plots are written");
+    // Evaluation against the truth files, both modes.
+    let out = hoi(&["eval", "transitions", d, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["modes"]["default"]["episodes"], 6);
+    assert!(v["modes"]["default"]["f1"].as_f64().unwrap() >= 0.95, "{v}");
+    assert!(v["modes"]["paper"]["f1"].as_f64().unwrap() < v["modes"]["default"]["f1"].as_f64().unwrap());
+    // A corrupt episode is reported and skipped, the rest is scored.
+    std::fs::write(&mcaps[1], b"not an mcap").unwrap();
+    let out = hoi(&["eval", "transitions", d, "--json", "--mode", "default"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["modes"]["default"]["episodes"], 5);
+    assert!(v["errors"][0].as_str().unwrap().contains(mcaps[1].file_name().unwrap().to_str().unwrap()), "{v}");
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = hoi(&["eval", "transitions", empty.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "a folder without truth files is an error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no episodes with ground truth"));
+}
+
+#[test]
+fn transitions_reads_egodex_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = egodex(tmp.path());
+    let out = hoi(&["transitions", p.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["transitions"].is_array() && v["stats"]["left"]["frames"] == 30, "{v}");
 }

@@ -52,6 +52,7 @@ __all__ = [
     "load_episode",
     "inspect",
     "convert",
+    "detect_transitions",
 ]
 
 
@@ -171,3 +172,36 @@ def inspect(path: str | os.PathLike[str]) -> dict[str, Any]:
 def convert(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> None:
     """Convert any supported source to our canonical MCAP recording."""
     _native.convert(Path(path), Path(out))
+
+
+def detect_transitions(episode: Episode, **config: Any) -> dict[str, Any]:
+    """Grasp-to-manipulation transitions per hand (stage ``transitions``).
+
+    ``config`` sets fields of the stage config (``mode="paper"`` or ``"default"``,
+    ``local_window_s=1.0``, ...; see the README); an unknown name raises
+    :class:`InvalidInputError` naming it. Returns what ``hoi transitions --json`` prints: a dict
+    whose ``"transitions"`` is a list of ``{"hand", "frame", "timestamp_ns", "score",
+    "features"}``, with ``"rejected"`` candidates, per-hand ``"stats"`` and ``"warnings"``.
+    """
+    n = len(episode)
+
+    def arrays(side: str) -> tuple[np.ndarray, np.ndarray]:
+        h = episode.hands.get(side)
+        if h is None:
+            return np.full((n, 21, 3), np.nan), np.zeros((n, 21))
+        return (np.ascontiguousarray(h.keypoints, dtype=np.float64), np.ascontiguousarray(h.confidence, dtype=np.float64))
+
+    lk, lc = arrays("left")
+    rk, rc = arrays("right")
+    text = _native.detect_transitions(
+        episode.id,
+        np.ascontiguousarray(episode.timestamps_ns, dtype=np.int64),
+        float(episode.fps),
+        lk,
+        lc,
+        rk,
+        rc,
+        json.dumps(config),
+    )
+    result: dict[str, Any] = json.loads(text)
+    return result

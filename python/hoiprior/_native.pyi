@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "fit_hand", "hand_forward", "hand_model_info", "inspect_json", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "detect_transitions", "fit_hand", "hand_forward", "hand_model_info", "inspect_json", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture", "write_synth_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
@@ -41,3 +41,14 @@ def fit_hand(
     fps: float = 30.0,
     sequence: bool = True,
 ) -> dict[str, Any]: ...
+def detect_transitions(
+    episode_id: str,
+    timestamps_ns: npt.NDArray[np.int64],
+    fps: float,
+    left_keypoints: npt.NDArray[np.float64],
+    left_confidence: npt.NDArray[np.float64],
+    right_keypoints: npt.NDArray[np.float64],
+    right_confidence: npt.NDArray[np.float64],
+    config_json: str = "{}",
+) -> str: ...
+def write_synth_fixture(path: str | os.PathLike[str], seed: int = 0, index: int = 0, fps: float = 30.0) -> str: ...

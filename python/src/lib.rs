@@ -8,7 +8,7 @@
 use hoiprior_core::hand::{HandModel, HandPose, ModelSpec, SkinnedHand, ik};
 use hoiprior_datasets::{DatasetError, arrays, fixtures, inspect, load_episode, mcap_io};
 use hoiprior_schemas::Side;
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -18,6 +18,11 @@ pyo3::create_exception!(_native, InvalidInputError, HoipriorError, "A field is m
 pyo3::create_exception!(_native, CorruptFileError, HoipriorError, "A container is corrupt or truncated.");
 pyo3::create_exception!(_native, UnknownSourceError, HoipriorError, "The path is not a supported episode source.");
 pyo3::create_exception!(_native, NeedsInputError, HoipriorError, "The source needs a user-supplied file (e.g. MANO) or a conversion.");
+
+/// Stage errors are invalid input (a bad config field or mismatched arrays).
+fn stage_err(e: hoiprior_transitions::Error) -> PyErr {
+    InvalidInputError::new_err(e.to_string())
+}
 
 /// The one place Rust errors become Python exceptions.
 fn to_py_err(e: DatasetError) -> PyErr {
@@ -229,6 +234,54 @@ fn fit_hand<'py>(
     Ok(d)
 }
 
+/// Run the `transitions` stage on dense tracks. `left`/`right`: (keypoints N×21×3 with NaN
+/// for missing, confidence N×21); `config_json`: the stage config (unknown fields are an
+/// error). Returns the report as JSON (what `hoi transitions --json` prints).
+#[pyfunction]
+#[pyo3(signature = (episode_id, timestamps_ns, fps, left_keypoints, left_confidence, right_keypoints, right_confidence, config_json="{}"))]
+#[allow(clippy::too_many_arguments)]
+fn detect_transitions<'py>(
+    py: Python<'py>,
+    episode_id: &str,
+    timestamps_ns: PyReadonlyArray1<'py, i64>,
+    fps: f64,
+    left_keypoints: PyReadonlyArray3<'py, f64>,
+    left_confidence: PyReadonlyArray2<'py, f64>,
+    right_keypoints: PyReadonlyArray3<'py, f64>,
+    right_confidence: PyReadonlyArray2<'py, f64>,
+    config_json: &str,
+) -> PyResult<String> {
+    let ts: Vec<i64> = timestamps_ns.as_array().iter().copied().collect();
+    let flat = |a: &PyReadonlyArray3<'py, f64>| a.as_array().iter().copied().collect::<Vec<f64>>();
+    let conf = |a: &PyReadonlyArray2<'py, f64>| a.as_array().iter().map(|&c| c as f32).collect::<Vec<f32>>();
+    let (lk, lc, rk, rc) = (flat(&left_keypoints), conf(&left_confidence), flat(&right_keypoints), conf(&right_confidence));
+    let cfg = hoiprior_transitions::config_from_json(config_json).map_err(stage_err)?;
+    let report = py.detach(|| {
+        let left = arrays::hand_frames(&ts, Side::Left, &lk, &lc).map_err(to_py_err)?;
+        let right = arrays::hand_frames(&ts, Side::Right, &rk, &rc).map_err(to_py_err)?;
+        let input = hoiprior_transitions::Input { timestamps_ns: &ts, fps_hint: fps, left: &left, right: &right };
+        let mut rep = hoiprior_core::stage::Collect::default();
+        let out = hoiprior_transitions::run(&cfg, &input, &mut rep).map_err(stage_err)?;
+        let key = hoiprior_transitions::run_key(&cfg, &input.digest());
+        Ok::<_, PyErr>(out.report(episode_id, rep.0, key))
+    })?;
+    Ok(serde_json::to_string(&report).expect("report serializes"))
+}
+
+/// Write synthetic episode `index` of the set `seed` (no images) as MCAP to `path`; returns
+/// its ground truth as JSON (test fixture and quick experiments).
+#[pyfunction]
+#[pyo3(signature = (path, seed=0, index=0, fps=30.0))]
+fn write_synth_fixture(py: Python<'_>, path: PathBuf, seed: u64, index: usize, fps: f64) -> PyResult<String> {
+    py.detach(|| {
+        let cfg = hoiprior_datasets::synth::SynthConfig { fps, frames: (5.0 * fps) as usize, render: false, ..Default::default() };
+        let ep = hoiprior_datasets::synth::generate(seed, index, &cfg);
+        mcap_io::write_episode_file(&ep.loaded, &path)?;
+        Ok(serde_json::to_string(&ep.truth).expect("truth serializes"))
+    })
+    .map_err(to_py_err)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -248,5 +301,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(hand_model_info, m)?)?;
     m.add_function(wrap_pyfunction!(hand_forward, m)?)?;
     m.add_function(wrap_pyfunction!(fit_hand, m)?)?;
+    m.add_function(wrap_pyfunction!(detect_transitions, m)?)?;
+    m.add_function(wrap_pyfunction!(write_synth_fixture, m)?)?;
     Ok(())
 }

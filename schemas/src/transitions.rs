@@ -37,12 +37,13 @@ pub struct TransitionFeatures {
     /// Palm rotation across the frame (degrees).
     pub orientation_change_deg: f64,
     /// Relative finger closure across the frame: (aperture before − aperture after) / aperture
-    /// before; positive when the fingers close, negative when they open.
-    pub aperture_change: f64,
+    /// before; positive when the fingers close, negative when they open. `null` where the
+    /// hand shape was not examined (`paper` mode, or a candidate already rejected on motion).
+    pub aperture_change: Option<f64>,
     /// Change of finger curl (mean joint bend, degrees) across the frame, averaged over the two
     /// digits that close most: positive when the fingers close, negative when they open.
-    /// Decides `default` mode.
-    pub curl_change_deg: f64,
+    /// Decides `default` mode; `null` where not examined (as `aperture_change`).
+    pub curl_change_deg: Option<f64>,
     /// Fastest wrist speed in the window before the frame (m/s): the approach.
     pub approach_speed_mps: f64,
     /// Largest wrist displacement from the frame in the window after it (m): the carry-away.

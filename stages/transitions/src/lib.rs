@@ -33,7 +33,6 @@ use hoiprior_schemas::transitions::{RejectedCandidate, TrackStats, Transition, T
 use hoiprior_schemas::{Episode, HandFrame, SCHEMA_VERSION, Side};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use track::Signals;
 
 pub use hoiprior_schemas::transitions::TransitionMode;
 
@@ -74,7 +73,7 @@ pub struct Config {
     pub glitch_max_s: f64,
     /// Gaps up to this long are bridged by interpolation (s); longer ones split the track.
     pub bridge_max_s: f64,
-    /// `default`: the open hand is the least curled within this long before the stop (s).
+    /// `default`: the hand before the stop is the median over this long (s).
     pub aperture_window_s: f64,
     /// `default`: the held hand is the median within this long after the stop (s).
     pub hold_window_s: f64,
@@ -339,7 +338,7 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
     let n = frames.len();
     let paper = cfg.mode == TransitionMode::Paper;
     let palm: &[usize] = if paper { &[0] } else { &track::PALM };
-    let mut s: Signals = track::extract(frames, palm, cfg.min_confidence);
+    let mut s = track::extract(frames, palm, cfg.min_confidence);
     let mut stats = TrackStats { frames: n, tracked_frames: s.ok.iter().filter(|o| **o).count(), ..Default::default() };
     let mut out = HandOutput::default();
     if stats.tracked_frames == 0 {
@@ -351,7 +350,7 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
         return out;
     }
     if !paper {
-        let glitches = track::reject_glitches(&mut s, frames_of(cfg.glitch_max_s, fps), cfg.glitch_jump_m, 0.3);
+        let glitches = track::reject_glitches(&mut s, frames_of(cfg.glitch_max_s, fps), cfg.glitch_jump_m);
         stats.glitch_frames = glitches.len();
         if let Some(&first) = glitches.first() {
             rep.report(WARN.make(
@@ -397,18 +396,12 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
 
     let kernel = track::gaussian_kernel(cfg.smoothing_sigma_s * fps);
     let mut centre = vec![nalgebra::Vector3::zeros(); n];
-    let mut aperture = vec![f64::NAN; n];
-    let mut curl: [Vec<f64>; 5] = std::array::from_fn(|_| vec![f64::NAN; n]);
     let mut speed = vec![f64::NAN; n];
     let segs = track::segments(&s.ok);
     let half = ((cfg.local_window_s * fps) / 2.0).round() as usize;
     let mut candidates = Vec::new();
     for &(lo, hi) in &segs {
         track::smooth_vec3(&s.centre, lo, hi, &kernel, &mut centre);
-        track::smooth_scalar(&s.aperture, lo, hi, &kernel, &mut aperture);
-        for (x, y) in s.curl.iter().zip(curl.iter_mut()) {
-            track::smooth_scalar(x, lo, hi, &kernel, y);
-        }
         if hi - lo < 2 {
             continue;
         }
@@ -419,11 +412,12 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
         candidates.extend(track::local_minima(&speed, lo, hi, half).into_iter().map(|f| (f, lo, hi)));
     }
 
-    let sig = Signals { centre, ok: s.ok, aperture, curl, hand_size: s.hand_size, palm_points: s.palm_points };
+    let mut shapes = track::Shapes::new(frames, &s, cfg.min_confidence);
+    let smooth = Smoothed { centre: &centre, speed: &speed };
     let mut accepted: Vec<(Transition, usize, usize)> = Vec::new();
     let mut last_stop = None;
     for (f, lo, hi) in candidates {
-        let ev = evaluate(cfg, frames, &sig, &speed, f, lo, hi, fps);
+        let ev = evaluate(cfg, frames, &smooth, &mut shapes, f, lo, hi, fps);
         // Several minima inside one stop are one candidate (the default mode reports the stop).
         if !paper && last_stop == Some((ev.stop_start, ev.stop_end)) {
             continue;
@@ -458,13 +452,24 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
     out.transitions = accepted.into_iter().map(|e| e.0).collect();
     out.stats = stats;
     if cfg.keep_series {
-        out.series = Some(Series {
-            speed,
-            aperture: (0..n).map(|f| sig.aperture[f]).collect(),
-            curl: (0..n).map(|f| track::mean_curl(&sig.curl, f)).collect(),
-        });
+        // The display series: every frame shaped, then smoothed like the wrist track.
+        let rows: Vec<[f64; 6]> = (0..n).map(|f| shapes.get(f)).collect();
+        let raw_ap: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+        let raw_curl: Vec<f64> = rows.iter().map(track::mean_curl).collect();
+        let (mut aperture, mut curl) = (vec![f64::NAN; n], vec![f64::NAN; n]);
+        for &(lo, hi) in &segs {
+            track::smooth_scalar(&raw_ap, lo, hi, &kernel, &mut aperture);
+            track::smooth_scalar(&raw_curl, lo, hi, &kernel, &mut curl);
+        }
+        out.series = Some(Series { speed, aperture, curl });
     }
     out
+}
+
+/// The smoothed palm track of one hand.
+struct Smoothed<'a> {
+    centre: &'a [nalgebra::Vector3<f64>],
+    speed: &'a [f64],
 }
 
 /// Features of one candidate.
@@ -477,7 +482,17 @@ struct Evaluated {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn evaluate(cfg: &Config, frames: &[HandFrame], s: &Signals, speed: &[f64], f: usize, lo: usize, hi: usize, fps: f64) -> Evaluated {
+fn evaluate(
+    cfg: &Config,
+    frames: &[HandFrame],
+    s: &Smoothed<'_>,
+    shapes: &mut track::Shapes<'_>,
+    f: usize,
+    lo: usize,
+    hi: usize,
+    fps: f64,
+) -> Evaluated {
+    let speed = s.speed;
     let thr = cfg.stationary_speed_mps.max(1.5 * speed[f]);
     let (mut a, mut b) = (f, f);
     while a > lo && speed[a - 1] < thr {
@@ -498,7 +513,7 @@ fn evaluate(cfg: &Config, frames: &[HandFrame], s: &Signals, speed: &[f64], f: u
             .flat_map(|k| [g.checked_sub(k), Some(g + k)])
             .flatten()
             .filter(|&h| h >= lo && h < hi)
-            .find_map(|h| if s.ok[h] { track::palm_rotation(&frames[h], cfg.min_confidence) } else { None })
+            .find_map(|h| track::palm_rotation(&frames[h], cfg.min_confidence))
     };
     let orientation_change_deg = match (rot_near(a0), rot_near(b1)) {
         (Some(r0), Some(r1)) if a0 < b1 => track::rotation_angle(&r0, &r1).to_degrees(),
@@ -508,61 +523,77 @@ fn evaluate(cfg: &Config, frames: &[HandFrame], s: &Signals, speed: &[f64], f: u
     let approach_speed_mps = speed[a.saturating_sub(lookback).max(lo)..=a].iter().copied().filter(|v| v.is_finite()).fold(0.0, f64::max);
     let carry_end = (b + frames_of(cfg.carry_window_s, fps)).min(hi - 1);
     let carry_m = (b..=carry_end).map(|g| (s.centre[g] - s.centre[b]).norm()).fold(0.0, f64::max);
-    // Closure: the finger curl held after the stop (median) against the least curled shortly
-    // before it; the aperture (fingertips to palm) the same way, for the record.
-    let ap_lo = a.saturating_sub(frames_of(cfg.aperture_window_s, fps)).max(lo);
-    let hold_end = (b + frames_of(cfg.hold_window_s, fps)).min(hi - 1);
-    let held = |x: &[f64]| {
-        let mut v: Vec<f64> = x[b..=hold_end].iter().copied().filter(|v| v.is_finite()).collect();
-        track::median(&mut v).unwrap_or(f64::NAN)
-    };
-    let before = |x: &[f64], pick: fn(f64, f64) -> f64, init: f64| {
-        let v = x[ap_lo..=a].iter().copied().filter(|v| v.is_finite()).fold(init, pick);
-        if v == init { f64::NAN } else { v }
-    };
-    let open = before(&s.aperture, f64::max, f64::NEG_INFINITY);
-    let aperture_change = (open - held(&s.aperture)) / open;
-    // Per digit; the two digits that close most decide (a pinch closes two, a power grasp all).
-    let mut digits: Vec<f64> = s.curl.iter().map(|d| held(d) - before(d, f64::min, f64::INFINITY)).filter(|v| v.is_finite()).collect();
-    digits.sort_by(|a, b| b.total_cmp(a));
-    let curl_change_deg = if digits.is_empty() { f64::NAN } else { digits.iter().take(2).sum::<f64>() / digits.len().min(2) as f64 };
     let turned = direction_change_deg >= cfg.min_direction_change_deg || orientation_change_deg >= cfg.min_orientation_change_deg;
-    Evaluated {
+    let mut ev = Evaluated {
         features: TransitionFeatures {
             speed_mps: speed[f],
             direction_change_deg,
             orientation_change_deg,
-            aperture_change: if aperture_change.is_finite() { aperture_change } else { 0.0 },
-            curl_change_deg: if curl_change_deg.is_finite() { curl_change_deg } else { 0.0 },
+            aperture_change: None,
+            curl_change_deg: None,
             approach_speed_mps,
             carry_m,
         },
         stop_start: a,
         stop_end: b,
         turned,
+    };
+    // The hand shape is the costly part (every keypoint of every frame in the windows): only
+    // shape candidates the motion evidence has not already rejected.
+    if cfg.mode == TransitionMode::Paper || ev.motion_score(cfg).0 < cfg.min_score {
+        return ev;
     }
+    // Closure: the finger curl held after the stop against the curl shortly before it (medians,
+    // so jitter and one-frame finger glitches do not bias either side); the aperture
+    // (fingertips to palm) the same way, for the record.
+    let ap_lo = a.saturating_sub(frames_of(cfg.aperture_window_s, fps)).max(lo);
+    let hold_end = (b + frames_of(cfg.hold_window_s, fps)).min(hi - 1);
+    let held = shapes.median_over(b, hold_end);
+    let before = shapes.median_over(ap_lo, a);
+    let aperture_change = (before[0] - held[0]) / before[0];
+    // Per digit; the two digits that close most decide (a pinch closes two, a power grasp all).
+    let mut digits: Vec<f64> = (1..6).map(|d| held[d] - before[d]).filter(|v| v.is_finite()).collect();
+    digits.sort_by(|a, b| b.total_cmp(a));
+    let curl = if digits.is_empty() { f64::NAN } else { digits.iter().take(2).sum::<f64>() / digits.len().min(2) as f64 };
+    ev.features.aperture_change = aperture_change.is_finite().then_some(aperture_change);
+    ev.features.curl_change_deg = curl.is_finite().then_some(curl);
+    ev
 }
 
 impl Evaluated {
+    /// The weakest of the motion evidence (everything but the hand shape) and its name.
+    fn motion_score(&self, cfg: &Config) -> (f64, &'static str) {
+        let x = &self.features;
+        let turn = sigmoid((x.direction_change_deg - cfg.min_direction_change_deg) / 10.0)
+            .max(sigmoid((x.orientation_change_deg - cfg.min_orientation_change_deg) / 5.0));
+        [
+            (turn, "no_direction_change"),
+            (sigmoid((cfg.max_speed_mps - x.speed_mps) / 0.02), "too_fast"),
+            (sigmoid((x.carry_m - cfg.min_carry_m) / 0.01), "no_carry"),
+            (sigmoid((x.approach_speed_mps - cfg.min_approach_speed_mps) / 0.02), "no_approach"),
+        ]
+        .into_iter()
+        .fold((1.0, ""), |acc, (v, w)| if v < acc.0 { (v, w) } else { acc })
+    }
+
     /// Score in [0, 1] and, when rejected, why.
     fn decide(&self, cfg: &Config) -> (f64, Option<&'static str>) {
         let x = &self.features;
-        let motion = sigmoid((x.direction_change_deg - cfg.min_direction_change_deg) / 10.0)
-            .max(sigmoid((x.orientation_change_deg - cfg.min_orientation_change_deg) / 5.0));
         if cfg.mode == TransitionMode::Paper {
-            return (motion, if self.turned { None } else { Some("no_direction_change") });
+            let turn = sigmoid((x.direction_change_deg - cfg.min_direction_change_deg) / 10.0)
+                .max(sigmoid((x.orientation_change_deg - cfg.min_orientation_change_deg) / 5.0));
+            return (turn, if self.turned { None } else { Some("no_direction_change") });
         }
-        let factors = [
-            (motion, "no_direction_change"),
-            (sigmoid((cfg.max_speed_mps - x.speed_mps) / 0.02), "too_fast"),
-            (
-                sigmoid((x.curl_change_deg - cfg.min_curl_deg) / 2.0),
-                if x.curl_change_deg < 0.0 { "fingers_opening" } else { "fingers_open" },
-            ),
-            (sigmoid((x.carry_m - cfg.min_carry_m) / 0.01), "no_carry"),
-            (sigmoid((x.approach_speed_mps - cfg.min_approach_speed_mps) / 0.02), "no_approach"),
-        ];
-        let (score, why) = factors.iter().copied().fold((1.0, ""), |acc, (v, w)| if v < acc.0 { (v, w) } else { acc });
+        let (mut score, mut why) = self.motion_score(cfg);
+        if score >= cfg.min_score {
+            // Unknown hand shape (no finger keypoints around the stop) counts as no closure.
+            let curl = x.curl_change_deg.unwrap_or(0.0);
+            let closure = sigmoid((curl - cfg.min_curl_deg) / 2.0);
+            if closure < score {
+                score = closure;
+                why = if curl < 0.0 { "fingers_opening" } else { "fingers_open" };
+            }
+        }
         (score, if score >= cfg.min_score { None } else { Some(why) })
     }
 }

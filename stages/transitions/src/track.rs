@@ -21,34 +21,35 @@ fn point(f: &HandFrame, i: usize, min_conf: f32) -> Option<Vector3<f64>> {
     Some(Vector3::new(p[0], p[1], p[2]))
 }
 
-/// The raw per-frame signals of one hand (before smoothing).
+/// The per-frame palm track of one hand (before smoothing).
 #[derive(Debug, Clone, Default)]
 pub struct Signals {
-    /// Palm centre (mean of the palm points in use), metres; `ok[f]` says whether it is known.
+    /// Palm centre (mean of the palm points in use), metres; `ok[f]` says whether it is known
+    /// (measured or bridged).
     pub centre: Vec<Vector3<f64>>,
     pub ok: Vec<bool>,
-    /// Mean fingertip distance to the palm centre over the hand size (dimensionless); NaN
-    /// where unknown.
-    pub aperture: Vec<f64>,
-    /// Finger curl per digit (thumb, index, middle, ring, little): mean bend angle (degrees)
-    /// of the digit's three joints along its chain (wrist → MCP → PIP → DIP → tip; the
-    /// thumb's wrist → CMC → MCP → IP → tip); grows as the fingers close, whatever the grasp;
-    /// NaN where unknown.
-    pub curl: [Vec<f64>; 5],
+    /// Known from the frame's own keypoints (not bridged, not a rejected glitch).
+    pub measured: Vec<bool>,
     /// Hand size: median wrist → middle-MCP distance (m).
     pub hand_size: f64,
     /// Which keypoints make up the centre.
     pub palm_points: Vec<usize>,
 }
 
-/// Extract the signals. `palm_candidates` lists the keypoints that may form the centre; those
-/// present in fewer than half the tracked frames are left out, so one keypoint a source never
-/// tracks does not drop every frame, and the centre never jumps between point subsets.
+/// At most this many frames are sampled to choose the palm points and the hand size.
+const SAMPLE: usize = 1024;
+
+/// Extract the palm track. `palm_candidates` lists the keypoints that may form the centre;
+/// those present in fewer than half the tracked frames (sampled) are left out, so one
+/// keypoint a source never tracks does not drop every frame, and the centre never jumps
+/// between point subsets.
 pub fn extract(frames: &[HandFrame], palm_candidates: &[usize], min_conf: f32) -> Signals {
     let n = frames.len();
+    let stride = n.div_ceil(SAMPLE).max(1);
     let mut present = [0usize; NUM_KEYPOINTS];
     let mut tracked = 0usize;
-    for f in frames {
+    let mut sizes = Vec::with_capacity(SAMPLE);
+    for f in frames.iter().step_by(stride) {
         let mut any = false;
         for &i in palm_candidates {
             if point(f, i, min_conf).is_some() {
@@ -57,56 +58,113 @@ pub fn extract(frames: &[HandFrame], palm_candidates: &[usize], min_conf: f32) -
             }
         }
         tracked += usize::from(any);
+        if let (Some(w), Some(m)) = (point(f, 0, min_conf), point(f, 9, min_conf)) {
+            sizes.push((m - w).norm());
+        }
     }
     let palm_points: Vec<usize> = palm_candidates.iter().copied().filter(|&i| tracked > 0 && 2 * present[i] >= tracked).collect();
     let mut centre = vec![Vector3::zeros(); n];
     let mut ok = vec![false; n];
-    let mut aperture = vec![f64::NAN; n];
-    let mut curl: [Vec<f64>; 5] = std::array::from_fn(|_| vec![f64::NAN; n]);
-    let mut sizes = Vec::with_capacity(n);
-    for (k, f) in frames.iter().enumerate() {
-        if palm_points.is_empty() {
-            break;
-        }
-        let mut c = Vector3::zeros();
-        let mut all = true;
-        for &i in &palm_points {
-            match point(f, i, min_conf) {
-                Some(p) => c += p,
-                None => {
-                    all = false;
-                    break;
+    if !palm_points.is_empty() {
+        let inv = 1.0 / palm_points.len() as f64;
+        'frames: for (k, f) in frames.iter().enumerate() {
+            let mut c = Vector3::zeros();
+            for &i in &palm_points {
+                match point(f, i, min_conf) {
+                    Some(p) => c += p,
+                    None => continue 'frames,
                 }
             }
-        }
-        if !all {
-            continue;
-        }
-        c /= palm_points.len() as f64;
-        centre[k] = c;
-        ok[k] = true;
-        if let (Some(w), Some(m)) = (point(f, 0, min_conf), point(f, 9, min_conf)) {
-            sizes.push((m - w).norm());
-        }
-        let (mut sum, mut cnt) = (0.0, 0usize);
-        for &i in &TIPS {
-            if let Some(p) = point(f, i, min_conf) {
-                sum += (p - c).norm();
-                cnt += 1;
-            }
-        }
-        if cnt >= 3 {
-            aperture[k] = sum / cnt as f64;
-        }
-        for (d, v) in finger_curl(f, min_conf).into_iter().enumerate() {
-            curl[d][k] = v;
+            centre[k] = c * inv;
+            ok[k] = true;
         }
     }
     let hand_size = median(&mut sizes).unwrap_or(0.09).max(0.02);
-    for a in &mut aperture {
-        *a /= hand_size;
+    Signals { centre, measured: ok.clone(), ok, hand_size, palm_points }
+}
+
+/// Hand shape at one frame: `[aperture, curl thumb, index, middle, ring, little]`. Aperture:
+/// mean fingertip distance to `centre` over the hand size (at least 3 tips, else NaN).
+pub fn shape(f: &HandFrame, centre: &Vector3<f64>, hand_size: f64, min_conf: f32) -> [f64; 6] {
+    let p: [Option<Vector3<f64>>; NUM_KEYPOINTS] = std::array::from_fn(|i| point(f, i, min_conf));
+    let (mut sum, mut cnt) = (0.0, 0usize);
+    for &i in &TIPS {
+        if let Some(q) = p[i] {
+            sum += (q - centre).norm();
+            cnt += 1;
+        }
     }
-    Signals { centre, ok, aperture, curl, hand_size, palm_points }
+    let c = curl_of(&p);
+    [if cnt >= 3 { sum / cnt as f64 / hand_size } else { f64::NAN }, c[0], c[1], c[2], c[3], c[4]]
+}
+
+/// `acos` to within 7e-5 rad (Abramowitz & Stegun 4.4.45). Hand-written because it runs 15
+/// times per frame in the hot loop and libm's `acos` was half of the stage's time; curl is
+/// reported to 0.1°, far coarser than the error.
+#[inline]
+fn acos_fast(x: f64) -> f64 {
+    let x = x.clamp(-1.0, 1.0);
+    let a = x.abs();
+    let r = (1.0 - a).sqrt() * (1.570_728_8 + a * (-0.212_114_4 + a * (0.074_261_0 - a * 0.018_729_3)));
+    if x >= 0.0 { r } else { std::f64::consts::PI - r }
+}
+
+fn curl_of(p: &[Option<Vector3<f64>>; NUM_KEYPOINTS]) -> [f64; 5] {
+    CHAINS.map(|c| {
+        let mut sum = 0.0;
+        for j in 1..4 {
+            let (Some(a), Some(b), Some(d)) = (p[c[j - 1]], p[c[j]], p[c[j + 1]]) else { return f64::NAN };
+            let (u, v) = (b - a, d - b);
+            let nn = (u.norm_squared() * v.norm_squared()).sqrt();
+            if nn <= 0.0 {
+                return f64::NAN;
+            }
+            sum += acos_fast(u.dot(&v) / nn);
+        }
+        (sum / 3.0).to_degrees()
+    })
+}
+
+/// Lazily computed, memoized hand shapes of measured frames (NaN elsewhere): candidates only
+/// look at a few frames around each stop, so most frames of a long track are never shaped.
+#[derive(Debug)]
+pub struct Shapes<'a> {
+    frames: &'a [HandFrame],
+    signals: &'a Signals,
+    min_conf: f32,
+    cache: Vec<Option<[f64; 6]>>,
+}
+
+impl<'a> Shapes<'a> {
+    pub fn new(frames: &'a [HandFrame], signals: &'a Signals, min_conf: f32) -> Self {
+        Shapes { frames, signals, min_conf, cache: vec![None; frames.len()] }
+    }
+
+    pub fn get(&mut self, f: usize) -> [f64; 6] {
+        if let Some(v) = self.cache[f] {
+            return v;
+        }
+        let v = if self.signals.measured[f] {
+            shape(&self.frames[f], &self.signals.centre[f], self.signals.hand_size, self.min_conf)
+        } else {
+            [f64::NAN; 6]
+        };
+        self.cache[f] = Some(v);
+        v
+    }
+
+    /// Per channel, the median over `[lo, hi]` (NaN samples skipped).
+    pub fn median_over(&mut self, lo: usize, hi: usize) -> [f64; 6] {
+        for f in lo..=hi {
+            self.get(f);
+        }
+        let mut buf: Vec<f64> = Vec::with_capacity(hi + 1 - lo);
+        std::array::from_fn(|c| {
+            buf.clear();
+            buf.extend(self.cache[lo..=hi].iter().flatten().map(|r| r[c]).filter(|x| x.is_finite()));
+            median(&mut buf).unwrap_or(f64::NAN)
+        })
+    }
 }
 
 /// Keypoint chains of the five digits, from the wrist.
@@ -115,32 +173,13 @@ const CHAINS: [[usize; 5]; 5] = [[0, 1, 2, 3, 4], [0, 5, 6, 7, 8], [0, 9, 10, 11
 /// Per digit, the mean bend angle (degrees) of its three joints; NaN for a digit with a
 /// missing keypoint.
 pub fn finger_curl(f: &HandFrame, min_conf: f32) -> [f64; 5] {
-    CHAINS.map(|c| {
-        let p: [Option<Vector3<f64>>; 5] = c.map(|i| point(f, i, min_conf));
-        let mut sum = 0.0;
-        for j in 1..4 {
-            let (Some(a), Some(b), Some(d)) = (p[j - 1], p[j], p[j + 1]) else { return f64::NAN };
-            let (u, v) = (b - a, d - b);
-            let nn = u.norm() * v.norm();
-            if nn <= 0.0 {
-                return f64::NAN;
-            }
-            sum += (u.dot(&v) / nn).clamp(-1.0, 1.0).acos();
-        }
-        (sum / 3.0).to_degrees()
-    })
+    curl_of(&std::array::from_fn(|i| point(f, i, min_conf)))
 }
 
 /// Mean over the digits with a known curl (NaN if none).
-pub fn mean_curl(curl: &[Vec<f64>; 5], f: usize) -> f64 {
-    let (mut s, mut c) = (0.0, 0);
-    for d in curl {
-        if d[f].is_finite() {
-            s += d[f];
-            c += 1;
-        }
-    }
-    if c == 0 { f64::NAN } else { s / c as f64 }
+pub fn mean_curl(shape: &[f64; 6]) -> f64 {
+    let v: Vec<f64> = shape[1..].iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
 }
 
 /// Palm orientation at one frame from the wrist, index MCP, middle MCP and little MCP
@@ -173,38 +212,29 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     Some(*m)
 }
 
-/// A finger-curl jump (degrees) off the local median that marks a finger glitch.
-pub const CURL_JUMP_DEG: f64 = 20.0;
-
 /// Reject frames whose centre is more than `jump` metres off the median of the known centres
-/// within ±`half` frames (and apertures more than `aperture_jump`, or curls more than [`CURL_JUMP_DEG`], off theirs: the
-/// fingers alone are then unknown). A median of a
-/// monotone motion is the sample itself, so fast real motion is never rejected; a glitch of up
-/// to `half` frames is a minority of the window and is. Only windows that contain a jump of
-/// more than `jump / 2` between neighbours are examined. Returns the rejected frames.
-pub fn reject_glitches(s: &mut Signals, half: usize, jump: f64, aperture_jump: f64) -> Vec<usize> {
+/// within ±`half` frames. A median of a monotone motion is the sample itself, so fast real
+/// motion is never rejected; a glitch of up to `half` frames is a minority of the window and
+/// is. Only frames near a large second difference (an abrupt jump, not a fast smooth motion)
+/// are examined. Rejected frames are no longer known or measured. Returns them.
+pub fn reject_glitches(s: &mut Signals, half: usize, jump: f64) -> Vec<usize> {
     let n = s.ok.len();
-    // Frames next to a large step between consecutive known samples.
     let mut suspicious = vec![false; n];
-    let mut prev: Option<usize> = None;
-    for f in 0..n {
-        if !s.ok[f] {
-            continue;
-        }
-        if let Some(p) = prev
-            && ((s.centre[f] - s.centre[p]).norm() > jump / 2.0
-                || (s.aperture[f] - s.aperture[p]).abs() > aperture_jump / 2.0
-                || (mean_curl(&s.curl, f) - mean_curl(&s.curl, p)).abs() > CURL_JUMP_DEG / 2.0)
-        {
-            let lo = p.saturating_sub(half);
-            let hi = (f + half).min(n - 1);
+    let known: Vec<usize> = (0..n).filter(|&f| s.ok[f]).collect();
+    for w in known.windows(3) {
+        let (a, b, c) = (w[0], w[1], w[2]);
+        let second = s.centre[a] - 2.0 * s.centre[b] + s.centre[c];
+        // A jump right after a gap has no smooth reference: check around it too.
+        if second.norm() > jump / 2.0 || c - a > 2 {
+            let lo = a.saturating_sub(half);
+            let hi = (c + half).min(n - 1);
             suspicious[lo..=hi].fill(true);
         }
-        prev = Some(f);
     }
     let mut rejected = Vec::new();
-    let mut reject_aperture = Vec::new();
     let mut buf: Vec<f64> = Vec::with_capacity(2 * half + 1);
+    let mut left: Vec<usize> = Vec::with_capacity(half);
+    let mut right: Vec<usize> = Vec::with_capacity(half);
     for f in 0..n {
         if !suspicious[f] || !s.ok[f] {
             continue;
@@ -212,44 +242,28 @@ pub fn reject_glitches(s: &mut Signals, half: usize, jump: f64, aperture_jump: f
         // A symmetric window of known samples (as many on each side), so a clipped window at
         // a track end or a gap does not shift the median of a fast motion; with fewer than
         // two known samples on a side the frame cannot be judged and is kept.
-        let left: Vec<usize> = (f.saturating_sub(half)..f).rev().filter(|&g| s.ok[g]).collect();
-        let right: Vec<usize> = (f + 1..=(f + half).min(n - 1)).filter(|&g| s.ok[g]).collect();
+        left.clear();
+        left.extend((f.saturating_sub(half)..f).rev().filter(|&g| s.ok[g]));
+        right.clear();
+        right.extend((f + 1..=(f + half).min(n - 1)).filter(|&g| s.ok[g]));
         let m = left.len().min(right.len());
         if m < 2 {
             continue;
         }
-        let window: Vec<usize> = left[..m].iter().chain(&right[..m]).copied().chain(std::iter::once(f)).collect();
         let mut med = Vector3::zeros();
         for d in 0..3 {
             buf.clear();
-            buf.extend(window.iter().map(|&g| s.centre[g][d]));
+            buf.extend(left[..m].iter().chain(&right[..m]).map(|&g| s.centre[g][d]));
+            buf.push(s.centre[f][d]);
             med[d] = median(&mut buf).unwrap_or(s.centre[f][d]);
         }
         if (s.centre[f] - med).norm() > jump {
             rejected.push(f);
-            continue;
-        }
-        let value = |c: usize, g: usize| if c == 0 { s.aperture[g] } else { mean_curl(&s.curl, g) };
-        for (c, limit) in [(0, aperture_jump), (1, CURL_JUMP_DEG)] {
-            let x = value(c, f);
-            if x.is_finite() {
-                buf.clear();
-                buf.extend(window.iter().map(|&g| value(c, g)).filter(|v| v.is_finite()));
-                if let Some(m) = median(&mut buf)
-                    && (x - m).abs() > limit
-                {
-                    reject_aperture.push(f);
-                    break;
-                }
-            }
         }
     }
-    for &f in rejected.iter().chain(&reject_aperture) {
-        s.ok[f] = s.ok[f] && !rejected.contains(&f);
-        s.aperture[f] = f64::NAN;
-        for d in &mut s.curl {
-            d[f] = f64::NAN;
-        }
+    for &f in &rejected {
+        s.ok[f] = false;
+        s.measured[f] = false;
     }
     rejected
 }
@@ -290,34 +304,7 @@ pub fn bridge(s: &mut Signals, max_len: usize) -> Vec<Gap> {
         }
         gaps.push(Gap { start, end, bridged });
     }
-    // Apertures: bridge short runs of unknown values inside known-centre stretches.
-    bridge_scalar(&mut s.aperture, &s.ok, max_len);
-    for channel in &mut s.curl {
-        bridge_scalar(channel, &s.ok, max_len);
-    }
     gaps
-}
-
-fn bridge_scalar(x: &mut [f64], ok: &[bool], max_len: usize) {
-    let n = x.len();
-    let mut f = 0;
-    while f < n {
-        if x[f].is_finite() || !ok[f] {
-            f += 1;
-            continue;
-        }
-        let start = f;
-        while f < n && ok[f] && !x[f].is_finite() {
-            f += 1;
-        }
-        if start > 0 && f < n && x[start - 1].is_finite() && x[f].is_finite() && f - start <= max_len {
-            let (a, b) = (start - 1, f);
-            for g in start..f {
-                let t = (g - a) as f64 / (b - a) as f64;
-                x[g] = x[a] + (x[b] - x[a]) * t;
-            }
-        }
-    }
 }
 
 /// Maximal runs of known frames `[start, end)`.
@@ -449,13 +436,20 @@ mod tests {
     }
 
     #[test]
+    fn fast_acos_is_within_its_stated_error() {
+        for i in 0..=2000 {
+            let x = -1.0 + i as f64 / 1000.0;
+            assert!((acos_fast(x) - x.acos()).abs() < 7e-5, "x = {x}");
+        }
+    }
+
+    #[test]
     fn gaps_are_bridged_only_when_short_and_bounded() {
         let n = 20;
         let mut s = Signals {
             centre: (0..n).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect(),
             ok: vec![true; n],
-            aperture: vec![1.0; n],
-            curl: std::array::from_fn(|_| vec![30.0; n]),
+            measured: vec![true; n],
             hand_size: 0.09,
             palm_points: PALM.to_vec(),
         };
@@ -482,15 +476,14 @@ mod tests {
         let mut s = Signals {
             centre: (0..n).map(|i| Vector3::new(0.05 * i as f64, 0.0, 0.0)).collect(),
             ok: vec![true; n],
-            aperture: vec![1.0; n],
-            curl: std::array::from_fn(|_| vec![30.0; n]),
+            measured: vec![true; n],
             hand_size: 0.09,
             palm_points: PALM.to_vec(),
         };
-        assert!(reject_glitches(&mut s.clone(), 4, 0.03, 0.3).is_empty(), "monotone fast motion is not a glitch");
+        assert!(reject_glitches(&mut s.clone(), 4, 0.03).is_empty(), "monotone fast motion is not a glitch");
         for f in 30..33 {
             s.centre[f].y += 0.06;
         }
-        assert_eq!(reject_glitches(&mut s, 4, 0.03, 0.3), vec![30, 31, 32]);
+        assert_eq!(reject_glitches(&mut s, 4, 0.03), vec![30, 31, 32]);
     }
 }

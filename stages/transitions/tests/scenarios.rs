@@ -189,7 +189,7 @@ fn nan_frames_are_missing_values_not_poison() {
     let (out, _) = detect(&ep.loaded.episode, &Config::default());
     assert_found(&ep, &out);
     let t = &out.hands[&Side::Right].transitions[0];
-    assert!(t.score.is_finite() && t.features.speed_mps.is_finite() && t.features.curl_change_deg.is_finite());
+    assert!(t.score.is_finite() && t.features.speed_mps.is_finite() && t.features.curl_change_deg.is_some_and(f64::is_finite));
     assert!(out.hands[&Side::Right].stats.bridged_frames >= 3);
 }
 
