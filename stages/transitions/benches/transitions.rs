@@ -3,9 +3,11 @@
 //! and confidence of both hands once (summing them), the floor of any detector over the
 //! episode model.
 //!
+//! A frame is one episode frame with both hands (hand-track frames/s is twice the figure).
+//!
 //! Run: `cargo bench -p hoiprior-transitions --bench transitions [-- EPISODES]` (default 200
-//! synthetic episodes of 150 frames, concatenated: 30 000 frames, 16.7 min at 30 Hz). Prints a
-//! table and one JSON line.
+//! synthetic episodes of about 150 frames, concatenated: 30 000 frames, 16.7 min at 30 Hz).
+//! Prints a table and one JSON line.
 
 use hoiprior_core::stage::Collect;
 use hoiprior_datasets::synth::{SynthConfig, generate};
@@ -61,7 +63,14 @@ fn main() {
     });
     let input = Input::from_episode(&ep);
     let mut rows = Vec::new();
-    for (name, c) in [("default", Config::default()), ("paper", Config::paper())] {
+    // The third row skips the hand-shape step (every candidate is rejected on motion first):
+    // the difference to `default` is what the finger-closure evidence costs.
+    let rows_cfg = [
+        ("default", Config::default()),
+        ("paper", Config::paper()),
+        ("default, no hand shape", Config { min_score: 1.0, ..Config::default() }),
+    ];
+    for (name, c) in rows_cfg {
         let mut found = 0;
         let t = median_time(reps, || {
             let out = run(&c, black_box(&input), &mut Collect::default()).expect("run");

@@ -283,11 +283,15 @@ pub fn run_key(cfg: &Config, input_digest: &str) -> String {
 /// Frame rate from the mean timestamp step (steps beyond 1.5 × the median, i.e. dropped
 /// frames, left out; integer-nanosecond rounding averages away), else the hint.
 fn frame_rate(ts: &[i64], hint: f64) -> Option<f64> {
-    let steps: Vec<f64> = ts.windows(2).map(|w| (w[1] - w[0]) as f64).filter(|d| *d > 0.0).collect();
-    match track::median(&mut steps.clone()) {
+    let step = |w: &[i64]| (w[1] - w[0]) as f64;
+    // The median of (at most 1024 sampled) steps, then the mean of the regular ones.
+    let stride = ts.len().div_ceil(1024).max(1);
+    let mut sample: Vec<f64> = ts.windows(2).step_by(stride).map(step).filter(|d| *d > 0.0).collect();
+    match track::median(&mut sample) {
         Some(m) => {
-            let regular: Vec<f64> = steps.into_iter().filter(|d| *d <= 1.5 * m).collect();
-            Some(1e9 * regular.len() as f64 / regular.iter().sum::<f64>())
+            let (sum, count) =
+                ts.windows(2).map(step).filter(|d| *d > 0.0 && *d <= 1.5 * m).fold((0.0, 0usize), |(s, c), d| (s + d, c + 1));
+            Some(1e9 * count as f64 / sum)
         }
         None if hint.is_finite() && hint > 0.0 => Some(hint),
         None => None,
@@ -548,8 +552,9 @@ fn evaluate(
     // (fingertips to palm) the same way, for the record.
     let ap_lo = a.saturating_sub(frames_of(cfg.aperture_window_s, fps)).max(lo);
     let hold_end = (b + frames_of(cfg.hold_window_s, fps)).min(hi - 1);
-    let held = shapes.median_over(b, hold_end);
-    let before = shapes.median_over(ap_lo, a);
+    let step = (fps / 15.0).round().max(1.0) as usize;
+    let held = shapes.median_over(b, hold_end, step);
+    let before = shapes.median_over(ap_lo, a, step);
     let aperture_change = (before[0] - held[0]) / before[0];
     // Per digit; the two digits that close most decide (a pinch closes two, a power grasp all).
     let mut digits: Vec<f64> = (1..6).map(|d| held[d] - before[d]).filter(|v| v.is_finite()).collect();

@@ -153,15 +153,16 @@ impl<'a> Shapes<'a> {
         v
     }
 
-    /// Per channel, the median over `[lo, hi]` (NaN samples skipped).
-    pub fn median_over(&mut self, lo: usize, hi: usize) -> [f64; 6] {
-        for f in lo..=hi {
-            self.get(f);
-        }
-        let mut buf: Vec<f64> = Vec::with_capacity(hi + 1 - lo);
+    /// Per channel, the median over every `step`-th frame of `[lo, hi]` (NaN samples
+    /// skipped). A grasp closes over a few tenths of a second, so sampling at ~15 Hz keeps
+    /// the change (10 Hz did not: medians of 4 samples let noise through) at half the cost
+    /// of every frame at 30 Hz.
+    pub fn median_over(&mut self, lo: usize, hi: usize, step: usize) -> [f64; 6] {
+        let rows: Vec<[f64; 6]> = (lo..=hi).step_by(step.max(1)).map(|f| self.get(f)).collect();
+        let mut buf: Vec<f64> = Vec::with_capacity(rows.len());
         std::array::from_fn(|c| {
             buf.clear();
-            buf.extend(self.cache[lo..=hi].iter().flatten().map(|r| r[c]).filter(|x| x.is_finite()));
+            buf.extend(rows.iter().map(|r| r[c]).filter(|x| x.is_finite()));
             median(&mut buf).unwrap_or(f64::NAN)
         })
     }
@@ -220,15 +221,27 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
 pub fn reject_glitches(s: &mut Signals, half: usize, jump: f64) -> Vec<usize> {
     let n = s.ok.len();
     let mut suspicious = vec![false; n];
-    let known: Vec<usize> = (0..n).filter(|&f| s.ok[f]).collect();
-    for w in known.windows(3) {
-        let (a, b, c) = (w[0], w[1], w[2]);
-        let second = s.centre[a] - 2.0 * s.centre[b] + s.centre[c];
-        // A jump right after a gap has no smooth reference: check around it too.
-        if second.norm() > jump / 2.0 || c - a > 2 {
-            let lo = a.saturating_sub(half);
-            let hi = (c + half).min(n - 1);
-            suspicious[lo..=hi].fill(true);
+    let limit2 = (jump / 2.0).powi(2);
+    let (mut pa, mut pb): (Option<usize>, Option<usize>) = (None, None);
+    for c in 0..n {
+        if !s.ok[c] {
+            continue;
+        }
+        let (Some(a), Some(b)) = (pa, pb) else {
+            (pa, pb) = (pb, Some(c));
+            continue;
+        };
+        (pa, pb) = (Some(b), Some(c));
+        // Change of per-frame velocity (the second difference, gap-aware): small for any
+        // smooth motion, about the jump at a glitch's start and end.
+        let second = if c - a == 2 {
+            s.centre[c] - 2.0 * s.centre[b] + s.centre[a]
+        } else {
+            (s.centre[c] - s.centre[b]) / (c - b) as f64 - (s.centre[b] - s.centre[a]) / (b - a) as f64
+        };
+        if second.norm_squared() > limit2 {
+            // A glitch starts at `b` (its entry step) and lasts at most `half` frames.
+            suspicious[b..=(b + half).min(n - 1)].fill(true);
         }
     }
     let mut rejected = Vec::new();
