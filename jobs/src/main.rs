@@ -381,6 +381,7 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     let mcap_dir = out.join("mcap");
     let mut failures = 0;
     let mut fits = Vec::new();
+    let mut transitions = Vec::new();
     println!("{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  file", "episode", "source", "frames", "left", "right", "objects");
     for src in &sources {
         let kind = detect_source(src).map(|k| k.as_str()).unwrap_or("?");
@@ -388,9 +389,13 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
         let target = mcap_dir.join(format!("{kind}-{name}.mcap"));
         // Inspect the written recording (not the source) to show the file reads back; fit the
         // hands on the episode already in memory.
-        match convert(src, &target, true).and_then(|(loaded, _)| Ok((inspect::inspect(&target)?, ik_episode(&loaded.episode, "open")))) {
-            Ok((r, fit)) => {
+        match convert(src, &target, true).and_then(|(loaded, _)| {
+            let tr = transitions_cmd::detect_episode(&loaded.episode, hoiprior_transitions::TransitionMode::Default);
+            Ok((inspect::inspect(&target)?, ik_episode(&loaded.episode, "open"), tr))
+        }) {
+            Ok((r, fit, tr)) => {
                 fits.push(fit);
+                transitions.push(tr);
                 println!(
                     "{:<34} {:>7} {:>7} {:>9} {:>9} {:>8}  {}",
                     r.id,
@@ -420,6 +425,21 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
         match fit {
             Ok(r) if r.hands.iter().any(|h| h.fitted > 0) => print_ik(&r),
             Ok(_) => {}
+            Err(e) => {
+                failures += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
+    // Stage `transitions` on every episode: the grasp-to-manipulation frames per hand.
+    println!("\nGrasp-to-manipulation transitions (stage `transitions`, default mode):");
+    for tr in transitions {
+        match tr {
+            Ok(r) => {
+                let list: Vec<String> =
+                    r.transitions.iter().map(|t| format!("{} frame {} (score {:.2})", t.hand.as_str(), t.frame, t.score)).collect();
+                println!("  {:<34} {}", r.episode, if list.is_empty() { "none".to_string() } else { list.join(", ") });
+            }
             Err(e) => {
                 failures += 1;
                 eprintln!("error: {e:#}");

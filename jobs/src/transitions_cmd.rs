@@ -23,10 +23,19 @@ pub fn parse_mode(s: &str) -> Result<TransitionMode> {
 /// Detect on one episode; optionally write the SVG plot (temp file, then rename).
 pub fn detect(path: &Path, mode: TransitionMode, plot: Option<&Path>) -> Result<TransitionsReport> {
     let ep = load_episode(path)?.episode;
+    detect_with_plot(&ep, mode, plot).with_context(|| format!("{}: transitions", path.display()))
+}
+
+/// Detect on an episode already loaded.
+pub fn detect_episode(ep: &hoiprior_schemas::Episode, mode: TransitionMode) -> Result<TransitionsReport> {
+    detect_with_plot(ep, mode, None).with_context(|| format!("{}: transitions", ep.meta.id))
+}
+
+fn detect_with_plot(ep: &hoiprior_schemas::Episode, mode: TransitionMode, plot: Option<&Path>) -> Result<TransitionsReport> {
     let cfg = Config { mode, keep_series: plot.is_some(), ..Config::default() };
-    let input = Input::from_episode(&ep);
+    let input = Input::from_episode(ep);
     let mut rep = Collect::default();
-    let out = hoiprior_transitions::run(&cfg, &input, &mut rep).with_context(|| format!("{}: transitions", path.display()))?;
+    let out = hoiprior_transitions::run(&cfg, &input, &mut rep)?;
     if let Some(p) = plot {
         if p.extension().and_then(|e| e.to_str()).is_none_or(|e| !e.eq_ignore_ascii_case("svg")) {
             bail!("--plot {}: only SVG is written (name the file *.svg)", p.display());
