@@ -67,6 +67,9 @@ enum Command {
         /// Skip ray-casting images (tracks, poses and truth only; much faster).
         #[arg(long)]
         no_render: bool,
+        /// Keypoint jitter, standard deviation in millimetres.
+        #[arg(long, default_value_t = 2.0)]
+        jitter_mm: f64,
         /// Rendered image size `WxH`.
         #[arg(long, default_value = "320x240")]
         size: String,
@@ -214,12 +217,16 @@ struct SynthOpts {
     frames: usize,
     fps: f64,
     render: bool,
+    jitter_m: f64,
 }
 
 fn synth(out: &Path, o: &SynthOpts, size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
     let (episodes, seed) = (o.episodes, o.seed);
     if !(o.fps.is_finite() && o.fps > 0.0) {
         bail!("--fps {}: expected a positive frame rate", o.fps);
+    }
+    if !(o.jitter_m.is_finite() && o.jitter_m >= 0.0) {
+        bail!("--jitter-mm {}: expected a non-negative number", o.jitter_m * 1000.0);
     }
     if format == "egodex" && !o.render {
         bail!("--format egodex writes the MP4 from rendered frames: drop --no-render");
@@ -243,8 +250,15 @@ fn synth(out: &Path, o: &SynthOpts, size: &str, format: &str, mistake: Option<&s
         .filter(|(w, h)| *w > 0 && *h > 0)
         .with_context(|| format!("--size {size:?}: expected WxH, e.g. 320x240"))?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let cfg =
-        hoiprior_datasets::synth::SynthConfig { frames: o.frames, fps: o.fps, width: w, height: h, render: o.render, ..Default::default() };
+    let cfg = hoiprior_datasets::synth::SynthConfig {
+        frames: o.frames,
+        fps: o.fps,
+        width: w,
+        height: h,
+        render: o.render,
+        jitter: o.jitter_m,
+        ..Default::default()
+    };
     let pb = if std::io::stderr().is_terminal() { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
     for i in 0..episodes {
         let ep = hoiprior_datasets::synth::generate(seed, i, &cfg);
@@ -362,7 +376,7 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     fixtures::write_grab_flat(&grab, 240).with_context(|| format!("{}: cannot write the GRAB demo file", grab.display()))?;
     sources.push(grab);
     let synth_dir = out.join("synth");
-    synth(&synth_dir, &SynthOpts { episodes: 2, seed: 0, frames: 150, fps: 30.0, render: true }, "320x240", "mcap", None)?;
+    synth(&synth_dir, &SynthOpts { episodes: 2, seed: 0, frames: 150, fps: 30.0, render: true, jitter_m: 0.002 }, "320x240", "mcap", None)?;
     let mut synth_files: Vec<PathBuf> = std::fs::read_dir(&synth_dir)
         .with_context(|| format!("{}: cannot list", synth_dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -481,8 +495,8 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
-        Command::Synth { out, episodes, seed, frames_per_episode, fps, no_render, size, format, mistake } => {
-            let opts = SynthOpts { episodes, seed, frames: frames_per_episode, fps, render: !no_render };
+        Command::Synth { out, episodes, seed, frames_per_episode, fps, no_render, jitter_mm, size, format, mistake } => {
+            let opts = SynthOpts { episodes, seed, frames: frames_per_episode, fps, render: !no_render, jitter_m: jitter_mm / 1000.0 };
             synth(&out, &opts, &size, &format, mistake.as_deref())
         }
         Command::Transitions { path, mode, json, plot } => {

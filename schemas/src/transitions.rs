@@ -44,6 +44,9 @@ pub struct TransitionFeatures {
     /// digits that close most: positive when the fingers close, negative when they open.
     /// Decides `default` mode; `null` where not examined (as `aperture_change`).
     pub curl_change_deg: Option<f64>,
+    /// The curl change this candidate needed (`min_curl_deg`, raised on noisy tracks to
+    /// `curl_noise_factor` × the expected noise of the change); `null` where not examined.
+    pub curl_threshold_deg: Option<f64>,
     /// Fastest wrist speed in the window before the frame (m/s): the approach.
     pub approach_speed_mps: f64,
     /// Largest wrist displacement from the frame in the window after it (m): the carry-away.
@@ -85,6 +88,9 @@ pub struct TrackStats {
     pub bridged_frames: usize,
     /// Missing frames in gaps too long to bridge.
     pub unbridged_frames: usize,
+    /// `default`: per-frame noise of a digit's curl (degrees), estimated from the track.
+    #[serde(default)]
+    pub curl_noise_deg: Option<f64>,
 }
 
 /// What `hoi transitions --json` prints.

@@ -43,6 +43,9 @@ pub const VERSION: &str = "1.0.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
+/// Per-frame curl noise (degrees) above which the hand shape is sampled at every frame.
+const NOISY_CURL_DEG: f64 = 5.0;
+
 /// Detector settings. Durations are seconds, so 30 Hz and 60 Hz tracks behave the same.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -77,8 +80,11 @@ pub struct Config {
     pub aperture_window_s: f64,
     /// `default`: the held hand is the median within this long after the stop (s).
     pub hold_window_s: f64,
-    /// `default`: the mean finger curl must grow by at least this across the stop (degrees).
+    /// `default`: the finger curl must grow by at least this across the stop (degrees)...
     pub min_curl_deg: f64,
+    /// ...and by at least this many standard deviations of the curl change expected from the
+    /// track's own finger noise (estimated per hand), so noisy tracks need a clearer closure.
+    pub curl_noise_factor: f64,
     /// `default`: the carry-away is measured over this long after the stop (s).
     pub carry_window_s: f64,
     /// `default`: the wrist must move at least this far after the stop (m).
@@ -110,6 +116,7 @@ impl Default for Config {
             aperture_window_s: 0.4,
             hold_window_s: 0.3,
             min_curl_deg: 10.0,
+            curl_noise_factor: 2.5,
             carry_window_s: 0.8,
             min_carry_m: 0.03,
             min_approach_speed_mps: 0.08,
@@ -147,6 +154,7 @@ impl Config {
             ("min_carry_m", self.min_carry_m),
             ("min_approach_speed_mps", self.min_approach_speed_mps),
             ("min_curl_deg", self.min_curl_deg),
+            ("curl_noise_factor", self.curl_noise_factor),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -417,11 +425,15 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
     }
 
     let mut shapes = track::Shapes::new(frames, &s, cfg.min_confidence);
+    let shape_step = (fps / 15.0).round().max(1.0) as usize;
+    // How noisy this track's finger curl is: the closure a grasp needs grows with it.
+    let curl_noise = if paper { f64::NAN } else { shapes.curl_noise(shape_step) };
+    stats.curl_noise_deg = curl_noise.is_finite().then_some(curl_noise);
     let smooth = Smoothed { centre: &centre, speed: &speed };
     let mut accepted: Vec<(Transition, usize, usize)> = Vec::new();
     let mut last_stop = None;
     for (f, lo, hi) in candidates {
-        let ev = evaluate(cfg, frames, &smooth, &mut shapes, f, lo, hi, fps);
+        let ev = evaluate(cfg, frames, &smooth, &mut shapes, curl_noise, f, lo, hi, fps);
         // Several minima inside one stop are one candidate (the default mode reports the stop).
         if !paper && last_stop == Some((ev.stop_start, ev.stop_end)) {
             continue;
@@ -491,6 +503,7 @@ fn evaluate(
     frames: &[HandFrame],
     s: &Smoothed<'_>,
     shapes: &mut track::Shapes<'_>,
+    curl_noise: f64,
     f: usize,
     lo: usize,
     hi: usize,
@@ -535,6 +548,7 @@ fn evaluate(
             orientation_change_deg,
             aperture_change: None,
             curl_change_deg: None,
+            curl_threshold_deg: None,
             approach_speed_mps,
             carry_m,
         },
@@ -552,7 +566,9 @@ fn evaluate(
     // (fingertips to palm) the same way, for the record.
     let ap_lo = a.saturating_sub(frames_of(cfg.aperture_window_s, fps)).max(lo);
     let hold_end = (b + frames_of(cfg.hold_window_s, fps)).min(hi - 1);
-    let step = (fps / 15.0).round().max(1.0) as usize;
+    // Sampled at ~15 Hz; every frame on tracks whose finger curl is noisy (more samples per
+    // median, a smaller noise of the change).
+    let step = if curl_noise > NOISY_CURL_DEG { 1 } else { (fps / 15.0).round().max(1.0) as usize };
     let held = shapes.median_over(b, hold_end, step);
     let before = shapes.median_over(ap_lo, a, step);
     let aperture_change = (before[0] - held[0]) / before[0];
@@ -562,6 +578,12 @@ fn evaluate(
     let curl = if digits.is_empty() { f64::NAN } else { digits.iter().take(2).sum::<f64>() / digits.len().min(2) as f64 };
     ev.features.aperture_change = aperture_change.is_finite().then_some(aperture_change);
     ev.features.curl_change_deg = curl.is_finite().then_some(curl);
+    // The change of two medians of m samples has a standard deviation of about
+    // 1.25 σ √(1/m₁ + 1/m₂); taking the two most-closing of five digits adds about one more.
+    let (m1, m2) = ((a - ap_lo) / step + 1, (hold_end - b) / step + 1);
+    let sigma_change = 1.2533 * curl_noise * (1.0 / m1 as f64 + 1.0 / m2 as f64).sqrt();
+    let needed = if sigma_change.is_finite() { cfg.min_curl_deg.max(cfg.curl_noise_factor * sigma_change) } else { cfg.min_curl_deg };
+    ev.features.curl_threshold_deg = Some(needed);
     ev
 }
 
@@ -593,7 +615,8 @@ impl Evaluated {
         if score >= cfg.min_score {
             // Unknown hand shape (no finger keypoints around the stop) counts as no closure.
             let curl = x.curl_change_deg.unwrap_or(0.0);
-            let closure = sigmoid((curl - cfg.min_curl_deg) / 2.0);
+            let needed = x.curl_threshold_deg.unwrap_or(cfg.min_curl_deg);
+            let closure = sigmoid((curl - needed) / 2.0);
             if closure < score {
                 score = closure;
                 why = if curl < 0.0 { "fingers_opening" } else { "fingers_open" };

@@ -153,6 +153,26 @@ impl<'a> Shapes<'a> {
         v
     }
 
+    /// Per-frame noise of a digit's curl (degrees), from the median absolute change between
+    /// measured frames `step` apart over up to 96 frames spread along the track (robust: real
+    /// finger motion is a minority of the pairs). NaN when fewer than 20 pairs exist.
+    pub fn curl_noise(&mut self, step: usize) -> f64 {
+        let n = self.frames.len();
+        let step = step.max(1);
+        let pairs: Vec<usize> =
+            (0..n.saturating_sub(step)).filter(|&f| self.signals.measured[f] && self.signals.measured[f + step]).collect();
+        if pairs.len() < 20 {
+            return f64::NAN;
+        }
+        let stride = pairs.len().div_ceil(96).max(1);
+        let mut diffs = Vec::with_capacity(5 * 96);
+        for &f in pairs.iter().step_by(stride) {
+            let (a, b) = (self.get(f), self.get(f + step));
+            diffs.extend((1..6).map(|d| (b[d] - a[d]).abs()).filter(|v| v.is_finite()));
+        }
+        median(&mut diffs).map_or(f64::NAN, |m| 1.4826 * m / std::f64::consts::SQRT_2)
+    }
+
     /// Per channel, the median over every `step`-th frame of `[lo, hi]` (NaN samples
     /// skipped). A grasp closes over a few tenths of a second, so sampling at ~15 Hz keeps
     /// the change (10 Hz did not: medians of 4 samples let noise through) at half the cost

@@ -286,3 +286,22 @@ fn the_plot_is_an_svg_with_both_hands_and_the_transition() {
     let tr = out.hands[&Side::Right].transitions[0].frame;
     assert!(svg.contains(&format!("grasp f{tr}")), "the transition is labelled");
 }
+
+#[test]
+fn noisier_tracks_raise_the_closure_needed_and_keep_f1_high() {
+    let mut sum = Summary::default();
+    let (mut quiet, mut noisy) = (0.0, 0.0);
+    for i in 0..30 {
+        let cfg = SynthConfig { render: false, jitter: 0.004, ..Default::default() };
+        let ep = generate(1, i, &cfg);
+        let (out, _) = detect(&ep.loaded.episode, &Config::default());
+        noisy += out.hands[&Side::Right].stats.curl_noise_deg.unwrap();
+        for side in Side::BOTH {
+            sum.add(&match_hand(&frames_of(&out, side), &truth_of(&ep, side), 5, out.fps));
+        }
+        let (q, _) = detect(&synth(1, i, 30.0).loaded.episode, &Config::default());
+        quiet += q.hands[&Side::Right].stats.curl_noise_deg.unwrap();
+    }
+    assert!(noisy > 1.5 * quiet, "the noise estimate follows the jitter: {noisy} vs {quiet}");
+    assert!(sum.f1 >= 0.93, "F1 at 4 mm jitter {:.3}: {sum:?}", sum.f1);
+}
