@@ -18,10 +18,10 @@
 //!   cleaned first (low-confidence joints dropped, glitches rejected against a running median,
 //!   gaps up to `bridge_max_s` bridged and longer ones split and reported), each scored by the
 //!   weakest of five pieces of evidence: the stop is slow, the motion turns, the fingers close
-//!   across it (mean finger-joint curl from the keypoints grows; a release opens them, a
-//!   mid-air hesitation leaves them as they were), the hand
-//!   approached, and it carries something away afterwards. The frame reported is the end of the
-//!   stop, where manipulation starts.
+//!   across it (finger curl from the keypoints grows by more than `min_curl_deg` and more
+//!   than the track's own finger noise allows; a release opens them, a mid-air hesitation
+//!   leaves them as they were), the hand approached, and it carries something away
+//!   afterwards. The frame reported is the end of the stop, where manipulation starts.
 
 pub mod eval;
 pub mod plot;
