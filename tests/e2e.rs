@@ -492,6 +492,9 @@ fn transitions_run_on_the_real_hot3d_clips() {
         let out =
             hoiprior_transitions::run(&hoiprior_transitions::Config::default(), &hoiprior_transitions::Input::from_episode(&ep), &mut rep)
                 .expect("transitions run");
+        // Both clips run at about 30 frames per second of time; the Aria sample interleaves
+        // near-duplicate frames (pairs 90 µs apart), which the stage averages to ~61 fps.
+        assert!(out.fps > 25.0 && out.fps < 70.0, "{clip}: fps {}", out.fps);
         for h in out.hands.values() {
             assert_eq!(h.stats.frames, ep.len());
             for t in &h.transitions {

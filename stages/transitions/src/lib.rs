@@ -288,22 +288,27 @@ pub fn run_key(cfg: &Config, input_digest: &str) -> String {
     k.finish()
 }
 
-/// Frame rate from the mean timestamp step (steps beyond 1.5 × the median, i.e. dropped
-/// frames, left out; integer-nanosecond rounding averages away), else the hint.
-fn frame_rate(ts: &[i64], hint: f64) -> Option<f64> {
+/// Frame rate from the mean timestamp step (steps beyond 1.5 × the upper-quartile step,
+/// i.e. dropped frames, left out; integer-nanosecond rounding averages away), else the hint.
+/// The upper quartile, not the median, so a source that interleaves near-duplicate frames
+/// (HOT3D's Aria sample: pairs 90 µs apart every 33 ms) gets its mean rate. Also returns
+/// whether the steps are that irregular (≥ 20 % shorter than a tenth of the quartile).
+fn frame_rate(ts: &[i64], hint: f64) -> Option<(f64, bool)> {
     let step = |w: &[i64]| (w[1] - w[0]) as f64;
-    // The median of (at most 1024 sampled) steps, then the mean of the regular ones.
+    // The quartile of (at most 1024 sampled) steps, then the mean of the regular ones.
     let stride = ts.len().div_ceil(1024).max(1);
     let mut sample: Vec<f64> = ts.windows(2).step_by(stride).map(step).filter(|d| *d > 0.0).collect();
-    match track::median(&mut sample) {
-        Some(m) => {
-            let (sum, count) =
-                ts.windows(2).map(step).filter(|d| *d > 0.0 && *d <= 1.5 * m).fold((0.0, 0usize), |(s, c), d| (s + d, c + 1));
-            Some(1e9 * count as f64 / sum)
-        }
-        None if hint.is_finite() && hint > 0.0 => Some(hint),
-        None => None,
+    if sample.is_empty() {
+        return (hint.is_finite() && hint > 0.0).then_some((hint, false));
     }
+    let q = ((sample.len() * 3) / 4).min(sample.len() - 1);
+    let (_, &mut p75, _) = sample.select_nth_unstable_by(q, f64::total_cmp);
+    let (sum, count, tiny) = ts
+        .windows(2)
+        .map(step)
+        .filter(|d| *d > 0.0 && *d <= 1.5 * p75)
+        .fold((0.0, 0usize, 0usize), |(s, c, t), d| (s + d, c + 1, t + usize::from(d < 0.1 * p75)));
+    Some((1e9 * count as f64 / sum, tiny * 5 >= count))
 }
 
 /// Detect the transitions of both hands.
@@ -316,8 +321,19 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             return Err(Error::Input(format!("{} hand has {m} frames but there are {n} timestamps", side.as_str())));
         }
     }
-    let fps = frame_rate(input.timestamps_ns, input.fps_hint)
+    let (fps, irregular) = frame_rate(input.timestamps_ns, input.fps_hint)
         .ok_or_else(|| Error::Input("no frame rate: fewer than two increasing timestamps and no fps in the episode meta".into()))?;
+    if irregular {
+        reporter.report(WARN.make(
+            Severity::Warning,
+            "irregular_timestamps",
+            format!(
+                "timestamps are irregular (at least a fifth of the frames follow the previous one by under a tenth of the usual step): durations use the mean rate, {fps:.1} fps"
+            ),
+            None,
+            None,
+        ));
+    }
     if (n as f64) < cfg.local_window_s * fps {
         reporter.report(WARN.make(
             Severity::Warning,

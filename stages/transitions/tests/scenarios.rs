@@ -305,3 +305,21 @@ fn noisier_tracks_raise_the_closure_needed_and_keep_f1_high() {
     assert!(noisy > 1.5 * quiet, "the noise estimate follows the jitter: {noisy} vs {quiet}");
     assert!(sum.f1 >= 0.93, "F1 at 4 mm jitter {:.3}: {sum:?}", sum.f1);
 }
+
+#[test]
+fn interleaved_near_duplicate_frames_use_the_mean_rate_and_warn() {
+    // Pairs of frames 90 µs apart every 33 ms, like HOT3D's Aria sample.
+    let ep = synth(2, 1, 60.0);
+    let mut e = ep.loaded.episode.clone();
+    let t: Vec<i64> = (0..e.len()).map(|i| (i / 2) as i64 * 33_333_333 + (i % 2) as i64 * 90_000).collect();
+    e.timestamps_ns = t.clone();
+    for (side, hand) in [(Side::Left, &mut e.left), (Side::Right, &mut e.right)] {
+        for (f, h) in hand.iter_mut().enumerate() {
+            h.timestamp_ns = t[f];
+            assert_eq!(h.side, side);
+        }
+    }
+    let (out, rep) = detect(&e, &Config::default());
+    assert!((out.fps - 60.0).abs() < 0.5, "fps {}", out.fps);
+    assert!(rep.0.iter().any(|w| w.code == "irregular_timestamps"));
+}
