@@ -63,13 +63,26 @@ pub enum FalsePositive {
     Other,
 }
 
+impl FalsePositive {
+    /// The name used in reports (`release`, `pause`, `glitch`, `displaced`, `other`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FalsePositive::Release => "release",
+            FalsePositive::Pause => "pause",
+            FalsePositive::Glitch => "glitch",
+            FalsePositive::Displaced => "displaced",
+            FalsePositive::Other => "other",
+        }
+    }
+}
+
 /// Result of matching one hand.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct HandMatch {
     pub counts: Counts,
     /// Signed frame offsets (detected − true) of the matches.
     pub offsets: Vec<i64>,
-    pub false_positives: Vec<(usize, Option<FalsePositive>)>,
+    pub false_positives: Vec<(usize, FalsePositive)>,
     pub missed: Vec<usize>,
 }
 
@@ -113,7 +126,7 @@ pub fn match_hand(detected: &[usize], truth: &HandTruth, tolerance: usize, fps: 
         } else {
             FalsePositive::Other
         };
-        m.false_positives.push((d, Some(kind)));
+        m.false_positives.push((d, kind));
     }
     m
 }
@@ -130,19 +143,20 @@ pub struct Summary {
     /// Mean absolute frame offset of the matches.
     pub mean_abs_offset_frames: f64,
     pub false_positives_by_kind: BTreeMap<String, usize>,
+    /// Sum of the absolute offsets (the mean is derived from it).
+    #[serde(skip)]
+    abs_offset_sum: f64,
 }
 
 impl Summary {
     /// Accumulate one hand's match.
     pub fn add(&mut self, m: &HandMatch) {
         self.counts.add(&m.counts);
-        let k = self.counts.true_positives as f64;
-        let prev = self.mean_abs_offset_frames * (k - m.offsets.len() as f64);
-        let sum: f64 = m.offsets.iter().map(|o| o.unsigned_abs() as f64).sum();
-        self.mean_abs_offset_frames = if k > 0.0 { (prev + sum) / k } else { 0.0 };
+        self.abs_offset_sum += m.offsets.iter().map(|o| o.unsigned_abs() as f64).sum::<f64>();
+        let k = self.counts.true_positives;
+        self.mean_abs_offset_frames = if k > 0 { self.abs_offset_sum / k as f64 } else { 0.0 };
         for (_, kind) in &m.false_positives {
-            let name = serde_json::to_value(kind.unwrap_or(FalsePositive::Other)).ok().and_then(|v| v.as_str().map(String::from));
-            *self.false_positives_by_kind.entry(name.unwrap_or_default()).or_default() += 1;
+            *self.false_positives_by_kind.entry(kind.as_str().to_string()).or_default() += 1;
         }
         self.precision = self.counts.precision();
         self.recall = self.counts.recall();
@@ -167,7 +181,7 @@ mod tests {
         let m = match_hand(&[42, 115, 206, 305, 402, 600], &truth, 5, 30.0);
         assert_eq!(m.counts, Counts { true_positives: 1, false_positives: 5, false_negatives: 1 });
         assert_eq!(m.offsets, vec![-8]);
-        let kinds: Vec<_> = m.false_positives.iter().map(|(_, k)| k.unwrap()).collect();
+        let kinds: Vec<_> = m.false_positives.iter().map(|(_, k)| *k).collect();
         assert_eq!(
             kinds,
             vec![FalsePositive::Release, FalsePositive::Displaced, FalsePositive::Pause, FalsePositive::Glitch, FalsePositive::Other]
@@ -177,6 +191,14 @@ mod tests {
         assert_eq!(m.counts.true_positives, 1);
         assert_eq!(m.counts.false_positives, 1);
         assert!((m.counts.precision() - 0.5).abs() < 1e-12 && (m.counts.recall() - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn false_positive_names_are_their_serde_names() {
+        use FalsePositive::*;
+        for k in [Release, Pause, Glitch, Displaced, Other] {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.as_str());
+        }
     }
 
     #[test]
