@@ -604,13 +604,18 @@ fn evaluate(
 }
 
 impl Evaluated {
+    /// How clearly the motion turns across the stop: its direction or the palm's orientation.
+    fn turn_score(&self, cfg: &Config) -> f64 {
+        let x = &self.features;
+        sigmoid((x.direction_change_deg - cfg.min_direction_change_deg) / 10.0)
+            .max(sigmoid((x.orientation_change_deg - cfg.min_orientation_change_deg) / 5.0))
+    }
+
     /// The weakest of the motion evidence (everything but the hand shape) and its name.
     fn motion_score(&self, cfg: &Config) -> (f64, &'static str) {
         let x = &self.features;
-        let turn = sigmoid((x.direction_change_deg - cfg.min_direction_change_deg) / 10.0)
-            .max(sigmoid((x.orientation_change_deg - cfg.min_orientation_change_deg) / 5.0));
         [
-            (turn, "no_direction_change"),
+            (self.turn_score(cfg), "no_direction_change"),
             (sigmoid((cfg.max_speed_mps - x.speed_mps) / 0.02), "too_fast"),
             (sigmoid((x.carry_m - cfg.min_carry_m) / 0.01), "no_carry"),
             (sigmoid((x.approach_speed_mps - cfg.min_approach_speed_mps) / 0.02), "no_approach"),
@@ -623,9 +628,7 @@ impl Evaluated {
     fn decide(&self, cfg: &Config) -> (f64, Option<&'static str>) {
         let x = &self.features;
         if cfg.mode == TransitionMode::Paper {
-            let turn = sigmoid((x.direction_change_deg - cfg.min_direction_change_deg) / 10.0)
-                .max(sigmoid((x.orientation_change_deg - cfg.min_orientation_change_deg) / 5.0));
-            return (turn, if self.turned { None } else { Some("no_direction_change") });
+            return (self.turn_score(cfg), if self.turned { None } else { Some("no_direction_change") });
         }
         let (mut score, mut why) = self.motion_score(cfg);
         if score >= cfg.min_score {
