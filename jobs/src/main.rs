@@ -144,6 +144,15 @@ enum EvalWhat {
     },
 }
 
+/// Write `bytes` to a temporary file beside `path`, then rename it into place, so a reader
+/// never sees a half-written file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot rename into place", path.display()))
+}
+
 fn spinner(msg: String) -> ProgressBar {
     let pb = if std::io::stderr().is_terminal() { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
     pb.set_style(ProgressStyle::with_template("{spinner} {msg} [{elapsed}]").expect("valid template"));
@@ -276,10 +285,7 @@ fn synth(out: &Path, o: &SynthOpts, size: &str, format: &str, mistake: Option<&s
             (out.to_path_buf(), id.clone())
         };
         let truth = dir.join(format!("{stem}.truth.json"));
-        let tmp = dir.join(format!(".{stem}.truth.json.tmp"));
-        std::fs::write(&tmp, serde_json::to_vec_pretty(&ep.truth).expect("truth serializes"))
-            .with_context(|| format!("{}: cannot write", tmp.display()))?;
-        std::fs::rename(&tmp, &truth).with_context(|| format!("{}: cannot rename into place", truth.display()))?;
+        write_atomic(&truth, &serde_json::to_vec_pretty(&ep.truth).expect("truth serializes"))?;
         println!(
             "{id}: {} frames, {} ({}, {} grasp of the {}), transition frame {}",
             ep.loaded.episode.len(),

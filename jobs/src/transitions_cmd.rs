@@ -42,17 +42,10 @@ fn detect_with_plot(ep: &hoiprior_schemas::Episode, mode: TransitionMode, plot: 
         }
         let svg = hoiprior_transitions::plot::svg(&out, &format!("{} — transitions ({})", ep.meta.id, mode.as_str()))
             .map_err(|e| anyhow::anyhow!("{}: cannot draw the plot: {e}", p.display()))?;
-        write_atomic(p, svg.as_bytes())?;
+        crate::write_atomic(p, svg.as_bytes())?;
     }
     let key = hoiprior_transitions::run_key(&cfg, &input.digest());
     Ok(out.report(&ep.meta.id, rep.0, key))
-}
-
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot rename into place", path.display()))
 }
 
 pub fn print(r: &TransitionsReport) {
