@@ -32,8 +32,6 @@ pub struct Signals {
     pub measured: Vec<bool>,
     /// Hand size: median wrist → middle-MCP distance (m).
     pub hand_size: f64,
-    /// Which keypoints make up the centre.
-    pub palm_points: Vec<usize>,
 }
 
 /// At most this many frames are sampled to choose the palm points and the hand size.
@@ -80,7 +78,7 @@ pub fn extract(frames: &[HandFrame], palm_candidates: &[usize], min_conf: f32) -
         }
     }
     let hand_size = median(&mut sizes).unwrap_or(0.09).max(0.02);
-    Signals { centre, measured: ok.clone(), ok, hand_size, palm_points }
+    Signals { centre, measured: ok.clone(), ok, hand_size }
 }
 
 /// Hand shape at one frame: `[aperture, curl thumb, index, middle, ring, little]`. Aperture:
@@ -159,14 +157,18 @@ impl<'a> Shapes<'a> {
     pub fn curl_noise(&mut self, step: usize) -> f64 {
         let n = self.frames.len();
         let step = step.max(1);
-        let pairs: Vec<usize> =
-            (0..n.saturating_sub(step)).filter(|&f| self.signals.measured[f] && self.signals.measured[f + step]).collect();
-        if pairs.len() < 20 {
+        let measured = &self.signals.measured;
+        let is_pair = |f: &usize| measured[*f] && measured[*f + step];
+        // Count the pairs, then walk them again keeping every `stride`-th: at most 96 kept,
+        // never a list of all of them.
+        let count = (0..n.saturating_sub(step)).filter(is_pair).count();
+        if count < 20 {
             return f64::NAN;
         }
-        let stride = pairs.len().div_ceil(96).max(1);
-        let mut diffs = Vec::with_capacity(5 * 96);
-        for &f in pairs.iter().step_by(stride) {
+        let stride = count.div_ceil(96).max(1);
+        let picked: Vec<usize> = (0..n.saturating_sub(step)).filter(is_pair).step_by(stride).collect();
+        let mut diffs = Vec::with_capacity(5 * picked.len());
+        for f in picked {
             let (a, b) = (self.get(f), self.get(f + step));
             diffs.extend((1..6).map(|d| (b[d] - a[d]).abs()).filter(|v| v.is_finite()));
         }
@@ -190,12 +192,6 @@ impl<'a> Shapes<'a> {
 
 /// Keypoint chains of the five digits, from the wrist.
 const CHAINS: [[usize; 5]; 5] = [[0, 1, 2, 3, 4], [0, 5, 6, 7, 8], [0, 9, 10, 11, 12], [0, 13, 14, 15, 16], [0, 17, 18, 19, 20]];
-
-/// Per digit, the mean bend angle (degrees) of its three joints; NaN for a digit with a
-/// missing keypoint.
-pub fn finger_curl(f: &HandFrame, min_conf: f32) -> [f64; 5] {
-    curl_of(&std::array::from_fn(|i| point(f, i, min_conf)))
-}
 
 /// Mean over the digits with a known curl (NaN if none).
 pub fn mean_curl(shape: &[f64; 6]) -> f64 {
@@ -484,7 +480,6 @@ mod tests {
             ok: vec![true; n],
             measured: vec![true; n],
             hand_size: 0.09,
-            palm_points: PALM.to_vec(),
         };
         for f in [0, 5, 6, 10, 11, 12, 13, 14] {
             s.ok[f] = false;
@@ -511,7 +506,6 @@ mod tests {
             ok: vec![true; n],
             measured: vec![true; n],
             hand_size: 0.09,
-            palm_points: PALM.to_vec(),
         };
         assert!(reject_glitches(&mut s.clone(), 4, 0.03).is_empty(), "monotone fast motion is not a glitch");
         for f in 30..33 {
