@@ -152,7 +152,9 @@ pub fn write_mp4(png_frames: &[Vec<u8>], fps: f64, path: &Path) -> Result<()> {
         .arg(format!("{fps}"))
         .arg("-i")
         .arg(dir.join("%06d.png"))
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-movflags", "+faststart"])
+        // High quality (CRF 14): EgoDex ships 1080p video at a high bit rate, so fine texture survives
+        // there; at our small synthetic sizes the default CRF 23 would blur it away.
+        .args(["-c:v", "libx264", "-crf", "14", "-pix_fmt", "yuv420p", "-movflags", "+faststart"])
         .arg(&tmp)
         .output()
         .map_err(|e| DatasetError::NeedsInput {

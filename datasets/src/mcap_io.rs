@@ -406,6 +406,34 @@ impl McapEpisode {
         Ok(Some(MeshBlob { uid: uid.to_string(), format, bytes: a.data.into_owned() }))
     }
 
+    /// The embedded images on `topic` (`/camera/image`, `/camera/depth`, `/camera/mask`) with
+    /// `start_ns <= t < end_ns`, as `(log_time_ns, encoded bytes)` sorted by time; only chunks
+    /// overlapping the range are decompressed.
+    pub fn images_between(&self, topic: &str, start_ns: i64, end_ns: i64) -> Result<Vec<(i64, Vec<u8>)>> {
+        let b64 = base64::engine::general_purpose::STANDARD;
+        let mut out = Vec::new();
+        for idx in &self.chunks {
+            if (idx.message_end_time as i64) < start_ns || (idx.message_start_time as i64) >= end_ns {
+                continue;
+            }
+            for m in self.summary.stream_chunk(&self.mmap, idx).map_err(|e| mcap_err(&self.path, e))? {
+                let m = m.map_err(|e| mcap_err(&self.path, e))?;
+                let t = m.log_time as i64;
+                if m.channel.topic != topic || t < start_ns || t >= end_ns {
+                    continue;
+                }
+                let img: foxglove::CompressedImage = serde_json::from_slice(&m.data)
+                    .map_err(|e| DatasetError::invalid(&self.path, topic, format!("bad image message at t={t}: {e}")))?;
+                let bytes = b64
+                    .decode(img.data.as_bytes())
+                    .map_err(|e| DatasetError::invalid(&self.path, topic, format!("image at t={t} is not base64: {e}")))?;
+                out.push((t, bytes));
+            }
+        }
+        out.sort_by_key(|(t, _)| *t);
+        Ok(out)
+    }
+
     /// Decode the whole recording into memory (what `hoi convert` and the Python API use).
     pub fn load(&self) -> Result<LoadedEpisode> {
         let mut ep = Episode {

@@ -50,7 +50,8 @@ impl SceneMesh {
 
     /// Distance along the world ray `origin + t dir` (unit `dir`) to the mesh, with the world
     /// normal.
-    fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_t: f64) -> Option<(f64, Vector3<f64>)> {
+    /// Returns the distance, the world normal and the hit point in the mesh frame.
+    fn cast(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_t: f64) -> Option<(f64, Vector3<f64>, Vector3<f64>)> {
         // Bounding-sphere test first: most rays miss most meshes.
         let c = self.world_from_mesh * Point3::from(self.center);
         let oc = c.coords - origin;
@@ -64,7 +65,8 @@ impl SceneMesh {
         let ray = Ray::new(PVec::new(o.x as f32, o.y as f32, o.z as f32), PVec::new(d.x as f32, d.y as f32, d.z as f32));
         let hit = self.mesh.cast_local_ray_and_get_normal(&ray, max_t as f32, true)?;
         let n = self.world_from_mesh.rotation * Vector3::new(hit.normal.x as f64, hit.normal.y as f64, hit.normal.z as f64);
-        Some((hit.time_of_impact as f64, n))
+        let t = hit.time_of_impact as f64;
+        Some((t, n, o.coords + d * t))
     }
 }
 
@@ -100,8 +102,40 @@ pub struct Table {
     pub y: [f64; 2],
 }
 
-/// A ray hit: distance along the unit ray, world normal, instance id, colour.
-type Hit = (f64, Vector3<f64>, u8, [f64; 3]);
+/// A ray hit: distance along the unit ray, world normal, instance id, colour, texture point
+/// (mesh frame for meshes, world for the table), whether the surface is textured.
+type Hit = (f64, Vector3<f64>, u8, [f64; 3], Vector3<f64>, bool);
+
+/// Solid value noise in [0, 1] at point `p` (metres): two octaves (2.4 cm and 1 cm cells) of
+/// trilinearly interpolated lattice values. Objects and the table carry it as albedo texture,
+/// fixed to their surface, so image matching (multi-view stereo) has something to match, as on
+/// real printed and wooden surfaces; hands stay plain.
+pub fn solid_noise(p: &Vector3<f64>) -> f64 {
+    fn lattice(i: i64, j: i64, k: i64) -> f64 {
+        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+        h ^= h >> 29;
+        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h ^= h >> 32;
+        (h >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn octave(p: Vector3<f64>) -> f64 {
+        let (fx, fy, fz) = (p.x.floor(), p.y.floor(), p.z.floor());
+        let (tx, ty, tz) = (p.x - fx, p.y - fy, p.z - fz);
+        let s = |t: f64| t * t * (3.0 - 2.0 * t);
+        let (sx, sy, sz) = (s(tx), s(ty), s(tz));
+        let (i, j, k) = (fx as i64, fy as i64, fz as i64);
+        let mut acc = 0.0;
+        for (di, wx) in [(0, 1.0 - sx), (1, sx)] {
+            for (dj, wy) in [(0, 1.0 - sy), (1, sy)] {
+                for (dk, wz) in [(0, 1.0 - sz), (1, sz)] {
+                    acc += wx * wy * wz * lattice(i + di, j + dj, k + dk);
+                }
+            }
+        }
+        acc
+    }
+    0.6 * octave(p / 0.024) + 0.4 * octave(p / 0.01 + Vector3::repeat(17.0))
+}
 
 /// Cast the ray of pixel centre (`u`, `v`): the camera-frame ray direction and the nearest hit.
 fn cast_pixel(
@@ -120,15 +154,16 @@ fn cast_pixel(
         let t = (table.z - origin.z) / dir.z;
         let p = origin + dir * t;
         if t > 0.0 && (table.x[0]..table.x[1]).contains(&p.x) && (table.y[0]..table.y[1]).contains(&p.y) {
-            best = Some((t, Vector3::z(), MASK_TABLE, [0.55, 0.42, 0.3]));
+            best = Some((t, Vector3::z(), MASK_TABLE, [0.55, 0.42, 0.3], p, true));
         }
     }
     for m in meshes {
         let max_t = best.map_or(10.0, |b| b.0);
-        if let Some((t, n)) = m.cast(&origin, &dir, max_t)
+        if let Some((t, n, local)) = m.cast(&origin, &dir, max_t)
             && t < max_t
         {
-            best = Some((t, n, m.instance, m.color));
+            let textured = m.instance != MASK_LEFT_HAND && m.instance != MASK_RIGHT_HAND;
+            best = Some((t, n, m.instance, m.color, local, textured));
         }
     }
     (d_cam, best)
@@ -150,7 +185,7 @@ pub fn render_refs(world_from_camera: &Isometry3<f64>, k: &Intrinsics, table: &T
         for u in 0..w {
             let i = v * w + u;
             let (d_cam, hit) = cast_pixel(world_from_camera, k, u as f64 + 0.5, v as f64 + 0.5, table, meshes);
-            let (t, n, inst, color) = match hit {
+            let (t, n, inst, color, tex, textured) = match hit {
                 Some(hit) => hit,
                 None => {
                     out.rgb[3 * i..3 * i + 3].copy_from_slice(&[40, 44, 52]);
@@ -159,7 +194,8 @@ pub fn render_refs(world_from_camera: &Isometry3<f64>, k: &Intrinsics, table: &T
             };
             out.depth[i] = (t * d_cam.z) as f32;
             out.mask[i] = inst;
-            let shade = 0.35 + 0.65 * n.dot(&light).abs();
+            let albedo = if textured { 0.5 + 0.5 * solid_noise(&tex) } else { 1.0 };
+            let shade = (0.35 + 0.65 * n.dot(&light).abs()) * albedo;
             for c in 0..3 {
                 out.rgb[3 * i + c] = (255.0 * (color[c] * shade).clamp(0.0, 1.0)) as u8;
             }

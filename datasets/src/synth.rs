@@ -348,13 +348,19 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         })
         .collect();
 
-    // Head camera: above and behind the table edge, looking down at the table, drifting.
+    // Head camera: above and behind the table edge, looking down at the table, drifting; the
+    // head leans in toward the table as the hand reaches (5–9 cm forward, 2–4 cm down, a few cm
+    // sideways), as people do: translation of a few centimetres, no orbit around the object.
     let cam_phase = rng.uniform() * 6.0;
+    let mut head_rng = Lcg::new(seed.wrapping_mul(104_729).wrapping_add(index as u64).wrapping_add(0x4ead));
+    let lean = Vector3::new(0.05 + 0.04 * head_rng.uniform(), 0.04 * head_rng.centered(), -0.02 - 0.02 * head_rng.uniform());
+    let (lean0, lean1) = (t_reach0.saturating_sub(sec(0.3)), t_touch);
     let camera_poses: Vec<Option<Pose>> = (0..n)
         .map(|f| {
             let t = f as f64 * dt;
-            let pos =
-                Vector3::new(-0.05 + 0.02 * (0.3 * t + cam_phase).sin(), 0.01 * (0.5 * t).sin(), 1.45 + 0.01 * (0.7 * t + cam_phase).cos());
+            let s_lean = if f >= lean1 { 1.0 } else { min_jerk(f.saturating_sub(lean0) as f64 / (lean1 - lean0).max(1) as f64) };
+            let pos = Vector3::new(-0.05 + 0.02 * (0.3 * t + cam_phase).sin(), 0.01 * (0.5 * t).sin(), 1.45 + 0.01 * (0.7 * t + cam_phase).cos())
+                + lean * s_lean;
             // OpenCV camera: z forward, pitched 50° down toward +x, small yaw/roll wobble.
             let look = UnitQuaternion::from_euler_angles(0.02 * (0.9 * t).sin(), 0.0, 0.03 * (0.4 * t + cam_phase).sin());
             let base = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -std::f64::consts::FRAC_PI_2)

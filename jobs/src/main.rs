@@ -13,6 +13,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+mod lift_cmd;
 mod transitions_cmd;
 
 #[derive(Parser, Debug)]
@@ -97,6 +98,28 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// Lift the grasped object at each transition (stage `lift`): mask, metric depth, mesh and
+    /// world pose; writes `DIR/summary.json`, `<hand>-<frame>-<uid>.mesh.ply` (object frame),
+    /// `.points.ply` (fused points, world) and the masks as PNGs.
+    Lift {
+        /// An episode with pixels: `.mcap` with images (e.g. from `hoi synth`), or EgoDex
+        /// `.hdf5` with its `.mp4`.
+        path: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        opts: LiftArgs,
+        /// Lift only this transition frame (default: the transitions the `transitions` stage detects).
+        #[arg(long)]
+        frame: Option<usize>,
+        /// Hand of `--frame`.
+        #[arg(long, default_value = "right")]
+        hand: String,
+        /// Print the summary as JSON (keys: objects[].{mesh, T_world_from_object, quality, method}, warnings).
+        #[arg(long)]
+        json: bool,
+    },
     /// Score a stage against ground truth (`<id>.truth.json` files from `hoi synth`).
     Eval {
         #[command(subcommand)]
@@ -126,8 +149,57 @@ enum Command {
     },
 }
 
+/// Provider and config options of the lift stage.
+#[derive(clap::Args, Debug, Clone)]
+struct LiftArgs {
+    /// JSON config of the stage (every field optional; see the README).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Depth provider: auto, channel, mvs, or python:module:function.
+    #[arg(long)]
+    depth: Option<String>,
+    /// Mask provider: default, or python:module:function.
+    #[arg(long)]
+    mask: Option<String>,
+    /// Mesh provider: auto (catalog mesh when one fits, else TSDF), tsdf, catalog, or python:module:function.
+    #[arg(long)]
+    mesh: Option<String>,
+    /// Shape prior of the TSDF path: auto, revolve, extrude, none.
+    #[arg(long)]
+    completion: Option<String>,
+}
+
+impl LiftArgs {
+    fn opts(&self, frame: Option<usize>, hand: &str) -> Result<lift_cmd::LiftOpts> {
+        let hand = match hand {
+            "left" => hoiprior_schemas::Side::Left,
+            "right" => hoiprior_schemas::Side::Right,
+            other => anyhow::bail!("--hand {other:?}: expected left or right"),
+        };
+        Ok(lift_cmd::LiftOpts {
+            config: self.config.clone(),
+            depth: self.depth.clone(),
+            mask: self.mask.clone(),
+            mesh: self.mesh.clone(),
+            completion: self.completion.clone(),
+            frame,
+            hand,
+        })
+    }
+}
+
 #[derive(Subcommand, Debug)]
 enum EvalWhat {
+    /// Shape and pose accuracy of `lift` on every episode of DIR with truth (at the true
+    /// transition, against the true mesh at its true pose).
+    Lift {
+        dir: PathBuf,
+        #[command(flatten)]
+        opts: LiftArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Precision, recall and F1 of transition detection on every episode of DIR with truth.
     Transitions {
         dir: PathBuf,
@@ -525,6 +597,24 @@ fn main() -> std::process::ExitCode {
                     println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
                 } else {
                     transitions_cmd::print_eval(&r);
+                }
+            })
+        }
+        Command::Lift { path, out, opts, frame, hand, json } => {
+            opts.opts(frame, &hand).and_then(|o| lift_cmd::lift(&path, &out, &o)).map(|r| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                } else {
+                    lift_cmd::print(&r, &out);
+                }
+            })
+        }
+        Command::Eval { what: EvalWhat::Lift { dir, opts, json } } => {
+            opts.opts(None, "right").and_then(|o| lift_cmd::config(&o)).and_then(|cfg| lift_cmd::eval(&dir, &cfg)).map(|r| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                } else {
+                    lift_cmd::print_eval(&r);
                 }
             })
         }

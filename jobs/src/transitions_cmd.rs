@@ -103,7 +103,7 @@ pub struct EvalReport {
 
 /// Episodes with ground truth in `dir`: `<stem>.truth.json` next to `<stem>.mcap` or
 /// `<stem>.hdf5` (the `hoi synth` layouts), searched one folder deep too.
-fn truth_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
+pub(crate) fn truth_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
     let mut out = Vec::new();
     let mut dirs = vec![dir.to_path_buf()];
     let rd = std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?;
