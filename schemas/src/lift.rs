@@ -42,8 +42,8 @@ pub struct LiftQuality {
     pub symmetry_residual_m: Option<f64>,
     /// Whether the object was judged rotationally symmetric.
     pub symmetric: bool,
-    /// Object pixels lost to the hand between the first fused frame and the transition
-    /// (fraction, 0 = nothing hidden).
+    /// Of the object points seen in any fused frame, the fraction hidden at the transition
+    /// behind something that is not the object (the hand): 0 = nothing hidden.
     pub hand_occlusion: f64,
     /// Median ratio of fingertip depth (tracked hand, metric) to the measured depth at the
     /// fingertips' pixels: 1 when the depth scale agrees with the hand; `null` without anchors.

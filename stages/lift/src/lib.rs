@@ -573,8 +573,35 @@ fn lift_one(
             cfg.min_object_points
         )));
     }
-    let max_count = counts.iter().copied().max().unwrap_or(0).max(1);
-    let hand_occlusion = 1.0 - *counts.last().unwrap_or(&0) as f64 / max_count as f64;
+    let mut points: Vec<Vector3<f64>> = Vec::new();
+    for v in &observed {
+        for (i, (&m, &z)) in v.mask.iter().zip(&v.depth.data).enumerate() {
+            if m == 1 && z > 0.0 {
+                points.push((v.world_from_camera * pt(&k.unproject(i % k.width, i / k.width, z as f64))).coords);
+            }
+        }
+    }
+
+    // Hand occlusion at the transition: of the object points seen in any fused frame, the
+    // fraction that the last frame (the transition) sees hidden behind something that is not
+    // the object (the hand).
+    let hand_occlusion = {
+        let last = observed.last().expect("at least one view");
+        let inv = last.world_from_camera.inverse();
+        let (mut hidden, mut seen) = (0usize, 0usize);
+        for p in points.iter().step_by((points.len() / 5000).max(1)) {
+            let c = (inv * pt(p)).coords;
+            let Some((u, v)) = k.project(&c).and_then(|(u, v)| k.pixel(u, v)) else { continue };
+            let i = v * k.width + u;
+            let d = last.depth.data[i] as f64;
+            if last.mask[i] == 1 {
+                seen += 1;
+            } else if d > 0.0 && d < c.z - 0.02 {
+                hidden += 1;
+            }
+        }
+        hidden as f64 / (hidden + seen).max(1) as f64
+    };
     if hand_occlusion > cfg.max_hand_occlusion {
         warnings.push(WARN.make(
             Severity::Warning,
@@ -583,14 +610,6 @@ fn lift_one(
             Some(side),
             Some(frame),
         ));
-    }
-    let mut points: Vec<Vector3<f64>> = Vec::new();
-    for v in &observed {
-        for (i, (&m, &z)) in v.mask.iter().zip(&v.depth.data).enumerate() {
-            if m == 1 && z > 0.0 {
-                points.push((v.world_from_camera * pt(&k.unproject(i % k.width, i / k.width, z as f64))).coords);
-            }
-        }
     }
 
     // Scale check against the fingertip anchors: where the hand has not arrived yet, the pixel

@@ -204,7 +204,7 @@ mod tests {
     fn identical_meshes_score_perfectly_and_offsets_are_measured() {
         let s = sphere(0.04);
         let a = Placed::new(&s, Isometry3::identity()).unwrap();
-        let pts = a.sample(500, 1);
+        let pts = a.sample(5000, 1);
         let same = compare(&a, &a, &pts, 0.005, 2000);
         assert!(same.accuracy_m < 1e-4 && same.fscore > 0.999 && same.volume_iou > 0.99 && same.observed_coverage > 0.99, "{same:?}");
         let b = Placed::new(&s, Isometry3::translation(0.003, 0.0, 0.0)).unwrap();
