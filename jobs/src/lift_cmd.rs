@@ -2,13 +2,11 @@
 
 use anyhow::{Context, Result, bail};
 use hoiprior_core::frames::iso_from_pose;
-use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::stage::Collect;
 use hoiprior_datasets::objects::ObjectKind;
 use hoiprior_datasets::synth::Truth;
 use hoiprior_datasets::{LoadedEpisode, load_episode};
 use hoiprior_lift::metrics::{Placed, ShapeScores, compare};
-use hoiprior_lift::{Completion, Config, Input, LiftedObject, Output};
+use hoiprior_lift::{Completion, Config, Output};
 use hoiprior_schemas::Side;
 use hoiprior_schemas::lift::LiftReport;
 use nalgebra::Vector3;
@@ -59,77 +57,25 @@ pub fn config(o: &LiftOpts) -> Result<Config> {
     Ok(cfg)
 }
 
-/// The meshes an episode carries, as a registration catalog.
-pub fn catalog(loaded: &LoadedEpisode, path: &Path) -> Result<Vec<(String, TriMesh)>> {
-    let mut out = Vec::new();
-    for m in &loaded.meshes {
-        let mesh = match m.format.as_str() {
-            "glb" => TriMesh::from_glb(&m.bytes),
-            "ply" => TriMesh::from_ply(&String::from_utf8_lossy(&m.bytes)),
-            "obj" => TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)),
-            other => bail!("{}: mesh {} has unsupported format {other}", path.display(), m.uid),
-        }
-        .with_context(|| format!("{}: mesh {}", path.display(), m.uid))?;
-        out.push((m.uid.clone(), mesh));
-    }
-    Ok(out)
-}
-
-/// Run the stage on the episode at `path`.
+/// Run the stage on the episode at `path` (at `transitions`, or the detected ones).
 pub fn run(path: &Path, cfg: &Config, transitions: Option<Vec<(Side, usize)>>) -> Result<(LoadedEpisode, Output, String)> {
     let loaded = load_episode(path)?;
-    let ep = &loaded.episode;
     let transitions = match transitions {
         Some(t) => t,
         None => {
-            let r = crate::transitions_cmd::detect_episode(ep, hoiprior_transitions::TransitionMode::Default)?;
+            let r = crate::transitions_cmd::detect_episode(&loaded.episode, hoiprior_transitions::TransitionMode::Default)?;
             r.transitions.iter().map(|t| (t.hand, t.frame)).collect()
         }
     };
-    let catalog = if cfg.mesh == "tsdf" || cfg.mesh.starts_with("python:") { Vec::new() } else { catalog(&loaded, path)? };
-    let mut frames = hoiprior_lift::source::open_frames(path, ep)?;
-    let mut input = Input { episode: ep, frames: frames.as_mut(), transitions, catalog };
-    let key = hoiprior_lift::run_key(cfg, &input);
-    let out = hoiprior_lift::run(cfg, &mut input, &mut Collect::default()).with_context(|| format!("{}: lift", path.display()))?;
-    drop(input);
+    let (out, key) = hoiprior_lift::files::run_loaded(path, &loaded, cfg, transitions).with_context(|| format!("{}: lift", path.display()))?;
     Ok((loaded, out, key))
-}
-
-fn points_ply(points: &[[f32; 3]]) -> String {
-    let mut s = format!("ply\nformat ascii 1.0\ncomment hoiprior lift: fused object points, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n", points.len());
-    for p in points {
-        s.push_str(&format!("{} {} {}\n", p[0], p[1], p[2]));
-    }
-    s
-}
-
-fn write_object(dir: &Path, o: &LiftedObject) -> Result<String> {
-    let stem = format!("{}-{}-{}", o.record.hand.as_str(), o.record.frame, o.record.uid);
-    let mesh = TriMesh { vertices: o.mesh.vertices.clone(), triangles: o.mesh.triangles.clone() };
-    let mesh_name = format!("{stem}.mesh.ply");
-    crate::write_atomic(&dir.join(&mesh_name), mesh.to_ply().as_bytes())?;
-    crate::write_atomic(&dir.join(format!("{stem}.points.ply")), points_ply(&o.points).as_bytes())?;
-    let masks = dir.join(format!("{stem}.masks"));
-    std::fs::create_dir_all(&masks).with_context(|| format!("{}: cannot create", masks.display()))?;
-    for (f, m) in &o.masks {
-        let img: Vec<u8> = m.iter().map(|v| v * 255).collect();
-        crate::write_atomic(&masks.join(format!("{f:06}.png")), &hoiprior_datasets::render::png8(o.width as u32, o.height as u32, 1, &img))?;
-    }
-    Ok(mesh_name)
 }
 
 /// `hoi lift PATH --out DIR`: meshes, point clouds, masks and `summary.json`.
 pub fn lift(path: &Path, out_dir: &Path, o: &LiftOpts) -> Result<LiftReport> {
     let cfg = config(o)?;
     let (loaded, out, key) = run(path, &cfg, o.frame.map(|f| vec![(o.hand, f)]))?;
-    std::fs::create_dir_all(out_dir).with_context(|| format!("{}: cannot create", out_dir.display()))?;
-    let mut report = out.report(&loaded.episode, key);
-    for (rec, obj) in report.objects.iter_mut().zip(&out.objects) {
-        rec.mesh = Some(write_object(out_dir, obj)?);
-    }
-    let json = serde_json::to_vec_pretty(&report).expect("report serializes");
-    crate::write_atomic(&out_dir.join("summary.json"), &json)?;
-    Ok(report)
+    Ok(hoiprior_lift::files::write(out_dir, &loaded, &out, key)?)
 }
 
 pub fn print(r: &LiftReport, out_dir: &Path) {

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +54,7 @@ __all__ = [
     "inspect",
     "convert",
     "detect_transitions",
+    "lift",
 ]
 
 
@@ -205,3 +207,27 @@ def detect_transitions(episode: Episode, **config: Any) -> dict[str, Any]:
     )
     result: dict[str, Any] = json.loads(text)
     return result
+
+
+def lift(
+    path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    transitions: list[tuple[str, int]] | None = None,
+    **config: Any,
+) -> dict[str, Any]:
+    """Lift the grasped object at each transition (stage ``lift``) and write the outputs.
+
+    ``path`` is an episode with pixels (``.mcap`` with images, or EgoDex ``.hdf5`` with its
+    ``.mp4``); ``transitions`` is ``[("right", frame), ...]`` or ``None`` for the detected ones.
+    ``config`` sets fields of the stage config (``depth="mvs"``, ``mesh="tsdf"``,
+    ``mask="python:my_module:my_mask"``, ``voxel_m=0.002``, ...; see the README); an unknown
+    name raises :class:`InvalidInputError`. Writes ``out_dir/summary.json``, a mesh (PLY, object
+    frame) and a point cloud (PLY, world) per object and the masks (PNG); returns the summary:
+    ``{"objects": [{"hand", "frame", "mesh", "T_world_from_object", "quality", ...}], ...}``.
+    """
+    # Python providers run in this interpreter's environment unless told otherwise.
+    config.setdefault("python", sys.executable)
+    text = _native.lift(os.fspath(path), os.fspath(out_dir), json.dumps(config), transitions)
+    result: dict[str, Any] = json.loads(text)
+    return result
+

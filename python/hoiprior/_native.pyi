@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "detect_transitions", "fit_hand", "hand_forward", "hand_model_info", "inspect_json", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "detect_transitions", "fit_hand", "hand_forward", "hand_model_info", "inspect_json", "lift", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
@@ -52,3 +52,12 @@ def detect_transitions(
     config_json: str = "{}",
 ) -> str: ...
 def write_synth_fixture(path: str | os.PathLike[str], seed: int = 0, index: int = 0, fps: float = 30.0) -> str: ...
+def write_rendered_synth_fixture(
+    path: str | os.PathLike[str], seed: int = 0, index: int = 0, width: int = 240, height: int = 180
+) -> str: ...
+def lift(
+    path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    config_json: str = "{}",
+    transitions: list[tuple[str, int]] | None = None,
+) -> str: ...

@@ -24,6 +24,18 @@ fn stage_err(e: hoiprior_transitions::Error) -> PyErr {
     InvalidInputError::new_err(e.to_string())
 }
 
+/// Lift errors: dataset errors keep their class; config and provider problems are invalid
+/// input; an episode that cannot be lifted raises the base class.
+fn lift_err(e: hoiprior_lift::LiftError) -> PyErr {
+    use hoiprior_lift::LiftError as L;
+    match e {
+        L::Dataset(d) => to_py_err(d),
+        L::Config(_) | L::Provider { .. } => InvalidInputError::new_err(e.to_string()),
+        L::Frames { .. } => NeedsInputError::new_err(e.to_string()),
+        L::Episode { .. } | L::NothingLifted { .. } => HoipriorError::new_err(e.to_string()),
+    }
+}
+
 /// The one place Rust errors become Python exceptions.
 fn to_py_err(e: DatasetError) -> PyErr {
     let msg = e.to_string();
@@ -282,6 +294,48 @@ fn write_synth_fixture(py: Python<'_>, path: PathBuf, seed: u64, index: usize, f
     .map_err(to_py_err)
 }
 
+/// Run the `lift` stage on the episode file at `path` and write its outputs into `out_dir`.
+/// `transitions`: `[(hand, frame)]` to lift, or `None` for the ones the `transitions` stage
+/// detects (default config). Returns `summary.json` as JSON.
+#[pyfunction]
+#[pyo3(signature = (path, out_dir, config_json="{}", transitions=None))]
+fn lift(py: Python<'_>, path: PathBuf, out_dir: PathBuf, config_json: &str, transitions: Option<Vec<(String, usize)>>) -> PyResult<String> {
+    let cfg = hoiprior_lift::config_from_json(config_json).map_err(lift_err)?;
+    let transitions = transitions.map(|t| t.into_iter().map(|(s, f)| parse_side(&s).map(|s| (s, f))).collect::<PyResult<Vec<_>>>()).transpose()?;
+    let report = py.detach(|| {
+        let loaded = load_episode(&path).map_err(to_py_err)?;
+        let transitions = match transitions {
+            Some(t) => t,
+            None => {
+                let ep = &loaded.episode;
+                let input = hoiprior_transitions::Input::from_episode(ep);
+                let out = hoiprior_transitions::run(&hoiprior_transitions::Config::default(), &input, &mut hoiprior_core::stage::Collect::default())
+                    .map_err(stage_err)?;
+                let mut t: Vec<(Side, usize)> = out.hands.iter().flat_map(|(s, h)| h.transitions.iter().map(move |t| (*s, t.frame))).collect();
+                t.sort_by_key(|(s, f)| (*f, s.as_str()));
+                t
+            }
+        };
+        let (out, key) = hoiprior_lift::files::run_loaded(&path, &loaded, &cfg, transitions).map_err(lift_err)?;
+        hoiprior_lift::files::write(&out_dir, &loaded, &out, key).map_err(lift_err)
+    })?;
+    Ok(serde_json::to_string(&report).expect("report serializes"))
+}
+
+/// Write synthetic episode `index` of `seed` with rendered RGB, depth and masks (MCAP) to
+/// `path`, at `width`×`height`; returns its ground truth as JSON.
+#[pyfunction]
+#[pyo3(signature = (path, seed=0, index=0, width=240, height=180))]
+fn write_rendered_synth_fixture(py: Python<'_>, path: PathBuf, seed: u64, index: usize, width: u32, height: u32) -> PyResult<String> {
+    py.detach(|| {
+        let cfg = hoiprior_datasets::synth::SynthConfig { width, height, ..Default::default() };
+        let ep = hoiprior_datasets::synth::generate(seed, index, &cfg);
+        mcap_io::write_episode_file_with_images(&ep.loaded, &ep.images, &path)?;
+        Ok(serde_json::to_string(&ep.truth).expect("truth serializes"))
+    })
+    .map_err(to_py_err)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -293,6 +347,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("UnknownSourceError", py.get_type::<UnknownSourceError>())?;
     m.add("NeedsInputError", py.get_type::<NeedsInputError>())?;
     m.add_function(wrap_pyfunction!(load_episode_arrays, m)?)?;
+    m.add_function(wrap_pyfunction!(lift, m)?)?;
+    m.add_function(wrap_pyfunction!(write_rendered_synth_fixture, m)?)?;
     m.add_function(wrap_pyfunction!(inspect_json, m)?)?;
     m.add_function(wrap_pyfunction!(convert, m)?)?;
     m.add_function(wrap_pyfunction!(channel_schemas, m)?)?;

@@ -28,6 +28,7 @@
 //! `T_world_from_camera`.
 
 pub mod depth;
+pub mod files;
 pub mod geometry;
 pub mod image;
 pub mod mask;
@@ -402,6 +403,8 @@ pub fn run(cfg: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> 
         let mut local = Vec::new();
         match lift_one(cfg, input, &k, &mut prov, side, frame, &mut local, &mut out.times) {
             Ok(obj) => out.objects.push(obj),
+            // A provider that fails (missing module, crashed worker) fails every object alike.
+            Err(e @ (LiftError::Provider { .. } | LiftError::Config(_))) => return Err(e),
             Err(e) => {
                 reasons.push(format!("{} hand, frame {frame}: {e}", side.as_str()));
                 local.push(WARN.make(Severity::Warning, "object_not_lifted", e.to_string(), Some(side), Some(frame)));

@@ -38,7 +38,10 @@ for line in sys.stdin:
         paths = {}
         for k, v in out.items():
             p = "%s_%s.npy" % (req["out"], k)
-            np.save(p, np.ascontiguousarray(np.asarray(v)))
+            a = np.asarray(v)
+            if a.dtype == np.bool_:
+                a = a.astype(np.uint8)
+            np.save(p, np.ascontiguousarray(a))
             paths[k] = p
         reply({"ok": True, "arrays": paths})
     except Exception:
