@@ -538,6 +538,31 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
             }
         }
     }
+    // Stage `lift` on the synthetic episodes (the ones with pixels): TSDF reconstruction and
+    // catalog registration of the grasped object.
+    println!("\nGrasped objects (stage `lift`), written under {}:", out.join("lift").display());
+    for src in sources.iter().filter(|s| s.extension().is_some_and(|e| e == "mcap")) {
+        let name = src.file_stem().and_then(|s| s.to_str()).unwrap_or("episode").to_string();
+        for mesh in ["tsdf", "catalog"] {
+            let o = lift_cmd::LiftOpts {
+                config: None,
+                depth: None,
+                mask: None,
+                mesh: Some(mesh.into()),
+                completion: None,
+                frame: None,
+                hand: hoiprior_schemas::Side::Right,
+            };
+            let dir = out.join("lift").join(format!("{name}-{mesh}"));
+            match lift_cmd::lift(src, &dir, &o) {
+                Ok(r) => lift_cmd::print(&r, &dir),
+                Err(e) => {
+                    failures += 1;
+                    eprintln!("error: {e:#}");
+                }
+            }
+        }
+    }
     if failures > 0 {
         bail!("{failures} demo episodes failed");
     }
