@@ -112,7 +112,9 @@ type Hit = (f64, Vector3<f64>, u8, [f64; 3], Vector3<f64>, bool);
 /// real printed and wooden surfaces; hands stay plain.
 pub fn solid_noise(p: &Vector3<f64>) -> f64 {
     fn lattice(i: i64, j: i64, k: i64) -> f64 {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
         h ^= h >> 29;
         h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
         h ^= h >> 32;

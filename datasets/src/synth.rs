@@ -359,8 +359,9 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         .map(|f| {
             let t = f as f64 * dt;
             let s_lean = if f >= lean1 { 1.0 } else { min_jerk(f.saturating_sub(lean0) as f64 / (lean1 - lean0).max(1) as f64) };
-            let pos = Vector3::new(-0.05 + 0.02 * (0.3 * t + cam_phase).sin(), 0.01 * (0.5 * t).sin(), 1.45 + 0.01 * (0.7 * t + cam_phase).cos())
-                + lean * s_lean;
+            let pos =
+                Vector3::new(-0.05 + 0.02 * (0.3 * t + cam_phase).sin(), 0.01 * (0.5 * t).sin(), 1.45 + 0.01 * (0.7 * t + cam_phase).cos())
+                    + lean * s_lean;
             // OpenCV camera: z forward, pitched 50° down toward +x, small yaw/roll wobble.
             let look = UnitQuaternion::from_euler_angles(0.02 * (0.9 * t).sin(), 0.0, 0.03 * (0.4 * t + cam_phase).sin());
             let base = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -std::f64::consts::FRAC_PI_2)

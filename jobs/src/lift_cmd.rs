@@ -67,7 +67,8 @@ pub fn run(path: &Path, cfg: &Config, transitions: Option<Vec<(Side, usize)>>) -
             r.transitions.iter().map(|t| (t.hand, t.frame)).collect()
         }
     };
-    let (out, key) = hoiprior_lift::files::run_loaded(path, &loaded, cfg, transitions).with_context(|| format!("{}: lift", path.display()))?;
+    let (out, key) =
+        hoiprior_lift::files::run_loaded(path, &loaded, cfg, transitions).with_context(|| format!("{}: lift", path.display()))?;
     Ok((loaded, out, key))
 }
 
@@ -195,7 +196,10 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
                 object: kind.name().to_string(),
                 method: format!("{:?}", obj.record.method),
                 depth_source: obj.record.depth_source.clone(),
-                symmetric_kind: matches!(kind, ObjectKind::Mug | ObjectKind::Bottle | ObjectKind::Can | ObjectKind::Bowl | ObjectKind::Ball | ObjectKind::Cylinder),
+                symmetric_kind: matches!(
+                    kind,
+                    ObjectKind::Mug | ObjectKind::Bottle | ObjectKind::Can | ObjectKind::Bowl | ObjectKind::Ball | ObjectKind::Cylinder
+                ),
                 position_error_m: scores.center_error_m,
                 scores,
                 warnings: out.warnings.iter().map(|w| w.code.clone()).collect(),
@@ -235,7 +239,10 @@ pub fn print_eval(r: &LiftEval) {
             1000.0 * row.position_error_m
         );
     }
-    println!("{:<10} {:>8} {:>8} {:>9} {:>7} {:>6} {:>8} {:>8} {:>8}", "group", "episodes", "acc mm", "compl mm", "F@5mm", "IoU", "seen", "pos mm", "max pos");
+    println!(
+        "{:<10} {:>8} {:>8} {:>9} {:>7} {:>6} {:>8} {:>8} {:>8}",
+        "group", "episodes", "acc mm", "compl mm", "F@5mm", "IoU", "seen", "pos mm", "max pos"
+    );
     for (name, g) in &r.groups {
         println!(
             "{:<10} {:>8} {:>8.2} {:>9.2} {:>7.3} {:>6.3} {:>7.0}% {:>8.1} {:>8.1}",

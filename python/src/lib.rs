@@ -301,7 +301,8 @@ fn write_synth_fixture(py: Python<'_>, path: PathBuf, seed: u64, index: usize, f
 #[pyo3(signature = (path, out_dir, config_json="{}", transitions=None))]
 fn lift(py: Python<'_>, path: PathBuf, out_dir: PathBuf, config_json: &str, transitions: Option<Vec<(String, usize)>>) -> PyResult<String> {
     let cfg = hoiprior_lift::config_from_json(config_json).map_err(lift_err)?;
-    let transitions = transitions.map(|t| t.into_iter().map(|(s, f)| parse_side(&s).map(|s| (s, f))).collect::<PyResult<Vec<_>>>()).transpose()?;
+    let transitions =
+        transitions.map(|t| t.into_iter().map(|(s, f)| parse_side(&s).map(|s| (s, f))).collect::<PyResult<Vec<_>>>()).transpose()?;
     let report = py.detach(|| {
         let loaded = load_episode(&path).map_err(to_py_err)?;
         let transitions = match transitions {
@@ -309,9 +310,14 @@ fn lift(py: Python<'_>, path: PathBuf, out_dir: PathBuf, config_json: &str, tran
             None => {
                 let ep = &loaded.episode;
                 let input = hoiprior_transitions::Input::from_episode(ep);
-                let out = hoiprior_transitions::run(&hoiprior_transitions::Config::default(), &input, &mut hoiprior_core::stage::Collect::default())
-                    .map_err(stage_err)?;
-                let mut t: Vec<(Side, usize)> = out.hands.iter().flat_map(|(s, h)| h.transitions.iter().map(move |t| (*s, t.frame))).collect();
+                let out = hoiprior_transitions::run(
+                    &hoiprior_transitions::Config::default(),
+                    &input,
+                    &mut hoiprior_core::stage::Collect::default(),
+                )
+                .map_err(stage_err)?;
+                let mut t: Vec<(Side, usize)> =
+                    out.hands.iter().flat_map(|(s, h)| h.transitions.iter().map(move |t| (*s, t.frame))).collect();
                 t.sort_by_key(|(s, f)| (*f, s.as_str()));
                 t
             }

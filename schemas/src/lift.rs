@@ -45,8 +45,10 @@ pub struct LiftQuality {
     /// Of the object points seen in any fused frame, the fraction hidden at the transition
     /// behind something that is not the object (the hand): 0 = nothing hidden.
     pub hand_occlusion: f64,
-    /// Median ratio of fingertip depth (tracked hand, metric) to the measured depth at the
-    /// fingertips' pixels: 1 when the depth scale agrees with the hand; `null` without anchors.
+    /// Ratio of fingertip depth (tracked hand, metric) to the measured depth at the fingertips'
+    /// pixels in frames before the hand arrives (lower quartile: fingertips on the far side of
+    /// the object read high): 1 when the depth scale agrees with the hand; `null` without
+    /// anchors.
     pub anchor_scale: Option<f64>,
     pub watertight: bool,
     pub volume_m3: f64,

@@ -48,8 +48,14 @@ fn main() {
         }
     }
     let floor = t.elapsed().as_secs_f64() / n as f64;
-    println!("lift benchmark: {n} episodes (320×240, 10 fused frames); floor (decode 10 RGB + depth PNGs) {:.1} ms/episode", 1000.0 * floor);
-    println!("{:<22} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10}", "path", "total s", "depth", "mask", "fusion", "meshing", "x floor", "peak MiB", "objects");
+    println!(
+        "lift benchmark: {n} episodes (320×240, 10 fused frames); floor (decode 10 RGB + depth PNGs) {:.1} ms/episode",
+        1000.0 * floor
+    );
+    println!(
+        "{:<22} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>10}",
+        "path", "total s", "depth", "mask", "fusion", "meshing", "x floor", "peak MiB", "objects"
+    );
     for (name, depth, mesh) in [("channel+tsdf", true, "tsdf"), ("channel+catalog", true, "catalog"), ("mvs+tsdf", false, "tsdf")] {
         reset_peak();
         let mut times = StepTimes::default();
@@ -58,11 +64,20 @@ fn main() {
         for ep in &eps {
             let mut fr = frames(ep, depth);
             let catalog = if mesh == "catalog" {
-                ep.loaded.meshes.iter().map(|m| (m.uid.clone(), hoiprior_core::mesh::TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)).unwrap())).collect()
+                ep.loaded
+                    .meshes
+                    .iter()
+                    .map(|m| (m.uid.clone(), hoiprior_core::mesh::TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)).unwrap()))
+                    .collect()
             } else {
                 Vec::new()
             };
-            let mut input = Input { episode: &ep.loaded.episode, frames: &mut fr, transitions: vec![(Side::Right, ep.truth.transitions["right"][0])], catalog };
+            let mut input = Input {
+                episode: &ep.loaded.episode,
+                frames: &mut fr,
+                transitions: vec![(Side::Right, ep.truth.transitions["right"][0])],
+                catalog,
+            };
             let cfg = Config { mesh: mesh.into(), ..Config::default() };
             let t = Instant::now();
             if let Ok(out) = run(&cfg, &mut input, &mut Collect::default()) {

@@ -109,7 +109,13 @@ fn bilinear(img: &[f32], w: usize, h: usize, x: f64, y: f64) -> Option<f32> {
 /// Pick up to `n` source views for `reference` among `candidates`: baseline at least
 /// `min_baseline` and at most `max_baseline`, spread by taking the largest baselines first and skipping views closer than
 /// half the minimum baseline to one already taken.
-pub fn pick_sources<'a>(reference: &GrayView, candidates: &'a [GrayView], n: usize, min_baseline: f64, max_baseline: f64) -> Vec<&'a GrayView> {
+pub fn pick_sources<'a>(
+    reference: &GrayView,
+    candidates: &'a [GrayView],
+    n: usize,
+    min_baseline: f64,
+    max_baseline: f64,
+) -> Vec<&'a GrayView> {
     let c0 = reference.world_from_camera.translation.vector;
     let mut by_baseline: Vec<(f64, &GrayView)> = candidates
         .iter()
@@ -133,7 +139,15 @@ pub fn pick_sources<'a>(reference: &GrayView, candidates: &'a [GrayView], n: usi
 
 /// Depth of `reference` inside `roi` = `[u0, v0, u1, v1)` by plane sweep against `sources`,
 /// hypotheses in `[z_near, z_far]`. Pixels without a reliable match are 0.
-pub fn plane_sweep(k: &Pinhole, reference: &GrayView, sources: &[&GrayView], roi: [usize; 4], z_near: f64, z_far: f64, cfg: &MvsConfig) -> Depth {
+pub fn plane_sweep(
+    k: &Pinhole,
+    reference: &GrayView,
+    sources: &[&GrayView],
+    roi: [usize; 4],
+    z_near: f64,
+    z_far: f64,
+    cfg: &MvsConfig,
+) -> Depth {
     let (w, h) = (k.width, k.height);
     let mut out = Depth { width: w, height: h, data: vec![0.0; w * h] };
     let r = cfg.window;
@@ -278,9 +292,12 @@ mod tests {
             }
             img
         };
-        let cams: Vec<Isometry3<f64>> =
-            [0.0, 0.05, -0.05].iter().map(|&x| Isometry3::from_parts(Translation3::new(x, 0.01 * x, 0.0), UnitQuaternion::identity())).collect();
-        let views: Vec<GrayView> = cams.iter().enumerate().map(|(i, c)| GrayView { frame: i, world_from_camera: *c, gray: render(c) }).collect();
+        let cams: Vec<Isometry3<f64>> = [0.0, 0.05, -0.05]
+            .iter()
+            .map(|&x| Isometry3::from_parts(Translation3::new(x, 0.01 * x, 0.0), UnitQuaternion::identity()))
+            .collect();
+        let views: Vec<GrayView> =
+            cams.iter().enumerate().map(|(i, c)| GrayView { frame: i, world_from_camera: *c, gray: render(c) }).collect();
         let sources = pick_sources(&views[0], &views, 2, 0.02, 0.1);
         assert_eq!(sources.len(), 2);
         let d = plane_sweep(&k, &views[0], &sources, [10, 10, 86, 62], 0.5, 1.3, &MvsConfig::default());

@@ -30,7 +30,12 @@ pub fn catalog(loaded: &LoadedEpisode, path: &Path) -> Result<Vec<(String, TriMe
 
 /// Run the stage on the loaded episode read from `path` (pixels from the same file, or the
 /// EgoDex MP4 beside it). Returns the output and the run key.
-pub fn run_loaded(path: &Path, loaded: &LoadedEpisode, cfg: &Config, transitions: Vec<(Side, usize)>) -> Result<(Output, String), LiftError> {
+pub fn run_loaded(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    cfg: &Config,
+    transitions: Vec<(Side, usize)>,
+) -> Result<(Output, String), LiftError> {
     cfg.validate()?;
     let catalog = if cfg.mesh == "tsdf" || cfg.mesh.starts_with("python:") { Vec::new() } else { catalog(loaded, path)? };
     let mut frames = crate::source::open_frames(path, &loaded.episode)?;

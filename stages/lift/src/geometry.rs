@@ -31,7 +31,7 @@ impl Pinhole {
     }
     /// The pixel containing (`u`, `v`), if inside the image.
     pub fn pixel(&self, u: f64, v: f64) -> Option<(usize, usize)> {
-        (u >= 0.0 && v >= 0.0 && u < self.width as f64 && v < self.height as f64).then(|| (u as usize, v as usize))
+        (u >= 0.0 && v >= 0.0 && u < self.width as f64 && v < self.height as f64).then_some((u as usize, v as usize))
     }
     pub fn matrix(&self) -> Matrix3<f64> {
         Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)

@@ -49,8 +49,8 @@ use hoiprior_schemas::{Episode, SCHEMA_VERSION, Side};
 use mask::{MaskParams, Prompts};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use provider::{
-    ChannelDepth, DefaultMask, DepthProvider, DepthRequest, MaskProvider, MaskRequest, MeshProvider, MvsDepth, ObservedView,
-    ProviderSpec, PythonProvider,
+    ChannelDepth, DefaultMask, DepthProvider, DepthRequest, MaskProvider, MaskRequest, MeshProvider, MvsDepth, ObservedView, ProviderSpec,
+    PythonProvider,
 };
 use serde::{Deserialize, Serialize};
 use source::FrameSource;
@@ -525,7 +525,7 @@ fn lift_one(
     }
     let up_hint = views[0].1.translation.vector - center;
     let support = match ransac_plane(&scene, cfg.plane_tolerance_m, 300, &up_hint, cfg.seed) {
-        Some((p, count)) if count * 5 >= scene.len() && p.distance(&center) > 0.0 => p,
+        Some((p, count)) if count * 5 >= scene.len() && p.distance(&center) > -0.01 => p,
         _ => {
             warnings.push(WARN.make(
                 Severity::Warning,
@@ -634,8 +634,10 @@ fn lift_one(
             }
         }
     }
+    // Lower quartile: a fingertip on the far side of the object (a top or wrap grasp) sees the
+    // object's near surface in its pixel and reads high; a wrong depth scale moves them all.
     ratios.sort_by(f64::total_cmp);
-    let anchor_scale = (!ratios.is_empty()).then(|| ratios[ratios.len() / 2]);
+    let anchor_scale = (!ratios.is_empty()).then(|| ratios[ratios.len() / 4]);
     if let Some(s) = anchor_scale
         && (s - 1.0).abs() > cfg.max_anchor_scale_error
     {
@@ -664,7 +666,8 @@ fn lift_one(
                 if let Some(r) = register::register(m, &points, &support, 0.004) {
                     let ok = r.height_error_m <= cfg.catalog_max_height_error_m;
                     let better = best.as_ref().is_none_or(|(_, b, _)| {
-                        (ok, r.inlier_fraction, -r.residual_m) > (b.height_error_m <= cfg.catalog_max_height_error_m, b.inlier_fraction, -b.residual_m)
+                        (ok, r.inlier_fraction, -r.residual_m)
+                            > (b.height_error_m <= cfg.catalog_max_height_error_m, b.inlier_fraction, -b.residual_m)
                     });
                     if better {
                         best = Some((uid.clone(), r, m.clone()));
@@ -714,7 +717,8 @@ fn lift_one(
     let placed = metrics::Placed::new(&tm, world_from_object);
     let step = (points.len() / 2000).max(1);
     let sample: Vec<Vector3<f64>> = points.iter().step_by(step).copied().collect();
-    let fit_residual_m = placed.as_ref().map_or(f64::NAN, |p| sample.iter().map(|q| p.distance(q)).sum::<f64>() / sample.len().max(1) as f64);
+    let fit_residual_m =
+        placed.as_ref().map_or(f64::NAN, |p| sample.iter().map(|q| p.distance(q)).sum::<f64>() / sample.len().max(1) as f64);
     let observed_fraction = observed_fraction(&tm, &world_from_object, &points, 0.003);
     let (lo, hi) = tm.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
     let record = LiftObject {
@@ -846,7 +850,8 @@ fn reconstruct(
     times.fusion_s += t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
-    let above: Vec<Vector3<f64>> = local.iter().filter(|p| p.z > cfg.plane_tolerance_m.max(3.0 * noise)).copied().step_by((local.len() / 20_000).max(1)).collect();
+    let above: Vec<Vector3<f64>> =
+        local.iter().filter(|p| p.z > cfg.plane_tolerance_m.max(3.0 * noise)).copied().step_by((local.len() / 20_000).max(1)).collect();
     let sym_tol = cfg.symmetry_tolerance_m.max(noise);
     let fit = tsdf::fit_axis(&above, 0.005, 4.0 * sym_tol);
     let symmetric = fit.is_some_and(|f| {

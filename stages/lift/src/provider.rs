@@ -40,7 +40,10 @@ impl ProviderSpec {
         if builtins.contains(&name) {
             Ok(ProviderSpec::Builtin(name.to_string()))
         } else {
-            Err(LiftError::Config(format!("{step}: unknown provider `{name}` (built-in: {}; or python:module:function)", builtins.join(", "))))
+            Err(LiftError::Config(format!(
+                "{step}: unknown provider `{name}` (built-in: {}; or python:module:function)",
+                builtins.join(", ")
+            )))
         }
     }
 }
@@ -86,10 +89,9 @@ impl DepthProvider for ChannelDepth {
         "channel".into()
     }
     fn depth(&mut self, req: &DepthRequest<'_>, frames: &mut dyn FrameSource) -> Result<Depth, LiftError> {
-        frames.depth(req.frame)?.ok_or_else(|| LiftError::Frames {
-            path: frames.describe().into(),
-            reason: format!("frame {} has no depth image", req.frame),
-        })
+        frames
+            .depth(req.frame)?
+            .ok_or_else(|| LiftError::Frames { path: frames.describe().into(), reason: format!("frame {} has no depth image", req.frame) })
     }
 }
 
@@ -106,9 +108,9 @@ impl MvsDepth {
     }
 
     fn view(&mut self, frame: usize, pose: Isometry3<f64>, frames: &mut dyn FrameSource) -> Result<Option<&GrayView>, LiftError> {
-        if !self.views.contains_key(&frame) {
+        if let std::collections::btree_map::Entry::Vacant(slot) = self.views.entry(frame) {
             let Some(rgb) = frames.rgb(frame)? else { return Ok(None) };
-            self.views.insert(frame, GrayView { frame, world_from_camera: pose, gray: rgb.gray() });
+            slot.insert(GrayView { frame, world_from_camera: pose, gray: rgb.gray() });
         }
         Ok(self.views.get(&frame))
     }
@@ -145,7 +147,10 @@ impl DepthProvider for MvsDepth {
         let in_cam: Vec<Vector3<f64>> = req.anchors.iter().map(|a| (cam_from_world * Point3::from(*a)).coords).collect();
         let zs: Vec<f64> = in_cam.iter().map(|p| p.z).filter(|z| *z > 0.05).collect();
         if zs.is_empty() {
-            return Err(LiftError::Provider { provider: "mvs".into(), reason: format!("frame {}: the fingertips are behind the camera", req.frame) });
+            return Err(LiftError::Provider {
+                provider: "mvs".into(),
+                reason: format!("frame {}: the fingertips are behind the camera", req.frame),
+            });
         }
         let zmin = zs.iter().copied().fold(f64::INFINITY, f64::min);
         let zmax = zs.iter().copied().fold(0.0, f64::max);
@@ -212,7 +217,13 @@ pub struct ProvidedMesh {
 /// Object mesh from the masked observations (replaces TSDF fusion and catalog registration).
 pub trait MeshProvider {
     fn name(&self) -> String;
-    fn mesh(&mut self, k: &Pinhole, views: &[ObservedView], prompts: &Prompts, frames: &mut dyn FrameSource) -> Result<ProvidedMesh, LiftError>;
+    fn mesh(
+        &mut self,
+        k: &Pinhole,
+        views: &[ObservedView],
+        prompts: &Prompts,
+        frames: &mut dyn FrameSource,
+    ) -> Result<ProvidedMesh, LiftError>;
 }
 
 /// A Python callable behind any of the three interfaces. Argument names (NumPy arrays unless
@@ -236,7 +247,11 @@ impl PythonProvider {
         PythonProvider { spec: spec.to_string(), python: python.to_string(), worker: None }
     }
 
-    fn call(&mut self, arrays: BTreeMap<&str, Array>, values: serde_json::Value) -> Result<BTreeMap<String, crate::python::Reply>, LiftError> {
+    fn call(
+        &mut self,
+        arrays: BTreeMap<&str, Array>,
+        values: serde_json::Value,
+    ) -> Result<BTreeMap<String, crate::python::Reply>, LiftError> {
         if self.worker.is_none() {
             self.worker = Some(Worker::start(&self.python, &self.spec)?);
         }
@@ -271,10 +286,15 @@ impl DepthProvider for PythonProvider {
     }
     fn depth(&mut self, req: &DepthRequest<'_>, frames: &mut dyn FrameSource) -> Result<Depth, LiftError> {
         let rgb = rgb_or_err(frames, req.frame)?;
-        let arrays = BTreeMap::from([("rgb", rgb_of(&rgb)), ("K", k_of(req.k)), ("T_world_from_camera", matrix_of(&req.world_from_camera))]);
+        let arrays =
+            BTreeMap::from([("rgb", rgb_of(&rgb)), ("K", k_of(req.k)), ("T_world_from_camera", matrix_of(&req.world_from_camera))]);
         let out = self.call(arrays, serde_json::json!({ "frame": req.frame }))?;
         let d = self.image_reply(&out, req.k, "depth")?;
-        Ok(Depth { width: req.k.width, height: req.k.height, data: d.iter().map(|v| if v.is_finite() && *v > 0.0 { *v as f32 } else { 0.0 }).collect() })
+        Ok(Depth {
+            width: req.k.width,
+            height: req.k.height,
+            data: d.iter().map(|v| if v.is_finite() && *v > 0.0 { *v as f32 } else { 0.0 }).collect(),
+        })
     }
 }
 
@@ -312,7 +332,13 @@ impl MeshProvider for PythonProvider {
     fn name(&self) -> String {
         format!("python:{}", self.spec)
     }
-    fn mesh(&mut self, k: &Pinhole, views: &[ObservedView], prompts: &Prompts, frames: &mut dyn FrameSource) -> Result<ProvidedMesh, LiftError> {
+    fn mesh(
+        &mut self,
+        k: &Pinhole,
+        views: &[ObservedView],
+        prompts: &Prompts,
+        frames: &mut dyn FrameSource,
+    ) -> Result<ProvidedMesh, LiftError> {
         let (h, w, nv) = (k.height as u64, k.width as u64, views.len() as u64);
         let mut rgbs = Vec::new();
         for v in views {
@@ -338,7 +364,9 @@ impl MeshProvider for PythonProvider {
         let get = |name: &str| out.get(name).ok_or_else(|| self.bad(format!("mesh provider returned no `{name}`")));
         let (v, t, m) = (get("vertices")?, get("triangles")?, get("T_world_from_object")?);
         if v.data.len() % 3 != 0 || t.data.len() % 3 != 0 || m.data.len() != 16 {
-            return Err(self.bad(format!("bad mesh shapes: vertices {:?}, triangles {:?}, T_world_from_object {:?}", v.shape, t.shape, m.shape)));
+            return Err(
+                self.bad(format!("bad mesh shapes: vertices {:?}, triangles {:?}, T_world_from_object {:?}", v.shape, t.shape, m.shape))
+            );
         }
         let nverts = v.data.len() / 3;
         let mesh = TriMesh {

@@ -110,7 +110,9 @@ impl Worker {
         let data: Vec<f64> = match (ts.type_char(), ts.size_field()) {
             (npyz::TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(bad)?,
             (npyz::TypeChar::Float, 4) => npy.into_vec::<f32>().map_err(bad)?.into_iter().map(f64::from).collect(),
-            (npyz::TypeChar::Uint, 1) | (npyz::TypeChar::Bool, 1) => npy.into_vec::<u8>().map_err(bad)?.into_iter().map(f64::from).collect(),
+            (npyz::TypeChar::Uint, 1) | (npyz::TypeChar::Bool, 1) => {
+                npy.into_vec::<u8>().map_err(bad)?.into_iter().map(f64::from).collect()
+            }
             (npyz::TypeChar::Int, 8) => npy.into_vec::<i64>().map_err(bad)?.into_iter().map(|v| v as f64).collect(),
             (npyz::TypeChar::Int, 4) => npy.into_vec::<i32>().map_err(bad)?.into_iter().map(f64::from).collect(),
             (npyz::TypeChar::Uint, 4) => npy.into_vec::<u32>().map_err(bad)?.into_iter().map(f64::from).collect(),

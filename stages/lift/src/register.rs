@@ -66,16 +66,26 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
     let verts: Vec<PVec> = catalog.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
     let mesh = PMesh::new(verts, catalog.triangles.clone()).ok()?;
     let stride = |n: usize| (observed.len() / n).max(1);
-    let coarse: Vec<Vector3<f64>> = observed.iter().step_by(stride(300)).copied().collect();
-    let fine: Vec<Vector3<f64>> = observed.iter().step_by(stride(3000)).copied().collect();
+    let coarse: Vec<Vector3<f64>> = observed.iter().step_by(stride(200)).copied().collect();
+    let fine: Vec<Vector3<f64>> = observed.iter().step_by(stride(2000)).copied().collect();
     let centroid = observed.iter().sum::<Vector3<f64>>() / observed.len() as f64;
     let obs_height = observed.iter().map(|p| plane.distance(p)).fold(f64::NEG_INFINITY, f64::max);
     let cat_centroid = catalog.vertices.iter().map(|v| Vector3::from(*v)).sum::<Vector3<f64>>() / catalog.vertices.len() as f64;
     let ups = [Vector3::x(), -Vector3::x(), Vector3::y(), -Vector3::y(), Vector3::z(), -Vector3::z()];
     let mut seeds: Vec<(f64, Isometry3<f64>)> = Vec::new();
     for up in ups {
+        // An "up" axis whose height above the plane does not match the observed top within
+        // 3 cm is skipped (the final fit must match it within `catalog_max_height_error_m`).
+        let along: Vec<f64> = catalog.vertices.iter().map(|v| Vector3::from(*v).dot(&up)).collect();
+        let height = along.iter().copied().fold(f64::NEG_INFINITY, f64::max) - along.iter().copied().fold(f64::INFINITY, f64::min);
+        if (height - obs_height).abs() > 0.03 {
+            continue;
+        }
         let to_normal = UnitQuaternion::rotation_between(&up, &plane.n).unwrap_or_else(|| {
-            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(up.cross(&Vector3::x()).try_normalize(1e-9).unwrap_or(Vector3::y())), std::f64::consts::PI)
+            UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(up.cross(&Vector3::x()).try_normalize(1e-9).unwrap_or(Vector3::y())),
+                std::f64::consts::PI,
+            )
         });
         for step in 0..24 {
             let yaw = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(plane.n), step as f64 * std::f64::consts::PI / 12.0);
@@ -87,14 +97,14 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
             let horizontal = (centroid - c) - plane.n * plane.n.dot(&(centroid - c));
             let t = horizontal + plane.n * (-plane.d - lowest);
             let init = Isometry3::from_parts(Translation3::from(t), rot);
-            let (fit, score) = icp(&mesh, &coarse, init, 6);
+            let (fit, score) = icp(&mesh, &coarse, init, 5);
             seeds.push((score, fit));
         }
     }
     seeds.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut best: Option<(f64, Isometry3<f64>)> = None;
-    for (_, seed) in seeds.into_iter().take(4) {
-        let (fit, score) = icp(&mesh, &fine, seed, 30);
+    for (_, seed) in seeds.into_iter().take(3) {
+        let (fit, score) = icp(&mesh, &fine, seed, 25);
         if best.is_none_or(|(s, _)| score < s) {
             best = Some((score, fit));
         }
@@ -104,6 +114,7 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
     let d: Vec<f64> = observed.iter().map(|q| (closest(&mesh, &(inv * pt(q)).coords) - (inv * pt(q)).coords).norm()).collect();
     let residual_m = d.iter().sum::<f64>() / d.len() as f64;
     let inlier_fraction = d.iter().filter(|x| **x < inlier_m).count() as f64 / d.len() as f64;
-    let mesh_height = catalog.vertices.iter().map(|v| plane.distance(&(t * Point3::from(Vector3::from(*v))).coords)).fold(f64::NEG_INFINITY, f64::max);
+    let mesh_height =
+        catalog.vertices.iter().map(|v| plane.distance(&(t * Point3::from(Vector3::from(*v))).coords)).fold(f64::NEG_INFINITY, f64::max);
     Some(Registration { world_from_object: t, residual_m, inlier_fraction, height_error_m: (mesh_height - obs_height).abs() })
 }

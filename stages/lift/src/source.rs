@@ -71,16 +71,6 @@ impl McapFrames {
         Ok(McapFrames { rec, timestamps, has_depth, rgb: BTreeMap::new(), depth: BTreeMap::new() })
     }
 
-    /// The recorded instance mask of `frame` (synthetic recordings; for evaluation and tests).
-    pub fn read_mask(&self, frame: usize) -> Vec<u8> {
-        self.read(topics::CAMERA_MASK, frame)
-            .ok()
-            .flatten()
-            .and_then(|b| image::gray8_from_png(&b, self.rec.path()).ok())
-            .map(|m| m.2)
-            .unwrap_or_default()
-    }
-
     fn read(&self, topic: &str, frame: usize) -> Result<Option<Vec<u8>>, LiftError> {
         let Some(&t) = self.timestamps.get(frame) else { return Ok(None) };
         Ok(self.rec.images_between(topic, t, t.saturating_add(1)).map_err(LiftError::Dataset)?.into_iter().next().map(|(_, b)| b))

@@ -116,7 +116,10 @@ impl Volume {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Prior {
     /// Revolve about the vertical axis through (`cx`, `cy`) (object frame).
-    Revolve { cx: f64, cy: f64 },
+    Revolve {
+        cx: f64,
+        cy: f64,
+    },
     Extrude,
     /// Unknown stays outside (free-space carving and observed surface only).
     None,
@@ -241,10 +244,9 @@ pub fn complete(vol: &Volume, prior: Prior) -> Vec<f32> {
         Prior::Extrude => extrude(&mut field, &cells),
         Prior::Revolve { cx, cy } => {
             // Profile bins (radius, height) at voxel pitch: mean of observed values over angle.
-            let rmax = (0..2)
-                .flat_map(|a| [vol.origin[a], vol.origin[a] + vol.dims[a] as f64 * vol.voxel])
-                .fold(0.0f64, |m, v| m.max(v.abs()))
-                + (cx.abs() + cy.abs());
+            let rmax =
+                (0..2).flat_map(|a| [vol.origin[a], vol.origin[a] + vol.dims[a] as f64 * vol.voxel]).fold(0.0f64, |m, v| m.max(v.abs()))
+                    + (cx.abs() + cy.abs());
             let nr = (rmax * 1.5 / vol.voxel) as usize + 2;
             let mut sum = vec![0.0f64; nr * nz];
             let mut cnt = vec![0u32; nr * nz];

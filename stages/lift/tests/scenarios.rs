@@ -36,7 +36,11 @@ fn transition(ep: &SynthEpisode) -> usize {
 
 fn lift(ep: &SynthEpisode, frames: &mut MemoryFrames, cfg: &Config, catalog: bool) -> Result<Output, LiftError> {
     let catalog = if catalog {
-        ep.loaded.meshes.iter().map(|m| (m.uid.clone(), hoiprior_core::mesh::TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)).unwrap())).collect()
+        ep.loaded
+            .meshes
+            .iter()
+            .map(|m| (m.uid.clone(), hoiprior_core::mesh::TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)).unwrap()))
+            .collect()
     } else {
         Vec::new()
     };
@@ -242,11 +246,13 @@ def crash(**kwargs):
     )
     .unwrap();
     // The worker imports from its working directory's path: put the folder on PYTHONPATH.
-    let path = std::env::var("PYTHONPATH").map(|p| format!("{}:{p}", dir.path().display())).unwrap_or_else(|_| dir.path().display().to_string());
+    let path =
+        std::env::var("PYTHONPATH").map(|p| format!("{}:{p}", dir.path().display())).unwrap_or_else(|_| dir.path().display().to_string());
     // SAFETY of the test: set before any worker starts; tests in this file do not read it.
     unsafe_env(&path);
     let ep = episode(4);
-    let cfg = Config { mesh: "tsdf".into(), mask: "python:lift_test_providers:above_table".into(), python: py.clone(), ..Config::default() };
+    let cfg =
+        Config { mesh: "tsdf".into(), mask: "python:lift_test_providers:above_table".into(), python: py.clone(), ..Config::default() };
     let out = lift(&ep, &mut frames(&ep), &cfg, false).unwrap();
     let (acc, f, _) = score(&ep, &out);
     assert!(acc < 0.004 && f > 0.7, "python mask: accuracy {acc}, F {f}");
