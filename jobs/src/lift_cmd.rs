@@ -207,7 +207,8 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
         })();
         match row {
             Ok(r) => rows.push(r),
-            Err(e) => errors.push(format!("{}: {e:#}", ep_path.display())),
+            // `run` already names the file.
+            Err(e) => errors.push(format!("{e:#}")),
         }
     }
     let mut groups = BTreeMap::new();

@@ -82,6 +82,9 @@ pub enum LiftError {
     Provider { provider: String, reason: String },
     #[error("episode {episode}: {reason}")]
     Episode { episode: String, reason: String },
+    /// One object could not be lifted (collected into `NothingLifted` or a warning).
+    #[error("{0}")]
+    Object(String),
     #[error("episode {episode}: no object lifted: {}", reasons.join("; "))]
     NothingLifted { episode: String, reasons: Vec<String> },
 }
@@ -432,8 +435,7 @@ fn lift_one(
     times: &mut StepTimes,
 ) -> Result<LiftedObject, LiftError> {
     let ep = input.episode;
-    let id = &ep.meta.id;
-    let episode_err = |reason: String| LiftError::Episode { episode: id.clone(), reason };
+    let episode_err = LiftError::Object;
     let n = ep.len();
     if frame >= n {
         return Err(episode_err(format!("transition frame {frame} is past the episode's {n} frames")));
