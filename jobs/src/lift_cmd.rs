@@ -144,7 +144,8 @@ pub struct LiftEval {
     pub dir: String,
     pub mesh: String,
     pub rows: Vec<EvalRow>,
-    /// `all`, `symmetric` (mug, bottle, can, bowl, ball, cylinder) and `other`.
+    /// `all`, `symmetric` (mug, bottle, can, bowl, ball, cylinder), `other`, and `method M`
+    /// per shape method.
     pub groups: BTreeMap<String, EvalGroup>,
     pub errors: Vec<String>,
 }
@@ -215,6 +216,11 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
     groups.insert("all".to_string(), group(&rows.iter().collect::<Vec<_>>()));
     groups.insert("symmetric".to_string(), group(&rows.iter().filter(|r| r.symmetric_kind).collect::<Vec<_>>()));
     groups.insert("other".to_string(), group(&rows.iter().filter(|r| !r.symmetric_kind).collect::<Vec<_>>()));
+    // Per shape method (e.g. the catalog fits that were accepted vs the fallbacks).
+    let methods: std::collections::BTreeSet<String> = rows.iter().map(|r| r.method.clone()).collect();
+    for m in methods {
+        groups.insert(format!("method {m}"), group(&rows.iter().filter(|r| r.method == m).collect::<Vec<_>>()));
+    }
     Ok(LiftEval { dir: dir.display().to_string(), mesh: cfg.mesh.clone(), rows, groups, errors })
 }
 
@@ -241,12 +247,12 @@ pub fn print_eval(r: &LiftEval) {
         );
     }
     println!(
-        "{:<10} {:>8} {:>8} {:>9} {:>7} {:>6} {:>8} {:>8} {:>8}",
+        "{:<20} {:>8} {:>8} {:>9} {:>7} {:>6} {:>8} {:>8} {:>8}",
         "group", "episodes", "acc mm", "compl mm", "F@5mm", "IoU", "seen", "pos mm", "max pos"
     );
     for (name, g) in &r.groups {
         println!(
-            "{:<10} {:>8} {:>8.2} {:>9.2} {:>7.3} {:>6.3} {:>7.0}% {:>8.1} {:>8.1}",
+            "{:<20} {:>8} {:>8.2} {:>9.2} {:>7.3} {:>6.3} {:>7.0}% {:>8.1} {:>8.1}",
             name,
             g.episodes,
             g.accuracy_mm,
