@@ -292,3 +292,42 @@ fn transitions_reads_egodex_files() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["transitions"].is_array() && v["stats"]["left"]["frames"] == 30, "{v}");
 }
+
+#[test]
+fn lift_writes_meshes_masks_and_a_summary_and_eval_scores_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("set");
+    let out = hoi(&["synth", "--out", dir.to_str().unwrap(), "--episodes", "1", "--seed", "7", "--size", "200x150"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ep = dir.join("synth-7-0000.mcap");
+    let lifted = tmp.path().join("lifted");
+    let out = hoi(&["lift", ep.to_str().unwrap(), "--out", lifted.to_str().unwrap(), "--mesh", "tsdf", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let on_disk: serde_json::Value = serde_json::from_slice(&std::fs::read(lifted.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v, on_disk);
+    let obj = &v["objects"][0];
+    for k in ["mesh", "T_world_from_object", "quality", "method", "depth_source", "support_plane", "frames"] {
+        assert!(!obj[k].is_null(), "objects[0].{k} missing in {obj}");
+    }
+    let mesh = lifted.join(obj["mesh"].as_str().unwrap());
+    assert!(std::fs::read_to_string(&mesh).unwrap().starts_with("ply"));
+    assert!(std::fs::read_to_string(mesh.to_str().unwrap().replace(".mesh.ply", ".points.ply")).unwrap().starts_with("ply"));
+    let masks = std::fs::read_dir(mesh.to_str().unwrap().replace(".mesh.ply", ".masks")).unwrap().count();
+    assert_eq!(masks, obj["quality"]["views"].as_u64().unwrap() as usize);
+    assert!(!std::fs::read_dir(&lifted).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
+
+    let out = hoi(&["eval", "lift", dir.to_str().unwrap(), "--mesh", "tsdf", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let acc = v["groups"]["all"]["accuracy_mm"].as_f64().unwrap();
+    assert!(acc > 0.0 && acc < 3.0, "accuracy {acc} mm");
+
+    // A file without pixels is a clear error naming it.
+    let grab = tmp.path().join("g.npz");
+    hoiprior_datasets::fixtures::write_grab_flat(&grab, 20).unwrap();
+    let out = hoi(&["lift", grab.to_str().unwrap(), "--out", lifted.to_str().unwrap(), "--frame", "5"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("g.npz") && err.contains("no pixels"), "{err}");
+}
