@@ -156,6 +156,9 @@ pub struct Config {
     pub catalog_max_height_error_m: f64,
     /// Warn when the fingertip anchors and the depth disagree in scale by more than this.
     pub max_anchor_scale_error: f64,
+    /// Estimated depth (not the recorded channel): fuse only frames where both hands are at
+    /// least this far from the grasp point (m; 0 = all frames), when 3 or more such frames exist.
+    pub min_hand_distance_m: f64,
     /// Estimated depth (not the recorded channel): keep a pixel only when at least this many
     /// other fused frames agree with it (0 = no check) ...
     pub min_consistent_views: usize,
@@ -194,6 +197,7 @@ impl Default for Config {
             catalog_min_inliers: 0.8,
             catalog_max_height_error_m: 0.015,
             max_anchor_scale_error: 0.05,
+            min_hand_distance_m: 0.1,
             min_consistent_views: 3,
             consistency_tolerance: 0.005,
             mvs: MvsConfig::default(),
@@ -458,11 +462,27 @@ fn lift_one(
     if window.is_empty() {
         return Err(episode_err(format!("no camera pose in frames {first}..={frame}")));
     }
-    let views: Vec<(usize, Isometry3<f64>)> = if window.len() <= cfg.views {
-        window.clone()
+    // Estimated depth is unreliable on the moving hand, whose pixels can land near the object:
+    // fuse only frames where the hand is still away from where it will grasp (when enough are).
+    let mut fusable = window.clone();
+    if cfg.min_hand_distance_m > 0.0 && prov.depth.name() != "channel" {
+        let away: Vec<(usize, Isometry3<f64>)> = window
+            .iter()
+            .copied()
+            .filter(|(f, _)| {
+                let bones: Vec<_> = Side::BOTH.iter().flat_map(|s| hand_segments(&ep.hand(*s)[*f], cfg.min_confidence)).collect();
+                geometry::distance_to_segments(&center, &bones) >= cfg.min_hand_distance_m
+            })
+            .collect();
+        if away.len() >= 3 {
+            fusable = away;
+        }
+    }
+    let views: Vec<(usize, Isometry3<f64>)> = if fusable.len() <= cfg.views {
+        fusable.clone()
     } else {
         let mut v: Vec<(usize, Isometry3<f64>)> =
-            (0..cfg.views).map(|i| window[(i * (window.len() - 1)) / (cfg.views - 1).max(1)]).collect();
+            (0..cfg.views).map(|i| fusable[(i * (fusable.len() - 1)) / (cfg.views - 1).max(1)]).collect();
         v.dedup_by_key(|x| x.0);
         v
     };
