@@ -184,7 +184,7 @@ impl Default for Config {
             truncation_voxels: 4.0,
             roi_radius_m: 0.25,
             plane_tolerance_m: 0.006,
-            hand_clearance_m: 0.018,
+            hand_clearance_m: 0.023,
             seed_radius_m: 0.035,
             connect_step_m: 0.012,
             min_confidence: 0.3,

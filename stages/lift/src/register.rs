@@ -66,7 +66,7 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
     let verts: Vec<PVec> = catalog.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
     let mesh = PMesh::new(verts, catalog.triangles.clone()).ok()?;
     let stride = |n: usize| (observed.len() / n).max(1);
-    let coarse: Vec<Vector3<f64>> = observed.iter().step_by(stride(200)).copied().collect();
+    let coarse: Vec<Vector3<f64>> = observed.iter().step_by(stride(300)).copied().collect();
     let fine: Vec<Vector3<f64>> = observed.iter().step_by(stride(2000)).copied().collect();
     let centroid = observed.iter().sum::<Vector3<f64>>() / observed.len() as f64;
     let obs_height = observed.iter().map(|p| plane.distance(p)).fold(f64::NEG_INFINITY, f64::max);
@@ -97,13 +97,13 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
             let horizontal = (centroid - c) - plane.n * plane.n.dot(&(centroid - c));
             let t = horizontal + plane.n * (-plane.d - lowest);
             let init = Isometry3::from_parts(Translation3::from(t), rot);
-            let (fit, score) = icp(&mesh, &coarse, init, 5);
+            let (fit, score) = icp(&mesh, &coarse, init, 8);
             seeds.push((score, fit));
         }
     }
     seeds.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut best: Option<(f64, Isometry3<f64>)> = None;
-    for (_, seed) in seeds.into_iter().take(3) {
+    for (_, seed) in seeds.into_iter().take(6) {
         let (fit, score) = icp(&mesh, &fine, seed, 25);
         if best.is_none_or(|(s, _)| score < s) {
             best = Some((score, fit));
