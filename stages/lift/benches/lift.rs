@@ -63,15 +63,8 @@ fn main() {
         let mut lifted = 0;
         for ep in &eps {
             let mut fr = frames(ep, depth);
-            let catalog = if mesh == "catalog" {
-                ep.loaded
-                    .meshes
-                    .iter()
-                    .map(|m| (m.uid.clone(), hoiprior_core::mesh::TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)).unwrap()))
-                    .collect()
-            } else {
-                Vec::new()
-            };
+            let catalog =
+                if mesh == "catalog" { hoiprior_lift::files::catalog(&ep.loaded, Path::new("memory")).unwrap() } else { Vec::new() };
             let mut input = Input {
                 episode: &ep.loaded.episode,
                 frames: &mut fr,

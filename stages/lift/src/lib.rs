@@ -464,15 +464,15 @@ fn lift_one(
     }
     // Estimated depth is unreliable on the moving hand, whose pixels can land near the object:
     // fuse only frames where the hand is still away from where it will grasp (when enough are).
+    let bones_at = |f: usize| -> Vec<(Vector3<f64>, Vector3<f64>)> {
+        Side::BOTH.iter().flat_map(|s| ep.hand(*s).get(f).map(|h| hand_segments(h, cfg.min_confidence)).unwrap_or_default()).collect()
+    };
     let mut fusable = window.clone();
     if cfg.min_hand_distance_m > 0.0 && prov.depth.name() != "channel" {
         let away: Vec<(usize, Isometry3<f64>)> = window
             .iter()
             .copied()
-            .filter(|(f, _)| {
-                let bones: Vec<_> = Side::BOTH.iter().flat_map(|s| hand_segments(&ep.hand(*s)[*f], cfg.min_confidence)).collect();
-                geometry::distance_to_segments(&center, &bones) >= cfg.min_hand_distance_m
-            })
+            .filter(|(f, _)| geometry::distance_to_segments(&center, &bones_at(*f)) >= cfg.min_hand_distance_m)
             .collect();
         if away.len() >= 3 {
             fusable = away;
@@ -523,9 +523,6 @@ fn lift_one(
 
     // Support plane (RANSAC over the scene points near the fingertips, hands excluded).
     let t0 = Instant::now();
-    let bones_at = |f: usize| -> Vec<(Vector3<f64>, Vector3<f64>)> {
-        Side::BOTH.iter().flat_map(|s| ep.hand(*s).get(f).map(|h| hand_segments(h, cfg.min_confidence)).unwrap_or_default()).collect()
-    };
     let mut scene = Vec::new();
     for (f, pose, d) in &depths {
         let bones = bones_at(*f);
@@ -730,19 +727,18 @@ fn lift_one(
     };
 
     // Quality.
-    let tm = hoiprior_core::mesh::TriMesh { vertices: mesh.vertices.clone(), triangles: mesh.triangles.clone() };
-    let watertight = tm.is_watertight();
-    let volume_m3 = tm.signed_volume();
+    let watertight = mesh.is_watertight();
+    let volume_m3 = mesh.signed_volume();
     if !watertight {
         warnings.push(WARN.make(Severity::Warning, "mesh_not_closed", "the object mesh is not watertight".into(), Some(side), Some(frame)));
     }
-    let placed = metrics::Placed::new(&tm, world_from_object);
+    let placed = metrics::Placed::new(&mesh, world_from_object);
     let step = (points.len() / 2000).max(1);
     let sample: Vec<Vector3<f64>> = points.iter().step_by(step).copied().collect();
     let fit_residual_m =
         placed.as_ref().map_or(f64::NAN, |p| sample.iter().map(|q| p.distance(q)).sum::<f64>() / sample.len().max(1) as f64);
-    let observed_fraction = observed_fraction(&tm, &world_from_object, &points, 0.003);
-    let (lo, hi) = tm.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
+    let observed_fraction = observed_fraction(&mesh, &world_from_object, &points, 0.003);
+    let (lo, hi) = mesh.bbox().unwrap_or(([0.0; 3], [0.0; 3]));
     let record = LiftObject {
         hand: side,
         frame,
@@ -785,7 +781,7 @@ fn lift_one(
 /// projected into the other fused frames, agrees with their depth within `tol` (relative) in
 /// at least `min_views` of them. The object is static before the grasp, so mismatches are
 /// stereo outliers (or the moving hand, which the mask drops anyway).
-pub fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::Depth)], min_views: usize, tol: f64) {
+fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::Depth)], min_views: usize, tol: f64) {
     let snapshot: Vec<(Isometry3<f64>, image::Depth)> = depths.iter().map(|d| (d.1.inverse(), d.2.clone())).collect();
     for (i, (_, pose, d)) in depths.iter_mut().enumerate() {
         for v in 0..k.height {

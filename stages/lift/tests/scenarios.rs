@@ -35,15 +35,7 @@ fn transition(ep: &SynthEpisode) -> usize {
 }
 
 fn lift(ep: &SynthEpisode, frames: &mut MemoryFrames, cfg: &Config, catalog: bool) -> Result<Output, LiftError> {
-    let catalog = if catalog {
-        ep.loaded
-            .meshes
-            .iter()
-            .map(|m| (m.uid.clone(), hoiprior_core::mesh::TriMesh::from_obj(&String::from_utf8_lossy(&m.bytes)).unwrap()))
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let catalog = if catalog { hoiprior_lift::files::catalog(&ep.loaded, Path::new("memory")).unwrap() } else { Vec::new() };
     let mut input = Input { episode: &ep.loaded.episode, frames, transitions: vec![(Side::Right, transition(ep))], catalog };
     run(cfg, &mut input, &mut Collect::default())
 }
