@@ -32,7 +32,7 @@ fn lift_err(e: hoiprior_lift::LiftError) -> PyErr {
         L::Dataset(d) => to_py_err(d),
         L::Config(_) | L::Provider { .. } => InvalidInputError::new_err(e.to_string()),
         L::Frames { .. } => NeedsInputError::new_err(e.to_string()),
-        L::Episode { .. } | L::Object(_) | L::NothingLifted { .. } => HoipriorError::new_err(e.to_string()),
+        L::Episode { .. } | L::Object(_) | L::NoDepthAt { .. } | L::NothingLifted { .. } => HoipriorError::new_err(e.to_string()),
     }
 }
 

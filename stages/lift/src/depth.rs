@@ -51,7 +51,7 @@ impl Default for MvsConfig {
             min_score: 0.85,
             min_texture: 0.02,
             sources: 4,
-            min_baseline_m: 0.02,
+            min_baseline_m: 0.015,
             max_baseline_m: 0.06,
             min_margin: 0.0,
             depth_margin_m: 0.3,
@@ -106,21 +106,27 @@ fn bilinear(img: &[f32], w: usize, h: usize, x: f64, y: f64) -> Option<f32> {
     Some(top * (1.0 - fy) + bottom * fy)
 }
 
-/// Pick up to `n` source views for `reference` among `candidates`: baseline at least
-/// `min_baseline` and at most `max_baseline`, spread by taking the largest baselines first and skipping views closer than
-/// half the minimum baseline to one already taken.
+/// Pick up to `n` source views for `reference` among `candidates`, by their **stereo
+/// baseline toward `target`** (a world point on the object): the part of the camera
+/// displacement perpendicular to the ray from the reference camera to the target. Moving along
+/// that ray (a head leaning in toward the table) changes scale but gives almost no disparity
+/// at the object, so it does not count. The baseline must lie in `[min_baseline,
+/// max_baseline]`; views are spread by taking the largest baselines first and skipping views
+/// closer than half the minimum baseline to one already taken.
 pub fn pick_sources<'a>(
     reference: &GrayView,
     candidates: &'a [GrayView],
+    target: &Vector3<f64>,
     n: usize,
     min_baseline: f64,
     max_baseline: f64,
 ) -> Vec<&'a GrayView> {
     let c0 = reference.world_from_camera.translation.vector;
+    let ray = (target - c0).try_normalize(1e-9).unwrap_or_else(|| reference.world_from_camera.rotation * Vector3::z());
     let mut by_baseline: Vec<(f64, &GrayView)> = candidates
         .iter()
         .filter(|v| v.frame != reference.frame)
-        .map(|v| ((v.world_from_camera.translation.vector - c0).norm(), v))
+        .map(|v| ((v.world_from_camera.translation.vector - c0).cross(&ray).norm(), v))
         .filter(|(b, _)| *b >= min_baseline && *b <= max_baseline)
         .collect();
     by_baseline.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.frame.cmp(&b.1.frame)));
@@ -298,7 +304,7 @@ mod tests {
             .collect();
         let views: Vec<GrayView> =
             cams.iter().enumerate().map(|(i, c)| GrayView { frame: i, world_from_camera: *c, gray: render(c) }).collect();
-        let sources = pick_sources(&views[0], &views, 2, 0.02, 0.1);
+        let sources = pick_sources(&views[0], &views, &Vector3::new(0.0, 0.0, z), 2, 0.02, 0.1);
         assert_eq!(sources.len(), 2);
         let d = plane_sweep(&k, &views[0], &sources, [10, 10, 86, 62], 0.5, 1.3, &MvsConfig::default());
         let vals: Vec<f32> = d.data.iter().copied().filter(|v| *v > 0.0).collect();

@@ -80,6 +80,10 @@ pub enum LiftError {
     Dataset(#[from] hoiprior_datasets::DatasetError),
     #[error("provider {provider}: {reason}")]
     Provider { provider: String, reason: String },
+    /// A depth provider has no depth for one frame (stereo without baseline there): the frame
+    /// is skipped, and the object fails only when no frame has depth.
+    #[error("provider {provider}: frame {frame}: {reason}")]
+    NoDepthAt { provider: String, frame: usize, reason: String },
     #[error("episode {episode}: {reason}")]
     Episode { episode: String, reason: String },
     /// One object could not be lifted (collected into `NothingLifted` or a warning).
@@ -494,6 +498,7 @@ fn lift_one(
     // Depth of every fused frame.
     let t0 = Instant::now();
     let mut depths = Vec::with_capacity(views.len());
+    let mut skipped = Vec::new();
     for &(f, pose) in &views {
         let req = DepthRequest { frame: f, k, world_from_camera: pose, window: &window, anchors: &tips };
         match prov.depth.depth(&req, input.frames) {
@@ -504,8 +509,21 @@ fn lift_one(
                     reason: format!("frame {f}: depth is {}×{}, the camera is {}×{}", d.width, d.height, k.width, k.height),
                 });
             }
+            Err(e @ LiftError::NoDepthAt { .. }) => skipped.push(e.to_string()),
             Err(e) => return Err(e),
         }
+    }
+    if depths.is_empty() {
+        return Err(episode_err(format!("no depth in any of the {} frames: {}", views.len(), skipped.join("; "))));
+    }
+    if !skipped.is_empty() {
+        warnings.push(WARN.make(
+            Severity::Info,
+            "frames_without_depth",
+            format!("{} of {} frames had no depth and were skipped: {}", skipped.len(), views.len(), skipped[0]),
+            Some(side),
+            Some(frame),
+        ));
     }
     if cfg.min_consistent_views > 0 && prov.depth.name() != "channel" && depths.len() > cfg.min_consistent_views {
         consistency_filter(k, &mut depths, cfg.min_consistent_views, cfg.consistency_tolerance);

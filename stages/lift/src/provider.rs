@@ -132,13 +132,15 @@ impl DepthProvider for MvsDepth {
                 candidates.push(v.clone());
             }
         }
-        let sources = pick_sources(&reference, &candidates, self.cfg.sources, self.cfg.min_baseline_m, self.cfg.max_baseline_m);
+        let target = req.anchors.iter().sum::<Vector3<f64>>() / req.anchors.len().max(1) as f64;
+        let sources = pick_sources(&reference, &candidates, &target, self.cfg.sources, self.cfg.min_baseline_m, self.cfg.max_baseline_m);
         if sources.is_empty() {
-            return Err(LiftError::Provider {
+            return Err(LiftError::NoDepthAt {
                 provider: "mvs".into(),
+                frame: req.frame,
                 reason: format!(
-                    "frame {}: no frame in the window is at least {} m from this camera position: the head barely moved, so stereo has no baseline",
-                    req.frame, self.cfg.min_baseline_m
+                    "no frame in the window moved at least {} m across the line of sight to the object: the head barely moved sideways, so stereo has no baseline",
+                    self.cfg.min_baseline_m
                 ),
             });
         }

@@ -195,6 +195,19 @@ fn multi_view_stereo_gives_metric_depth_from_rgb_and_poses() {
 }
 
 #[test]
+fn video_from_a_head_that_does_not_move_is_a_clear_error_naming_the_missing_baseline() {
+    let mut ep = episode(4);
+    let mut fr = frames(&ep);
+    fr.depth.iter_mut().for_each(|d| *d = None);
+    let still = ep.loaded.episode.camera_poses[0];
+    ep.loaded.episode.camera_poses.iter_mut().for_each(|p| *p = still);
+    let err = lift(&ep, &mut fr, &Config::default(), false).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, LiftError::NothingLifted { .. }), "{msg}");
+    assert!(msg.contains("no depth in any of the") && msg.contains("stereo has no baseline") && msg.contains("synth-7-0004"), "{msg}");
+}
+
+#[test]
 fn bad_config_values_and_unknown_providers_are_refused() {
     assert!(hoiprior_lift::config_from_json(r#"{"voxel_m": 0}"#).unwrap_err().to_string().contains("voxel_m"));
     assert!(hoiprior_lift::config_from_json(r#"{"depth": "sam"}"#).unwrap_err().to_string().contains("unknown provider `sam`"));
