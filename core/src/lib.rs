@@ -6,6 +6,8 @@
 //!   (y up, millimetres) into ours (z up, metres).
 //! * [`mesh`]: triangle meshes: glTF binary (`.glb`) import, OBJ/PLY import and export,
 //!   duplicate-vertex merging, watertightness check, bounding box, marching tetrahedra.
+//! * [`metrics`]: hand–object metrics (signed distance, penetration depth, interpenetration
+//!   volume, contact ratio, fingerpad contact): the one implementation every stage uses.
 //! * [`sdf`]: signed-distance primitives for generated closed meshes.
 //! * [`hand`]: the [`hand::HandModel`] interface and its models (open default hand, MANO from a
 //!   converted npz, UmeTrack), a generic skeleton with linear blend skinning and analytic
@@ -21,6 +23,7 @@
 pub mod frames;
 pub mod hand;
 pub mod mesh;
+pub mod metrics;
 pub mod rng;
 pub mod sdf;
 pub mod stage;

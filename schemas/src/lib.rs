@@ -17,6 +17,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+pub mod align;
 pub mod foxglove;
 pub mod lift;
 pub mod stage;
@@ -24,7 +25,7 @@ pub mod transitions;
 
 /// Version of every record in this crate. Bump the minor version for additive changes, the
 /// major version when an old reader would misread new data.
-pub const SCHEMA_VERSION: &str = "1.2.0";
+pub const SCHEMA_VERSION: &str = "1.3.0";
 
 /// Number of hand keypoints in the common landmark order.
 pub const NUM_KEYPOINTS: usize = 21;
@@ -402,6 +403,7 @@ pub fn channel_schemas() -> Vec<ChannelSchema> {
         schema_of::<InspectReport>("hoiprior.InspectReport", "hoiprior.InspectReport.json"),
         schema_of::<transitions::TransitionsReport>("hoiprior.TransitionsReport", "hoiprior.TransitionsReport.json"),
         schema_of::<lift::LiftReport>("hoiprior.LiftReport", "hoiprior.LiftReport.json"),
+        schema_of::<align::AlignReport>("hoiprior.AlignReport", "hoiprior.AlignReport.json"),
     ];
     v.sort_by_key(|s| s.name);
     v

@@ -1,0 +1,422 @@
+//! Hand–object metrics: the one implementation `align`, `qa` and the generators share.
+//!
+//! * [`Solid`]: a closed triangle mesh placed in the world, answering signed distance (negative
+//!   inside, metres), the closest surface point and the distance gradient. Point queries are
+//!   parry's BVH projection onto the mesh; inside/outside comes from its angle-weighted
+//!   pseudo-normals (built with `TriMeshFlags::ORIENTED`, duplicates merged), which is exact for
+//!   watertight, outward-oriented meshes. [`Solid::watertight`] says whether that holds; on an
+//!   open mesh the sign near a hole may be wrong, and callers report it.
+//! * [`hand_object`]: the per-frame metrics of `../shared/DESIGN.md` §7 for one hand and one
+//!   object: penetration depth (deepest hand vertex inside the object), interpenetration volume
+//!   (voxel centres inside both solids × pitch³, at a stated pitch, 5 mm by default), contact
+//!   ratio (share of the hand's **vertices** within the contact threshold of the surface,
+//!   inside included, 5 mm by default; computed for every frame, penetrating or not) and
+//!   per-fingerpad contact (signed distance of the fingerpad's closest vertex).
+//!
+//! Everything is in SI units (m, m³); reports convert to the cm / cm³ of DESIGN.md §7 and
+//! name the unit in the field. What this does not do: simulation displacement (physics), and
+//! any aggregation over frames or datasets (the QA report does that).
+
+use crate::CoreError;
+use crate::mesh::TriMesh;
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d::math::Vector as PVec;
+use parry3d::query::PointQuery;
+use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// One signed-distance query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SdfHit {
+    /// Signed distance (m): negative inside.
+    pub distance: f64,
+    /// Closest surface point (world).
+    pub closest: Vector3<f64>,
+    /// Gradient of the signed distance at the query point (unit; points out of the solid).
+    pub gradient: Vector3<f64>,
+}
+
+/// A closed mesh placed in the world for distance and containment queries.
+pub struct Solid {
+    mesh: PMesh,
+    world_from_mesh: Isometry3<f64>,
+    watertight: bool,
+    /// World bounding box of the vertices.
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+}
+
+impl std::fmt::Debug for Solid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Solid").field("triangles", &self.mesh.indices().len()).field("watertight", &self.watertight).finish()
+    }
+}
+
+impl Solid {
+    /// `mesh` (mesh frame) placed at `world_from_mesh`. Fails on an empty or degenerate mesh.
+    pub fn new(mesh: &TriMesh, world_from_mesh: Isometry3<f64>) -> Result<Self, CoreError> {
+        let bad = |reason: String| CoreError::Mesh { format: "solid", reason };
+        if mesh.triangles.is_empty() {
+            return Err(bad("the mesh has no triangles".into()));
+        }
+        let verts: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
+        let pm = PMesh::with_flags(verts, mesh.triangles.clone(), TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES)
+            .map_err(|e| bad(format!("{e:?}")))?;
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for v in &mesh.vertices {
+            let p = (world_from_mesh * Point3::new(v[0], v[1], v[2])).coords;
+            lo = lo.inf(&p);
+            hi = hi.sup(&p);
+        }
+        Ok(Solid { mesh: pm, world_from_mesh, watertight: mesh.is_watertight(), lo, hi })
+    }
+
+    /// A solid from world-frame vertices and triangles (a posed hand).
+    pub fn from_world(vertices: &[Vector3<f64>], triangles: &[[u32; 3]]) -> Result<Self, CoreError> {
+        let mesh = TriMesh { vertices: vertices.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: triangles.to_vec() };
+        Solid::new(&mesh, Isometry3::identity())
+    }
+
+    /// Whether the mesh is closed (every edge shared by exactly two triangles): the sign of
+    /// the distance is exact then.
+    pub fn watertight(&self) -> bool {
+        self.watertight
+    }
+
+    /// World bounding box.
+    pub fn bbox(&self) -> (Vector3<f64>, Vector3<f64>) {
+        (self.lo, self.hi)
+    }
+
+    pub fn world_from_mesh(&self) -> &Isometry3<f64> {
+        &self.world_from_mesh
+    }
+
+    fn local(&self, p: &Vector3<f64>) -> PVec {
+        let q = self.world_from_mesh.inverse_transform_point(&Point3::from(*p));
+        PVec::new(q.x as f32, q.y as f32, q.z as f32)
+    }
+
+    fn hit(&self, p: &Vector3<f64>, closest: PVec, inside: bool) -> SdfHit {
+        let c = (self.world_from_mesh * Point3::new(closest.x as f64, closest.y as f64, closest.z as f64)).coords;
+        let d = (p - c).norm();
+        let sign = if inside { -1.0 } else { 1.0 };
+        let gradient = match ((p - c) * sign).try_normalize(1e-9) {
+            Some(g) => g,
+            // Exactly on the surface: parry does not expose the pseudo-normal here; the
+            // direction from the bounding-box centre is a stand-in (rare, zero distances).
+            None => (p - (self.lo + self.hi) * 0.5).try_normalize(1e-9).unwrap_or_else(Vector3::z),
+        };
+        SdfHit { distance: sign * d, closest: c, gradient }
+    }
+
+    /// Signed distance, closest point and gradient at world point `p`.
+    pub fn query(&self, p: &Vector3<f64>) -> SdfHit {
+        let q = self.local(p);
+        let proj = self.mesh.project_local_point(q, false);
+        self.hit(p, proj.point, proj.is_inside)
+    }
+
+    /// [`Solid::query`] only when the surface is within `max_dist` of `p` (a BVH traversal
+    /// that prunes early: far points are cheap).
+    pub fn query_within(&self, p: &Vector3<f64>, max_dist: f64) -> Option<SdfHit> {
+        let q = self.local(p);
+        let proj = self.mesh.project_local_point_with_max_dist(q, false, max_dist as f32)?;
+        Some(self.hit(p, proj.point, proj.is_inside))
+    }
+
+    /// Signed distance at `p` (m, negative inside).
+    pub fn signed_distance(&self, p: &Vector3<f64>) -> f64 {
+        self.query(p).distance
+    }
+
+    /// Whether `p` is inside.
+    pub fn contains(&self, p: &Vector3<f64>) -> bool {
+        if (0..3).any(|i| p[i] < self.lo[i] || p[i] > self.hi[i]) {
+            return false;
+        }
+        self.mesh.project_local_point(self.local(p), false).is_inside
+    }
+}
+
+/// Metric parameters (stated in every report).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MetricsConfig {
+    /// A vertex within this distance of the surface (or inside) is in contact (m).
+    pub contact_threshold_m: f64,
+    /// Voxel pitch of the interpenetration volume (m).
+    pub voxel_pitch_m: f64,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        MetricsConfig { contact_threshold_m: 0.005, voxel_pitch_m: 0.005 }
+    }
+}
+
+/// Per-frame metrics of one hand against one object (SI units).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HandObjectMetrics {
+    /// Deepest hand vertex inside the object (m; 0 without penetration).
+    pub penetration_depth_m: f64,
+    /// Voxel centres inside both the hand and the object × pitch³ (m³).
+    pub intersection_volume_m3: f64,
+    /// Share of hand vertices within the contact threshold of the object (inside included).
+    pub contact_ratio: f64,
+    /// Whether any hand vertex is in contact.
+    pub in_contact: bool,
+    /// Per fingerpad: signed distance of its closest vertex to the object (m).
+    pub fingerpad_distance_m: BTreeMap<String, f64>,
+    /// Fingerpads within the contact threshold.
+    pub fingerpads_in_contact: Vec<String>,
+    /// Whether the object mesh is closed (the signs are exact).
+    pub object_watertight: bool,
+}
+
+/// The query at `p` when it matters for contact and penetration: `None` when `p` is outside
+/// and farther than `band` from the surface; otherwise the exact hit (inside points at any
+/// depth). Cheap for far points (bounding box, then a BVH traversal that prunes at `band`).
+pub fn query_band(object: &Solid, p: &Vector3<f64>, band: f64) -> Option<SdfHit> {
+    let (lo, hi) = object.bbox();
+    if (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm() > band {
+        return None;
+    }
+    match object.query_within(p, band) {
+        Some(h) => Some(h),
+        None if object.contains(p) => Some(object.query(p)),
+        None => None,
+    }
+}
+
+/// Signed distances of `points` to `object` (m): exact within `band` of the surface and for
+/// every point inside; points farther outside than `band` read `band` (a lower bound), which is
+/// all contact and penetration need and is several times cheaper on a big mesh.
+pub fn signed_distances(object: &Solid, points: &[Vector3<f64>], band: f64) -> Vec<f64> {
+    points.iter().map(|p| query_band(object, p, band).map_or(band, |h| h.distance)).collect()
+}
+
+/// Interpenetration volume of two solids: voxel centres (a grid aligned to the world origin at
+/// `pitch`) inside both, × pitch³ (m³). Exact for that count: blocks of voxels are accepted or
+/// rejected whole when the signed distance at their centre exceeds their half-diagonal, and
+/// split otherwise (an octree over the overlap of the bounding boxes), instead of testing
+/// every voxel.
+pub fn intersection_volume(a: &Solid, b: &Solid, pitch: f64) -> f64 {
+    let (alo, ahi) = a.bbox();
+    let (blo, bhi) = b.bbox();
+    let lo = alo.sup(&blo);
+    let hi = ahi.inf(&bhi);
+    if (0..3).any(|i| lo[i] >= hi[i]) || pitch <= 0.0 {
+        return 0.0;
+    }
+    // Voxel index range whose centres lie in the overlap.
+    let i0 = lo.map(|v| (v / pitch - 0.5).ceil() as i64);
+    let i1 = hi.map(|v| (v / pitch - 0.5).floor() as i64 + 1);
+    if (0..3).any(|i| i1[i] <= i0[i]) {
+        return 0.0;
+    }
+    let count = count_inside(a, b, pitch, [i0.x, i0.y, i0.z], [i1.x, i1.y, i1.z]);
+    count as f64 * pitch.powi(3)
+}
+
+fn count_inside(a: &Solid, b: &Solid, pitch: f64, lo: [i64; 3], hi: [i64; 3]) -> u64 {
+    let n = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+    let total = (n[0] * n[1] * n[2]) as u64;
+    if total == 0 {
+        return 0;
+    }
+    // Centre of the block's voxel centres and the radius that covers them.
+    let c = Vector3::new((lo[0] + hi[0]) as f64 * 0.5 * pitch, (lo[1] + hi[1]) as f64 * 0.5 * pitch, (lo[2] + hi[2]) as f64 * 0.5 * pitch);
+    let r = 0.5 * pitch * (((n[0] - 1).pow(2) + (n[1] - 1).pow(2) + (n[2] - 1).pow(2)) as f64).sqrt();
+    let da = a.signed_distance(&c);
+    if da > r {
+        return 0;
+    }
+    let db = b.signed_distance(&c);
+    if db > r {
+        return 0;
+    }
+    if total == 1 {
+        return u64::from(da < 0.0 && db < 0.0);
+    }
+    if da < -r && db < -r {
+        return total;
+    }
+    let axis = (0..3).max_by_key(|&i| n[i]).unwrap_or(0);
+    let mid = lo[axis] + n[axis] / 2;
+    let (mut hi1, mut lo2) = (hi, lo);
+    hi1[axis] = mid;
+    lo2[axis] = mid;
+    count_inside(a, b, pitch, lo, hi1) + count_inside(a, b, pitch, lo2, hi)
+}
+
+/// The metrics of one frame: hand `vertices` (world) with its `triangles` and named
+/// `fingerpads` (vertex ids) against `object`.
+pub fn hand_object(
+    vertices: &[Vector3<f64>],
+    triangles: &[[u32; 3]],
+    fingerpads: &BTreeMap<String, Vec<u32>>,
+    object: &Solid,
+    cfg: &MetricsConfig,
+) -> Result<HandObjectMetrics, CoreError> {
+    let sd = signed_distances(object, vertices, cfg.contact_threshold_m.max(0.001) * 2.0);
+    let penetration = sd.iter().copied().fold(0.0f64, |m, d| m.max(-d));
+    let touching = sd.iter().filter(|d| **d <= cfg.contact_threshold_m).count();
+    let volume = if penetration > 0.0 {
+        let hand = Solid::from_world(vertices, triangles)?;
+        intersection_volume(&hand, object, cfg.voxel_pitch_m)
+    } else {
+        0.0
+    };
+    let mut fingerpad_distance_m = BTreeMap::new();
+    let mut fingerpads_in_contact = Vec::new();
+    for (name, ids) in fingerpads {
+        let d = ids.iter().filter_map(|&i| sd.get(i as usize)).copied().fold(f64::INFINITY, f64::min);
+        if d.is_finite() {
+            if d <= cfg.contact_threshold_m {
+                fingerpads_in_contact.push(name.clone());
+            }
+            fingerpad_distance_m.insert(name.clone(), d);
+        }
+    }
+    Ok(HandObjectMetrics {
+        penetration_depth_m: penetration,
+        intersection_volume_m3: volume,
+        contact_ratio: touching as f64 / vertices.len().max(1) as f64,
+        in_contact: touching > 0,
+        fingerpad_distance_m,
+        fingerpads_in_contact,
+        object_watertight: object.watertight(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::marching_tetrahedra;
+    use crate::sdf;
+
+    fn solid_of(f: impl Fn(&Vector3<f64>) -> f64, lo: [f64; 3], hi: [f64; 3], pitch: f64, at: Vector3<f64>) -> Solid {
+        let (v, t) = marching_tetrahedra(f, Vector3::from(lo), Vector3::from(hi), pitch);
+        let mesh = TriMesh { vertices: v.iter().map(|p| [p.x, p.y, p.z]).collect(), triangles: t };
+        Solid::new(&mesh, Isometry3::translation(at.x, at.y, at.z)).unwrap()
+    }
+
+    fn ball(r: f64, at: Vector3<f64>) -> Solid {
+        solid_of(|p| sdf::sphere(p, &Vector3::zeros(), r), [-r - 0.01; 3], [r + 0.01; 3], 0.002, at)
+    }
+
+    fn cube(half: f64, at: Vector3<f64>) -> Solid {
+        solid_of(|p| sdf::rounded_box(p, &Vector3::zeros(), &Vector3::repeat(half), 1e-4), [-half - 0.01; 3], [half + 0.01; 3], 0.002, at)
+    }
+
+    #[test]
+    fn signed_distance_matches_the_sphere_analytically() {
+        let s = ball(0.05, Vector3::new(0.1, 0.2, 0.3));
+        assert!(s.watertight());
+        for p in [Vector3::new(0.1, 0.2, 0.3), Vector3::new(0.17, 0.2, 0.3), Vector3::new(0.1, 0.24, 0.31), Vector3::new(0.0, 0.0, 0.0)] {
+            let want = (p - Vector3::new(0.1, 0.2, 0.3)).norm() - 0.05;
+            let h = s.query(&p);
+            assert!((h.distance - want).abs() < 0.0015, "{p:?}: {} vs {want}", h.distance);
+            assert_eq!(s.contains(&p), want < 0.0);
+            if want.abs() > 0.005 && want > -0.04 {
+                let radial = (p - Vector3::new(0.1, 0.2, 0.3)).normalize();
+                assert!(h.gradient.dot(&radial) > 0.95, "gradient {:?}", h.gradient);
+            }
+        }
+        // The band shortcut agrees with the full query inside and near, bounds it far away.
+        let pts: Vec<Vector3<f64>> = (0..50).map(|i| Vector3::new(0.1 + 0.003 * i as f64, 0.2, 0.3)).collect();
+        let fast = signed_distances(&s, &pts, 0.01);
+        for (p, f) in pts.iter().zip(&fast) {
+            let full = s.signed_distance(p);
+            if full < 0.01 {
+                assert!((full - f).abs() < 1e-9, "{p:?}");
+            } else {
+                assert!((*f - 0.01).abs() < 1e-9 && full >= 0.01 - 1e-6, "{p:?}: {f} vs {full}");
+            }
+        }
+    }
+
+    /// A sphere of radius 3 cm centred on a face of a 4 cm cube overlaps it in a half ball:
+    /// the octree count equals brute force over every voxel, and both approach the analytic
+    /// volume (2/3 π r³).
+    #[test]
+    fn sphere_in_box_volume_matches_brute_force_and_analytic() {
+        let b = cube(0.02, Vector3::zeros());
+        let s = ball(0.03, Vector3::new(0.02, 0.0, 0.0));
+        for pitch in [0.005, 0.002] {
+            let v = intersection_volume(&s, &b, pitch);
+            let mut brute = 0u64;
+            let n = (0.06 / pitch).ceil() as i64;
+            for i in -n..n {
+                for j in -n..n {
+                    for k in -n..n {
+                        let p = Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * pitch;
+                        if s.contains(&p) && b.contains(&p) {
+                            brute += 1;
+                        }
+                    }
+                }
+            }
+            assert!((v - brute as f64 * pitch.powi(3)).abs() < 1e-12, "pitch {pitch}: {v} vs brute {brute}");
+            // Analytic: the half ball clipped by the cube's other faces (|y|, |z| ≤ 2 cm).
+            let analytic = {
+                let mut c = 0u64;
+                let m = 200;
+                let h = 0.06 / m as f64;
+                for i in 0..m {
+                    for j in 0..m {
+                        for k in 0..m {
+                            let p = Vector3::new(-0.01 + (i as f64 + 0.5) * h, -0.03 + (j as f64 + 0.5) * h, -0.03 + (k as f64 + 0.5) * h);
+                            if (p - Vector3::new(0.02, 0.0, 0.0)).norm() < 0.03 && p.x.abs() < 0.02 && p.y.abs() < 0.02 && p.z.abs() < 0.02
+                            {
+                                c += 1;
+                            }
+                        }
+                    }
+                }
+                c as f64 * h.powi(3)
+            };
+            let tol = if pitch > 0.004 { 0.15 } else { 0.05 };
+            assert!((v - analytic).abs() < tol * analytic, "pitch {pitch}: {v} vs analytic {analytic}");
+        }
+        // Disjoint solids: nothing.
+        assert_eq!(intersection_volume(&ball(0.01, Vector3::new(0.2, 0.0, 0.0)), &b, 0.005), 0.0);
+    }
+
+    /// A "hand" made of a small cube pressed 4 mm into a big cube: penetration, contact ratio
+    /// and fingerpad contact against hand-computed answers.
+    #[test]
+    fn frame_metrics_on_a_cube_pressed_into_a_cube() {
+        let object = cube(0.05, Vector3::zeros());
+        let (v, t) = marching_tetrahedra(
+            |p| sdf::rounded_box(p, &Vector3::zeros(), &Vector3::repeat(0.01), 1e-4),
+            Vector3::repeat(-0.02),
+            Vector3::repeat(0.02),
+            0.002,
+        );
+        // Top of the object at z = 0.05; the hand cube spans z ∈ [0.046, 0.066].
+        let verts: Vec<Vector3<f64>> = v.iter().map(|p| p + Vector3::new(0.0, 0.0, 0.056)).collect();
+        let bottom: Vec<u32> = (0..verts.len() as u32).filter(|&i| verts[i as usize].z < 0.047).collect();
+        let top: Vec<u32> = (0..verts.len() as u32).filter(|&i| verts[i as usize].z > 0.065).collect();
+        let pads = BTreeMap::from([("bottom".to_string(), bottom), ("top".to_string(), top)]);
+        let m = hand_object(&verts, &t, &pads, &object, &MetricsConfig::default()).unwrap();
+        assert!((m.penetration_depth_m - 0.004).abs() < 0.0008, "penetration {}", m.penetration_depth_m);
+        assert_eq!(m.fingerpads_in_contact, vec!["bottom".to_string()]);
+        assert!((m.fingerpad_distance_m["top"] - 0.016).abs() < 0.001);
+        // Brute force contact ratio.
+        let brute = verts.iter().filter(|p| object.signed_distance(p) <= 0.005).count() as f64 / verts.len() as f64;
+        assert!((m.contact_ratio - brute).abs() < 1e-12);
+        // Overlap slab 2 cm × 2 cm × 4 mm = 1.6 cm³; at a 2 mm pitch, 10 × 10 × 2 centres.
+        let fine = hand_object(&verts, &t, &pads, &object, &MetricsConfig { voxel_pitch_m: 0.002, ..Default::default() }).unwrap();
+        assert!((fine.intersection_volume_m3 - 1.6e-6).abs() < 0.5e-6, "volume {}", fine.intersection_volume_m3);
+        // Lifted clear: contact at 3 mm, nothing inside.
+        let lifted: Vec<Vector3<f64>> = verts.iter().map(|p| p + Vector3::new(0.0, 0.0, 0.007)).collect();
+        let m = hand_object(&lifted, &t, &pads, &object, &MetricsConfig::default()).unwrap();
+        assert_eq!(m.penetration_depth_m, 0.0);
+        assert_eq!(m.intersection_volume_m3, 0.0);
+        assert!(m.in_contact && m.fingerpads_in_contact == vec!["bottom".to_string()]);
+    }
+}

@@ -1,0 +1,539 @@
+//! # hoiprior-align — stage `align`
+//!
+//! Repairs the disagreement between tracked hands and reconstructed objects at each grasp:
+//! the hand model is fitted to the tracked keypoints by IK, then the object's translation
+//! offset and a hand pose correction are optimised so the fingerpads that should touch the
+//! object do, without deep penetration (FlowHOI's third step).
+//!
+//! * Input ([`Input`]): an episode (hand tracks), a hand model per side, and the grasps to align
+//!   ([`GraspObject`]: hand, frame, the object mesh and `T_world_from_object`, from `lift` or a
+//!   catalog mesh with its pose).
+//! * Output ([`Output`]): per grasp the aligned hand pose, the object offset and corrected pose,
+//!   the fingerpads attracted, solver figures, and the metrics of [`hoiprior_core::metrics`]
+//!   before and after; warnings go to the [`Reporter`] (object mesh not watertight, no contact
+//!   possible, both hands on one object).
+//! * Does not: read files (the CLI and Python do), detect transitions, reconstruct objects, or
+//!   align frames other than the grasps (propagation is the next stage).
+//!
+//! Which fingerpads to attract is chosen from the data, not all five blindly: a translation-only
+//! pre-alignment with robust (Geman–McClure) weights on every fingerpad moves the object to
+//! where the hand closes around it; the fingerpads then within `select_distance_m` are
+//! attracted (at least `min_attracted`, the nearest ones, when they lie within
+//! `max_contact_distance_m`). A hand with no fingerpad within `max_contact_distance_m` is not
+//! aligned: reported, not forced. The full solve ([`solve`]) starts from a few deterministic
+//! offsets and keeps the lowest cost.
+
+pub mod eval;
+pub mod solve;
+
+use hoiprior_core::frames::pose_from_iso;
+use hoiprior_core::hand::ik::{IkConfig, IkTargets, fit};
+use hoiprior_core::hand::{HandModel, HandPose};
+use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object, query_band};
+use hoiprior_core::stage::{Reporter, RunKey, Warn};
+use hoiprior_schemas::NUM_KEYPOINTS;
+use hoiprior_schemas::align::{AlignReport, AlignedGrasp, GraspMetrics};
+use hoiprior_schemas::stage::{Severity, StageWarning};
+use hoiprior_schemas::{Episode, HandFrame, SCHEMA_VERSION, Side};
+use nalgebra::{Isometry3, Translation3, Vector3};
+use serde::{Deserialize, Serialize};
+use solve::{Problem, offset_of, pose_of};
+use std::collections::BTreeMap;
+
+/// Stage name (warnings, run keys).
+pub const NAME: &str = "align";
+/// Stage version: bump when results change for the same config and input.
+pub const VERSION: &str = "1.0.0";
+
+const WARN: Warn = Warn { stage: NAME };
+
+/// Solver settings. Lengths in metres. Residual weights are relative: contact and keypoint
+/// residuals are metres, prior residuals are standard deviations, limits radians.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Contact threshold and voxel pitch of the reported metrics.
+    pub metrics: MetricsConfig,
+    /// Weight of the fingerpad attraction (signed distance of the pad's closest vertex).
+    pub contact_weight: f64,
+    /// Weight of the penetration hinge on every hand vertex.
+    pub penetration_weight: f64,
+    /// Weight of the keypoints' closeness to the IK fit.
+    pub keypoint_weight: f64,
+    /// Weight of the model's pose prior.
+    pub prior_weight: f64,
+    /// Weight of the joint-limit hinges.
+    pub limit_weight: f64,
+    /// Weight of the offset's own prior (keeps an unconstrained direction at 0).
+    pub offset_weight: f64,
+    /// Also correct the wrist rotation and translation (else articulation only).
+    pub correct_wrist: bool,
+    /// After the pre-alignment, fingerpads within this of the surface are attracted.
+    pub select_distance_m: f64,
+    /// Attract at least this many fingerpads (the nearest) when they are close enough.
+    pub min_attracted: usize,
+    /// No fingerpad within this after the pre-alignment: no contact is possible.
+    pub max_contact_distance_m: f64,
+    /// Robust scale of the pre-alignment's fingerpad weights.
+    pub robust_scale_m: f64,
+    /// Hand vertices farther than this from the object at the start are left out of the
+    /// penetration term (they cannot reach it).
+    pub candidate_distance_m: f64,
+    /// Levenberg–Marquardt iterations per start, and the stopping tolerance (relative cost
+    /// decrease).
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    /// Deterministic starts (pre-aligned offset, zero offset, halfway).
+    pub restarts: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            metrics: MetricsConfig::default(),
+            contact_weight: 1.0,
+            penetration_weight: 3.0,
+            keypoint_weight: 0.5,
+            prior_weight: 1e-3,
+            limit_weight: 0.05,
+            offset_weight: 0.01,
+            correct_wrist: true,
+            select_distance_m: 0.01,
+            min_attracted: 2,
+            max_contact_distance_m: 0.03,
+            robust_scale_m: 0.01,
+            candidate_distance_m: 0.05,
+            max_iterations: 30,
+            tolerance: 1e-6,
+            restarts: 2,
+        }
+    }
+}
+
+impl Config {
+    pub fn validate(&self) -> Result<(), AlignError> {
+        let pos = |name: &str, v: f64| {
+            if v > 0.0 && v.is_finite() { Ok(()) } else { Err(AlignError::Config(format!("{name} must be positive, got {v}"))) }
+        };
+        pos("metrics.contact_threshold_m", self.metrics.contact_threshold_m)?;
+        pos("metrics.voxel_pitch_m", self.metrics.voxel_pitch_m)?;
+        pos("contact_weight", self.contact_weight)?;
+        pos("penetration_weight", self.penetration_weight)?;
+        pos("select_distance_m", self.select_distance_m)?;
+        pos("max_contact_distance_m", self.max_contact_distance_m)?;
+        pos("robust_scale_m", self.robust_scale_m)?;
+        pos("candidate_distance_m", self.candidate_distance_m)?;
+        for (name, v) in [
+            ("keypoint_weight", self.keypoint_weight),
+            ("prior_weight", self.prior_weight),
+            ("limit_weight", self.limit_weight),
+            ("offset_weight", self.offset_weight),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(AlignError::Config(format!("{name} must be zero or positive, got {v}")));
+            }
+        }
+        if self.max_iterations == 0 || self.restarts == 0 {
+            return Err(AlignError::Config("max_iterations and restarts must be at least 1".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Parse a JSON config (unknown fields are refused).
+pub fn config_from_json(text: &str) -> Result<Config, AlignError> {
+    let cfg: Config = serde_json::from_str(text).map_err(|e| AlignError::Config(e.to_string()))?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Errors of the stage.
+#[derive(Debug, thiserror::Error)]
+pub enum AlignError {
+    #[error("align config: {0}")]
+    Config(String),
+    #[error("object {uid}: {reason}")]
+    Object { uid: String, reason: String },
+    #[error("episode {episode}: {reason}")]
+    Episode { episode: String, reason: String },
+}
+
+/// One grasp to align: the object as lifted (or a catalog mesh with its pose).
+#[derive(Debug, Clone)]
+pub struct GraspObject {
+    pub hand: Side,
+    pub frame: usize,
+    pub uid: String,
+    pub mesh: TriMesh,
+    pub world_from_object: Isometry3<f64>,
+}
+
+/// Stage input.
+#[derive(Debug)]
+pub struct Input<'a> {
+    pub episode: &'a Episode,
+    pub left: &'a dyn HandModel,
+    pub right: &'a dyn HandModel,
+    pub grasps: Vec<GraspObject>,
+}
+
+/// One aligned grasp with the poses as nalgebra values.
+#[derive(Debug, Clone)]
+pub struct GraspResult {
+    pub ik_pose: HandPose,
+    pub pose: HandPose,
+    pub offset: Vector3<f64>,
+    pub before: HandObjectMetrics,
+    pub after: HandObjectMetrics,
+    pub attracted: Vec<String>,
+    pub iterations: usize,
+    pub restart: usize,
+    pub converged: bool,
+    pub cost_before: f64,
+    pub cost_after: f64,
+    pub contact_residual_m: f64,
+    pub keypoint_change_m: f64,
+    pub aligned: bool,
+}
+
+/// Stage output.
+#[derive(Debug, Clone)]
+pub struct Output {
+    pub grasps: Vec<(GraspObject, GraspResult)>,
+    pub warnings: Vec<StageWarning>,
+}
+
+fn geman_mcclure(d: f64, s: f64) -> f64 {
+    let u = d / s;
+    1.0 / (1.0 + u * u)
+}
+
+/// Per fingerpad, the signed distance of its closest vertex to the object moved by `t`.
+fn pad_distances(model: &dyn HandModel, pose: &HandPose, object: &Solid, t: &Vector3<f64>) -> Vec<(String, Vec<u32>, f64)> {
+    let verts = model.vertices(pose);
+    model
+        .fingerpads()
+        .iter()
+        .map(|(name, ids)| {
+            let d = ids.iter().map(|&i| object.query(&(verts[i as usize] - t)).distance).fold(f64::INFINITY, f64::min);
+            (name.clone(), ids.clone(), d)
+        })
+        .collect()
+}
+
+/// Align one grasp: `ik_pose` is the IK fit of `model` at the grasp, `object` the object as
+/// given. `fixed_offset`: an offset already decided (the other hand on the same object).
+pub fn align_grasp(
+    cfg: &Config,
+    model: &dyn HandModel,
+    ik_pose: &HandPose,
+    object: &Solid,
+    fixed_offset: Option<Vector3<f64>>,
+) -> Result<GraspResult, AlignError> {
+    let faces = model.faces();
+    let pads = model.fingerpads();
+    let metrics = |pose: &HandPose, t: &Vector3<f64>| -> Result<HandObjectMetrics, AlignError> {
+        let verts: Vec<Vector3<f64>> = model.vertices(pose).iter().map(|v| v - t).collect();
+        hand_object(&verts, faces, pads, object, &cfg.metrics).map_err(|e| AlignError::Object { uid: String::new(), reason: e.to_string() })
+    };
+    let ik_keypoints = model.keypoints(ik_pose);
+    let verts0 = model.vertices(ik_pose);
+    let t0 = fixed_offset.unwrap_or_else(Vector3::zeros);
+    // Penetration candidates: vertices that can reach the object (margin for the offset).
+    let candidates: Vec<u32> =
+        (0..verts0.len() as u32).filter(|&i| query_band(object, &(verts0[i as usize] - t0), cfg.candidate_distance_m).is_some()).collect();
+    let mut problem = Problem {
+        cfg,
+        model,
+        ik_pose: ik_pose.clone(),
+        ik_keypoints,
+        object,
+        attracted: Vec::new(),
+        translation_only: true,
+        fix_offset: fixed_offset.is_some(),
+        candidates,
+    };
+    let before = metrics(ik_pose, &t0)?;
+
+    // Pre-alignment: translation only, robust weights on every fingerpad (IRLS).
+    let mut t = t0;
+    let mut iterations = 0;
+    if fixed_offset.is_none() {
+        for _ in 0..4 {
+            let d = pad_distances(model, ik_pose, object, &t);
+            problem.attracted = d
+                .into_iter()
+                .filter(|(_, _, d)| d.abs() <= 2.0 * cfg.max_contact_distance_m)
+                .map(|(n, ids, d)| (n, ids, geman_mcclure(d, cfg.robust_scale_m)))
+                .collect();
+            let s = problem.solve(problem.start(t));
+            iterations += s.iterations;
+            t = offset_of(&s.z);
+        }
+    }
+    // Choose the fingerpads to attract.
+    let mut dist = pad_distances(model, ik_pose, object, &t);
+    dist.sort_by(|a, b| a.2.abs().total_cmp(&b.2.abs()).then(a.0.cmp(&b.0)));
+    let mut chosen: Vec<(String, Vec<u32>, f64)> =
+        dist.iter().filter(|(_, _, d)| d.abs() <= cfg.select_distance_m).map(|(n, ids, _)| (n.clone(), ids.clone(), 1.0)).collect();
+    for (n, ids, d) in &dist {
+        if chosen.len() >= cfg.min_attracted {
+            break;
+        }
+        if d.abs() <= cfg.max_contact_distance_m && !chosen.iter().any(|c| &c.0 == n) {
+            chosen.push((n.clone(), ids.clone(), 1.0));
+        }
+    }
+    problem.translation_only = false;
+    let cost_of = |p: &Problem<'_>, t: Vector3<f64>| p.cost(&p.start(t));
+    if chosen.is_empty() {
+        problem.attracted = Vec::new();
+        let cost = cost_of(&problem, t0);
+        return Ok(GraspResult {
+            ik_pose: ik_pose.clone(),
+            pose: ik_pose.clone(),
+            offset: t0,
+            after: before.clone(),
+            before,
+            attracted: Vec::new(),
+            iterations,
+            restart: 0,
+            converged: false,
+            cost_before: cost,
+            cost_after: cost,
+            contact_residual_m: f64::NAN,
+            keypoint_change_m: 0.0,
+            aligned: false,
+        });
+    }
+    chosen.sort_by(|a, b| a.0.cmp(&b.0));
+    problem.attracted = chosen;
+    let cost_before = cost_of(&problem, t0);
+
+    // Full solve from deterministic starts; keep the lowest cost.
+    let starts: Vec<Vector3<f64>> = [t, t0, (t + t0) * 0.5].into_iter().take(cfg.restarts).collect();
+    let mut best: Option<(usize, solve::Solved)> = None;
+    for (i, s0) in starts.iter().enumerate() {
+        let s = problem.solve(problem.start(*s0));
+        iterations += s.iterations;
+        if best.as_ref().is_none_or(|(_, b)| s.cost < b.cost) {
+            best = Some((i, s));
+        }
+    }
+    let (restart, s) = best.expect("at least one start");
+    let pose = pose_of(&s.z);
+    let offset = offset_of(&s.z);
+    let after = metrics(&pose, &offset)?;
+    let pd = pad_distances(model, &pose, object, &offset);
+    let attracted: Vec<String> = problem.attracted.iter().map(|a| a.0.clone()).collect();
+    let sq: Vec<f64> = pd.iter().filter(|p| attracted.contains(&p.0)).map(|p| p.2 * p.2).collect();
+    let contact_residual_m = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();
+    let kp = model.keypoints(&pose);
+    let keypoint_change_m = kp.iter().zip(&ik_keypoints).map(|(a, b)| (a - b).norm()).sum::<f64>() / NUM_KEYPOINTS as f64;
+    Ok(GraspResult {
+        ik_pose: ik_pose.clone(),
+        pose,
+        offset,
+        before,
+        after,
+        attracted,
+        iterations,
+        restart,
+        converged: s.converged,
+        cost_before,
+        cost_after: s.cost,
+        contact_residual_m,
+        keypoint_change_m,
+        aligned: true,
+    })
+}
+
+/// IK targets of one tracked frame.
+pub fn targets(frame: &HandFrame) -> IkTargets {
+    let mut t = IkTargets { keypoints: [None; NUM_KEYPOINTS], confidence: [0.0; NUM_KEYPOINTS] };
+    for i in 0..NUM_KEYPOINTS {
+        t.keypoints[i] = frame.keypoints.get(i).copied().flatten().map(Vector3::from);
+        t.confidence[i] = frame.confidence.get(i).copied().unwrap_or(0.0) as f64;
+    }
+    t
+}
+
+/// The run key: config, stage version, the grasps' frames, meshes and poses, and the tracked
+/// keypoints at those frames.
+pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
+    let mut k = RunKey::new(NAME, VERSION, cfg);
+    k.bytes(input.episode.meta.id.as_bytes());
+    k.bytes(input.left.name().as_bytes()).bytes(input.right.name().as_bytes());
+    for g in &input.grasps {
+        k.bytes(g.hand.as_str().as_bytes()).bytes(g.uid.as_bytes());
+        k.f64s(&[g.frame as f64]);
+        k.f64s(&g.mesh.vertices.iter().flatten().copied().collect::<Vec<f64>>());
+        k.f64s(&g.mesh.triangles.iter().flatten().map(|&i| i as f64).collect::<Vec<f64>>());
+        let p = pose_from_iso(&g.world_from_object);
+        k.f64s(&p.translation).f64s(&p.rotation_wxyz);
+        if let Some(h) = input.episode.hand(g.hand).get(g.frame) {
+            k.f64s(&h.keypoints.iter().flat_map(|p| p.unwrap_or([f64::NAN; 3])).collect::<Vec<f64>>());
+            k.f64s(&h.confidence.iter().map(|c| *c as f64).collect::<Vec<f64>>());
+        }
+    }
+    k.finish()
+}
+
+/// Run the stage: IK at each grasp, then alignment. Grasps of the same object at the same
+/// frame by both hands share one offset: the first (left before right) decides it, the other is
+/// aligned with it fixed (and a `both_hands` info warning says so).
+pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, AlignError> {
+    cfg.validate()?;
+    let ep = input.episode;
+    let mut warnings = Vec::new();
+    let mut grasps: Vec<(GraspObject, GraspResult)> = Vec::new();
+    let mut order: Vec<usize> = (0..input.grasps.len()).collect();
+    order.sort_by_key(|&i| (input.grasps[i].frame, input.grasps[i].uid.clone(), input.grasps[i].hand));
+    let mut decided: BTreeMap<(usize, String), Vector3<f64>> = BTreeMap::new();
+    for i in order {
+        let g = &input.grasps[i];
+        let model = match g.hand {
+            Side::Left => input.left,
+            Side::Right => input.right,
+        };
+        let Some(frame) = ep.hand(g.hand).get(g.frame) else {
+            return Err(AlignError::Episode {
+                episode: ep.meta.id.clone(),
+                reason: format!("grasp frame {} is past the episode's {} frames", g.frame, ep.len()),
+            });
+        };
+        let t = targets(frame);
+        if t.keypoints.iter().zip(&t.confidence).filter(|(k, c)| k.is_some() && **c > 0.0).count() < 6 {
+            warnings.push(WARN.make(
+                Severity::Warning,
+                "hand_not_tracked",
+                format!("the {} hand is not tracked at frame {} (fewer than 6 keypoints): not aligned", g.hand.as_str(), g.frame),
+                Some(g.hand),
+                Some(g.frame),
+            ));
+            continue;
+        }
+        let ik = fit(model, &t, &IkConfig::default());
+        let object =
+            Solid::new(&g.mesh, g.world_from_object).map_err(|e| AlignError::Object { uid: g.uid.clone(), reason: e.to_string() })?;
+        if !object.watertight() {
+            warnings.push(WARN.make(
+                Severity::Warning,
+                "object_not_watertight",
+                format!("object {} is not watertight: inside/outside near its holes may be wrong", g.uid),
+                Some(g.hand),
+                Some(g.frame),
+            ));
+        }
+        let key = (g.frame, g.uid.clone());
+        let fixed = decided.get(&key).copied();
+        // Two hands on one object at one frame: the second keeps the first's offset.
+        let mut r = align_grasp(cfg, model, &ik.pose, &object, fixed).map_err(|e| match e {
+            AlignError::Object { reason, .. } => AlignError::Object { uid: g.uid.clone(), reason },
+            e => e,
+        })?;
+        if fixed.is_some() {
+            warnings.push(WARN.make(
+                Severity::Info,
+                "both_hands",
+                format!(
+                    "both hands hold {} at frame {}: the {} hand was aligned with the offset the other hand fixed",
+                    g.uid,
+                    g.frame,
+                    g.hand.as_str()
+                ),
+                Some(g.hand),
+                Some(g.frame),
+            ));
+        }
+        if !r.aligned {
+            warnings.push(WARN.make(
+                Severity::Warning,
+                "no_contact_possible",
+                format!(
+                    "the {} hand is farther than {:.0} mm from {} at frame {} with every fingerpad: no contact is possible, the grasp is left as fitted",
+                    g.hand.as_str(),
+                    1000.0 * cfg.max_contact_distance_m,
+                    g.uid,
+                    g.frame
+                ),
+                Some(g.hand),
+                Some(g.frame),
+            ));
+            r.offset = fixed.unwrap_or_else(Vector3::zeros);
+        } else if fixed.is_none() {
+            decided.insert(key, r.offset);
+        }
+        grasps.push((g.clone(), r));
+    }
+    // A hand that could not touch an object the other hand holds keeps that hand's offset.
+    for (g, r) in grasps.iter_mut() {
+        if !r.aligned
+            && let Some(t) = decided.get(&(g.frame, g.uid.clone()))
+        {
+            r.offset = *t;
+        }
+    }
+    for w in &warnings {
+        reporter.report(w.clone());
+    }
+    Ok(Output { grasps, warnings })
+}
+
+/// Metrics in the report's units (cm, cm³).
+pub fn grasp_metrics(m: &HandObjectMetrics) -> GraspMetrics {
+    GraspMetrics {
+        penetration_depth_cm: 100.0 * m.penetration_depth_m,
+        intersection_volume_cm3: 1e6 * m.intersection_volume_m3,
+        contact_ratio: m.contact_ratio,
+        fingerpads_in_contact: m.fingerpads_in_contact.clone(),
+        fingerpad_distance_cm: m.fingerpad_distance_m.iter().map(|(k, v)| (k.clone(), 100.0 * v)).collect(),
+    }
+}
+
+impl Output {
+    /// The `summary.json` record.
+    pub fn report(&self, episode: &Episode, cfg: &Config, hand_model: &str, run_key: String) -> AlignReport {
+        AlignReport {
+            schema_version: SCHEMA_VERSION.to_string(),
+            episode: episode.meta.id.clone(),
+            stage_version: VERSION.to_string(),
+            run_key,
+            hand_model: hand_model.to_string(),
+            contact_threshold_m: cfg.metrics.contact_threshold_m,
+            voxel_pitch_m: cfg.metrics.voxel_pitch_m,
+            grasps: self
+                .grasps
+                .iter()
+                .map(|(g, r)| {
+                    let moved =
+                        Isometry3::from_parts(Translation3::from(r.offset), nalgebra::UnitQuaternion::identity()) * g.world_from_object;
+                    AlignedGrasp {
+                        hand: g.hand,
+                        frame: g.frame,
+                        timestamp_ns: episode.timestamps_ns.get(g.frame).copied().unwrap_or(0),
+                        object: g.uid.clone(),
+                        before: grasp_metrics(&r.before),
+                        after: grasp_metrics(&r.after),
+                        object_offset_m: [r.offset.x, r.offset.y, r.offset.z],
+                        world_from_object: pose_from_iso(&moved),
+                        hand_global: [r.pose.global.x, r.pose.global.y, r.pose.global.z],
+                        hand_translation: [r.pose.translation.x, r.pose.translation.y, r.pose.translation.z],
+                        hand_articulation: r.pose.articulation.clone(),
+                        attracted: r.attracted.clone(),
+                        iterations: r.iterations,
+                        restart: r.restart,
+                        converged: r.converged,
+                        cost_before: r.cost_before,
+                        cost_after: r.cost_after,
+                        contact_residual_m: r.contact_residual_m,
+                        keypoint_change_m: r.keypoint_change_m,
+                        aligned: r.aligned,
+                    }
+                })
+                .collect(),
+            warnings: self.warnings.clone(),
+        }
+    }
+}

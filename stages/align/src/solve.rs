@@ -1,0 +1,325 @@
+//! The alignment solver for one grasp: Levenberg–Marquardt over the object's translation offset
+//! and a correction of the hand pose, on analytic Jacobians.
+//!
+//! Unknowns `z = [t (3), global (3), wrist translation (3), articulation (n)]`: the object is
+//! moved by `t`, the hand pose starts at the IK fit. Residuals (each weighted, see
+//! [`crate::Config`]):
+//! * contact: for each attracted fingerpad, the signed distance of its closest vertex to the
+//!   moved object (`sd(v − t)`), pulled to 0 from either side;
+//! * penetration: `min(sd(v − t), 0)` for every hand vertex;
+//! * closeness to the IK fit: the 21 keypoints against the fit's keypoints;
+//! * the model's pose prior and joint-limit hinges;
+//! * a weak prior on the offset itself.
+//!
+//! The gradient of the signed distance is the unit vector from the closest surface point
+//! (outward), so a residual row is `gᵀ [−I | ∂v/∂pose]`. Normal equations are accumulated
+//! row by row (the problem is ~50 unknowns); the damping is Marquardt's (diagonal scaled).
+
+use crate::Config;
+use hoiprior_core::hand::{HandModel, HandPose};
+use hoiprior_core::metrics::{Solid, query_band};
+use hoiprior_schemas::NUM_KEYPOINTS;
+use nalgebra::{DMatrix, DVector, Vector3};
+
+/// The problem for one grasp.
+pub struct Problem<'a> {
+    pub cfg: &'a Config,
+    pub model: &'a dyn HandModel,
+    pub ik_pose: HandPose,
+    pub ik_keypoints: [Vector3<f64>; NUM_KEYPOINTS],
+    pub object: &'a Solid,
+    /// Fingerpads pulled to the surface: name, vertex ids, weight (1 normally; robust weights
+    /// in the pre-alignment).
+    pub attracted: Vec<(String, Vec<u32>, f64)>,
+    /// Optimise only the offset (the pre-alignment).
+    pub translation_only: bool,
+    /// Keep the offset as started (a second hand on an object whose offset the first fixed).
+    pub fix_offset: bool,
+    /// Hand vertices considered for penetration (those that can reach the object).
+    pub candidates: Vec<u32>,
+}
+
+impl std::fmt::Debug for Problem<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Problem").field("attracted", &self.attracted.len()).field("candidates", &self.candidates.len()).finish()
+    }
+}
+
+/// Result of one solve.
+#[derive(Debug, Clone)]
+pub struct Solved {
+    pub z: DVector<f64>,
+    pub cost: f64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+pub fn pose_of(z: &DVector<f64>) -> HandPose {
+    HandPose::from_slice(&z.as_slice()[3..])
+}
+
+pub fn offset_of(z: &DVector<f64>) -> Vector3<f64> {
+    Vector3::new(z[0], z[1], z[2])
+}
+
+/// Accumulates `H = JᵀJ`, `g = Jᵀr` and the cost `½ rᵀr` row by row.
+struct Normal {
+    h: DMatrix<f64>,
+    g: DVector<f64>,
+    cost: f64,
+    with_jac: bool,
+}
+
+impl Normal {
+    fn new(n: usize, with_jac: bool) -> Self {
+        Normal {
+            h: if with_jac { DMatrix::zeros(n, n) } else { DMatrix::zeros(0, 0) },
+            g: if with_jac { DVector::zeros(n) } else { DVector::zeros(0) },
+            cost: 0.0,
+            with_jac,
+        }
+    }
+    /// One residual `r` with sparse row `(col, value)`.
+    fn row(&mut self, r: f64, cols: &[(usize, f64)]) {
+        self.cost += 0.5 * r * r;
+        if !self.with_jac {
+            return;
+        }
+        for &(i, a) in cols {
+            self.g[i] += a * r;
+            for &(j, b) in cols {
+                self.h[(i, j)] += a * b;
+            }
+        }
+    }
+}
+
+impl Problem<'_> {
+    pub fn num_unknowns(&self) -> usize {
+        3 + 6 + self.model.num_articulation()
+    }
+
+    /// The start vector: offset `t`, the IK pose.
+    pub fn start(&self, t: Vector3<f64>) -> DVector<f64> {
+        let mut z = DVector::zeros(self.num_unknowns());
+        z.fixed_rows_mut::<3>(0).copy_from(&t);
+        z.rows_mut(3, self.num_unknowns() - 3).copy_from(&self.ik_pose.to_vec());
+        z
+    }
+
+    /// Whether column `c` is optimised (the wrist may be frozen).
+    fn free(&self, c: usize) -> bool {
+        if c < 3 {
+            !self.fix_offset
+        } else if self.translation_only {
+            false
+        } else {
+            self.cfg.correct_wrist || !(3..9).contains(&c)
+        }
+    }
+
+    /// A row `w · gᵀ [−I | J_v]` of a vertex residual.
+    fn vertex_row(&self, w: f64, grad: &Vector3<f64>, jv: &DMatrix<f64>, row: usize, cols: &mut Vec<(usize, f64)>) {
+        cols.clear();
+        if self.free(0) {
+            for a in 0..3 {
+                cols.push((a, -w * grad[a]));
+            }
+        }
+        for c in 0..jv.ncols() {
+            let v = grad.x * jv[(row, c)] + grad.y * jv[(row + 1, c)] + grad.z * jv[(row + 2, c)];
+            if v != 0.0 && self.free(3 + c) {
+                cols.push((3 + c, w * v));
+            }
+        }
+    }
+
+    /// Cost, and with `with_jac` the normal equations, at `z`.
+    fn evaluate(&self, z: &DVector<f64>, with_jac: bool) -> Normal {
+        let n = self.num_unknowns();
+        let mut ne = Normal::new(n, with_jac);
+        let t = offset_of(z);
+        let pose = pose_of(z);
+        let cfg = self.cfg;
+        let mut cols = Vec::with_capacity(n + 3);
+
+        // Contact: the closest vertex of each attracted fingerpad.
+        let all = self.model.vertices(&pose);
+        let pad_ids: Vec<u32> = self.attracted.iter().flat_map(|(_, ids, _)| ids.iter().copied()).collect();
+        let pv: Vec<Vector3<f64>> = pad_ids.iter().map(|&i| all[i as usize]).collect();
+        let pj = if with_jac { self.model.vertices_jacobian(&pose, &pad_ids).1 } else { DMatrix::zeros(0, 0) };
+        let mut k = 0;
+        for (_, ids, weight) in &self.attracted {
+            let mut best: Option<(usize, hoiprior_core::metrics::SdfHit)> = None;
+            for i in 0..ids.len() {
+                let h = self.object.query(&(pv[k + i] - t));
+                if best.as_ref().is_none_or(|(_, b)| h.distance < b.distance) {
+                    best = Some((k + i, h));
+                }
+            }
+            if let Some((i, h)) = best {
+                let w = cfg.contact_weight * weight;
+                let r = w * h.distance;
+                if with_jac {
+                    self.vertex_row(w, &h.gradient, &pj, 3 * i, &mut cols);
+                } else {
+                    cols.clear();
+                }
+                ne.row(r, &cols);
+            }
+            k += ids.len();
+        }
+
+        // Penetration of every candidate vertex.
+        let mut pen: Vec<(usize, hoiprior_core::metrics::SdfHit)> = Vec::new();
+        for (i, &v) in self.candidates.iter().enumerate() {
+            if let Some(h) = query_band(self.object, &(all[v as usize] - t), 0.0)
+                && h.distance < 0.0
+            {
+                pen.push((i, h));
+            }
+        }
+        if !pen.is_empty() {
+            let ids: Vec<u32> = pen.iter().map(|(i, _)| self.candidates[*i]).collect();
+            let jv = if with_jac { self.model.vertices_jacobian(&pose, &ids).1 } else { DMatrix::zeros(0, 0) };
+            for (row, (_, h)) in pen.iter().enumerate() {
+                let r = cfg.penetration_weight * h.distance;
+                if with_jac {
+                    self.vertex_row(cfg.penetration_weight, &h.gradient, &jv, 3 * row, &mut cols);
+                } else {
+                    cols.clear();
+                }
+                ne.row(r, &cols);
+            }
+        }
+
+        // Closeness to the IK fit (keypoints).
+        let (kp, kj) = if with_jac { self.model.keypoints_jacobian(&pose) } else { (self.model.keypoints(&pose), DMatrix::zeros(0, 0)) };
+        for (j, (a, b)) in kp.iter().zip(&self.ik_keypoints).enumerate() {
+            for axis in 0..3 {
+                cols.clear();
+                if with_jac {
+                    for c in 0..kj.ncols() {
+                        let v = kj[(3 * j + axis, c)];
+                        if v != 0.0 && self.free(3 + c) {
+                            cols.push((3 + c, cfg.keypoint_weight * v));
+                        }
+                    }
+                }
+                ne.row(cfg.keypoint_weight * (a[axis] - b[axis]), &cols);
+            }
+        }
+
+        // Pose prior `A · art − b`.
+        let na = self.model.num_articulation();
+        let (a, b, _) = self.model.prior_system();
+        let art = DVector::from_column_slice(&pose.articulation);
+        let pr = a * &art - b;
+        for i in 0..pr.len() {
+            cols.clear();
+            if with_jac {
+                for c in 0..na {
+                    let v = a[(i, c)];
+                    if v != 0.0 && self.free(9 + c) {
+                        cols.push((9 + c, cfg.prior_weight * v));
+                    }
+                }
+            }
+            ne.row(cfg.prior_weight * pr[i], &cols);
+        }
+
+        // Joint limits on the full articulation.
+        let (limits, basis) = self.model.limits();
+        let full: Vec<f64> = match basis {
+            Some(bm) => (&bm.mean + &bm.basis * &art).iter().copied().collect(),
+            None => pose.articulation.clone(),
+        };
+        for (i, (v, [lo, hi])) in full.iter().zip(limits).enumerate() {
+            let e = if v > hi {
+                v - hi
+            } else if v < lo {
+                v - lo
+            } else {
+                continue;
+            };
+            cols.clear();
+            if with_jac && self.free(9) {
+                match basis {
+                    Some(bm) => {
+                        for c in 0..na {
+                            cols.push((9 + c, cfg.limit_weight * bm.basis[(i, c)]));
+                        }
+                    }
+                    None => cols.push((9 + i, cfg.limit_weight)),
+                }
+            }
+            ne.row(cfg.limit_weight * e, &cols);
+        }
+
+        // Weak prior on the offset.
+        for axis in 0..3 {
+            cols.clear();
+            if with_jac && self.free(axis) {
+                cols.push((axis, cfg.offset_weight));
+            }
+            ne.row(cfg.offset_weight * t[axis], &cols);
+        }
+        ne
+    }
+
+    /// The cost at `z`.
+    pub fn cost(&self, z: &DVector<f64>) -> f64 {
+        self.evaluate(z, false).cost
+    }
+
+    /// Gradient `Jᵀ r` and cost at `z` (for first-order baselines).
+    pub fn gradient(&self, z: &DVector<f64>) -> (DVector<f64>, f64) {
+        let ne = self.evaluate(z, true);
+        (ne.g, ne.cost)
+    }
+
+    /// Levenberg–Marquardt from `z`.
+    pub fn solve(&self, mut z: DVector<f64>) -> Solved {
+        let n = self.num_unknowns();
+        let mut lambda = 1e-3;
+        let mut iterations = 0;
+        let mut converged = false;
+        let mut ne = self.evaluate(&z, true);
+        while iterations < self.cfg.max_iterations {
+            iterations += 1;
+            let mut improved = false;
+            for _ in 0..8 {
+                let mut a = ne.h.clone();
+                for i in 0..n {
+                    a[(i, i)] += lambda * ne.h[(i, i)].max(1e-9) + 1e-12;
+                }
+                let Some(dz) = a.cholesky().map(|c| c.solve(&(-&ne.g))) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let trial = &z + &dz;
+                let c = self.cost(&trial);
+                if c < ne.cost {
+                    let rel = (ne.cost - c) / ne.cost.max(1e-300);
+                    z = trial;
+                    lambda = (lambda * 0.3).max(1e-7);
+                    ne = self.evaluate(&z, true);
+                    improved = true;
+                    if rel < self.cfg.tolerance || dz.norm() < 1e-7 {
+                        converged = true;
+                    }
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                converged = true;
+                break;
+            }
+            if converged {
+                break;
+            }
+        }
+        Solved { cost: ne.cost, z, iterations, converged }
+    }
+}

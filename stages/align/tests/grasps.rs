@@ -1,0 +1,135 @@
+//! Alignment on generated grasps: the true object moved by up to 3 cm, the hand fitted by IK
+//! to the tracked (noisy) keypoints; degenerate inputs.
+
+use hoiprior_align::eval::{evaluate, perturbation};
+use hoiprior_align::{Config, GraspObject, Input, run};
+use hoiprior_core::frames::iso_from_pose;
+use hoiprior_core::hand::HandPose;
+use hoiprior_core::hand::ik::{IkConfig, fit};
+use hoiprior_core::hand::open::open_hand_cached;
+use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::stage::Collect;
+use hoiprior_datasets::objects::ObjectKind;
+use hoiprior_datasets::synth::{SynthConfig, SynthEpisode, generate};
+use hoiprior_schemas::Side;
+use nalgebra::{Isometry3, Vector3};
+
+fn episode(seed: u64, index: usize) -> SynthEpisode {
+    generate(seed, index, &SynthConfig { render: false, ..Default::default() })
+}
+
+fn kind(ep: &SynthEpisode) -> ObjectKind {
+    let name = ep.truth.target.rsplit_once('-').map_or(ep.truth.target.as_str(), |(n, _)| n);
+    ObjectKind::ALL.into_iter().find(|k| k.name() == name).unwrap()
+}
+
+fn grasp(ep: &SynthEpisode) -> (usize, HandPose, HandPose, TriMesh, Isometry3<f64>) {
+    let t = &ep.truth;
+    let frame = t.transitions["right"][0];
+    let hand = open_hand_cached(Side::Right);
+    let ik = fit(hand, &hoiprior_align::targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default());
+    let tp = &t.hand_poses["right"][frame];
+    let true_pose =
+        HandPose { global: Vector3::from(tp.global), translation: Vector3::from(tp.translation), articulation: tp.articulation.clone() };
+    (frame, ik.pose, true_pose, kind(ep).mesh(), iso_from_pose(&t.object_poses[&t.target][frame]))
+}
+
+#[test]
+fn perturbed_grasps_are_repaired() {
+    let cfg = Config::default();
+    let hand = open_hand_cached(Side::Right);
+    let (mut pen, mut vol, mut err, mut hit, mut total) = (0.0, 0.0, 0.0, 0, 0);
+    let n = 6;
+    for i in 0..n {
+        let ep = episode(11, i);
+        let (_, ik, truth, mesh, pose) = grasp(&ep);
+        let (r, constrained, _, _) =
+            evaluate(&cfg, hand, &ik, &truth, &mesh, &pose, &ep.truth.contact_fingerpads, perturbation(i as u64, 0.03)).unwrap();
+        assert!(r.aligned, "{}: not aligned", ep.truth.id);
+        pen += r.after.penetration_depth_m;
+        vol += r.after.intersection_volume_m3;
+        err += constrained;
+        hit += ep.truth.contact_fingerpads.iter().filter(|c| r.after.fingerpads_in_contact.contains(c)).count();
+        total += ep.truth.contact_fingerpads.len();
+    }
+    let n = n as f64;
+    assert!(pen / n < 0.003, "mean penetration {} m", pen / n);
+    assert!(vol / n < 2e-6, "mean volume {} m³", vol / n);
+    assert!(err / n < 0.006, "mean constrained offset error {} m", err / n);
+    assert!(hit as f64 >= 0.8 * total as f64, "contact on {hit} of {total} truly touching fingerpads");
+}
+
+#[test]
+fn a_hand_far_from_the_object_is_reported_not_forced() {
+    let ep = episode(11, 0);
+    let (frame, _, _, mesh, pose) = grasp(&ep);
+    let far = Isometry3::translation(0.3, 0.0, 0.0) * pose;
+    let input = Input {
+        episode: &ep.loaded.episode,
+        left: open_hand_cached(Side::Left),
+        right: open_hand_cached(Side::Right),
+        grasps: vec![GraspObject { hand: Side::Right, frame, uid: "far".into(), mesh, world_from_object: far }],
+    };
+    let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
+    let (_, r) = &out.grasps[0];
+    assert!(!r.aligned);
+    assert_eq!(r.offset, Vector3::zeros());
+    assert!(out.warnings.iter().any(|w| w.code == "no_contact_possible"), "{:?}", out.warnings);
+}
+
+#[test]
+fn an_open_object_mesh_is_aligned_with_a_warning() {
+    let ep = episode(11, 1);
+    let (frame, _, _, mut mesh, pose) = grasp(&ep);
+    // Cut a hole: drop 2 % of the triangles.
+    let n = mesh.triangles.len();
+    mesh.triangles = mesh.triangles.into_iter().enumerate().filter(|(i, _)| i % 50 != 7).map(|(_, t)| t).collect();
+    assert!(mesh.triangles.len() < n && !mesh.is_watertight());
+    let input = Input {
+        episode: &ep.loaded.episode,
+        left: open_hand_cached(Side::Left),
+        right: open_hand_cached(Side::Right),
+        grasps: vec![GraspObject { hand: Side::Right, frame, uid: "holey".into(), mesh, world_from_object: pose }],
+    };
+    let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
+    assert!(out.warnings.iter().any(|w| w.code == "object_not_watertight"));
+    let (_, r) = &out.grasps[0];
+    assert!(r.aligned && r.after.penetration_depth_m < 0.005, "penetration {}", r.after.penetration_depth_m);
+}
+
+#[test]
+fn a_thin_object_is_not_pushed_through() {
+    // The spatula (seed 7, episode 2): a thin handle and a 3 mm blade. Moved by 1.5 cm, the
+    // alignment must bring it back between the fingers, not through one of them.
+    let hand = open_hand_cached(Side::Right);
+    let ep = episode(7, 2);
+    assert_eq!(kind(&ep), ObjectKind::Spatula);
+    let (_, ik, truth, mesh, pose) = grasp(&ep);
+    let shift = perturbation(3, 0.015);
+    let (r, constrained, _, _) =
+        evaluate(&Config::default(), hand, &ik, &truth, &mesh, &pose, &ep.truth.contact_fingerpads, shift).unwrap();
+    assert!(r.aligned);
+    assert!(r.after.penetration_depth_m < 0.003, "penetration {}", r.after.penetration_depth_m);
+    assert!(constrained < 0.006, "constrained offset error {constrained} m (shift {shift:?}, offset {:?})", r.offset);
+}
+
+#[test]
+fn both_hands_on_one_object_share_the_offset() {
+    let ep = episode(11, 3);
+    let (frame, _, _, mesh, pose) = grasp(&ep);
+    let g = |hand| GraspObject { hand, frame, uid: "shared".into(), mesh: mesh.clone(), world_from_object: pose };
+    let input = Input {
+        episode: &ep.loaded.episode,
+        left: open_hand_cached(Side::Left),
+        right: open_hand_cached(Side::Right),
+        grasps: vec![g(Side::Right), g(Side::Left)],
+    };
+    let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
+    assert_eq!(out.grasps.len(), 2);
+    // The left hand is far (a distractor) in the synthetic scene: reported, and the offset is
+    // the right hand's.
+    let right = out.grasps.iter().find(|g| g.0.hand == Side::Right).unwrap();
+    let left = out.grasps.iter().find(|g| g.0.hand == Side::Left).unwrap();
+    assert!(right.1.aligned);
+    assert_eq!(left.1.offset, right.1.offset);
+}
