@@ -8,7 +8,8 @@
 //!   open mesh the sign near a hole may be wrong, and callers report it.
 //! * [`hand_object`]: the per-frame metrics of `../shared/DESIGN.md` §7 for one hand and one
 //!   object: penetration depth (deepest hand vertex inside the object), interpenetration volume
-//!   (voxel centres inside both solids × pitch³, at a stated pitch, 5 mm by default), contact
+//!   (voxel centres inside both solids × pitch³, at a stated pitch, 5 mm by default, counted in
+//!   the region around the hand vertices inside the object, see [`hand_object`]), contact
 //!   ratio (share of the hand's **vertices** within the contact threshold of the surface,
 //!   inside included, 5 mm by default; computed for every frame, penetrating or not) and
 //!   per-fingerpad contact (signed distance of the fingerpad's closest vertex).
@@ -56,13 +57,19 @@ impl std::fmt::Debug for Solid {
 impl Solid {
     /// `mesh` (mesh frame) placed at `world_from_mesh`. Fails on an empty or degenerate mesh.
     pub fn new(mesh: &TriMesh, world_from_mesh: Isometry3<f64>) -> Result<Self, CoreError> {
+        Solid::build(mesh, world_from_mesh, true)
+    }
+
+    fn build(mesh: &TriMesh, world_from_mesh: Isometry3<f64>, check: bool) -> Result<Self, CoreError> {
         let bad = |reason: String| CoreError::Mesh { format: "solid", reason };
         if mesh.triangles.is_empty() {
             return Err(bad("the mesh has no triangles".into()));
         }
         let verts: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-        let pm = PMesh::with_flags(verts, mesh.triangles.clone(), TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES)
-            .map_err(|e| bad(format!("{e:?}")))?;
+        // Meshes from files may repeat vertices per face (merge them, or pseudo-normals are
+        // wrong); a posed model mesh is indexed already.
+        let flags = if check { TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES } else { TriMeshFlags::ORIENTED };
+        let pm = PMesh::with_flags(verts, mesh.triangles.clone(), flags).map_err(|e| bad(format!("{e:?}")))?;
         let mut lo = Vector3::repeat(f64::INFINITY);
         let mut hi = Vector3::repeat(f64::NEG_INFINITY);
         for v in &mesh.vertices {
@@ -70,13 +77,15 @@ impl Solid {
             lo = lo.inf(&p);
             hi = hi.sup(&p);
         }
-        Ok(Solid { mesh: pm, world_from_mesh, watertight: mesh.is_watertight(), lo, hi })
+        Ok(Solid { mesh: pm, world_from_mesh, watertight: !check || mesh.is_watertight(), lo, hi })
     }
 
-    /// A solid from world-frame vertices and triangles (a posed hand).
+    /// A solid from the world-frame vertices and triangles of a posed hand model (indexed,
+    /// closed by construction: no duplicate merging and no watertightness check, which is what
+    /// makes this cheap enough to do per frame).
     pub fn from_world(vertices: &[Vector3<f64>], triangles: &[[u32; 3]]) -> Result<Self, CoreError> {
         let mesh = TriMesh { vertices: vertices.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: triangles.to_vec() };
-        Solid::new(&mesh, Isometry3::identity())
+        Solid::build(&mesh, Isometry3::identity(), false)
     }
 
     /// Whether the mesh is closed (every edge shared by exactly two triangles): the sign of
@@ -206,8 +215,16 @@ pub fn signed_distances(object: &Solid, points: &[Vector3<f64>], band: f64) -> V
 pub fn intersection_volume(a: &Solid, b: &Solid, pitch: f64) -> f64 {
     let (alo, ahi) = a.bbox();
     let (blo, bhi) = b.bbox();
-    let lo = alo.sup(&blo);
-    let hi = ahi.inf(&bhi);
+    intersection_volume_in(a, b, pitch, alo.sup(&blo), ahi.inf(&bhi))
+}
+
+/// [`intersection_volume`] over the voxels whose centres lie in the box `[lo, hi]` (callers
+/// that know where the overlap can be).
+pub fn intersection_volume_in(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<f64>, hi: Vector3<f64>) -> f64 {
+    let (alo, ahi) = a.bbox();
+    let (blo, bhi) = b.bbox();
+    let lo = lo.sup(&alo).sup(&blo);
+    let hi = hi.inf(&ahi).inf(&bhi);
     if (0..3).any(|i| lo[i] >= hi[i]) || pitch <= 0.0 {
         return 0.0;
     }
@@ -261,19 +278,36 @@ pub fn hand_object(
     object: &Solid,
     cfg: &MetricsConfig,
 ) -> Result<HandObjectMetrics, CoreError> {
-    let sd = signed_distances(object, vertices, cfg.contact_threshold_m.max(0.001) * 2.0);
+    let band = cfg.contact_threshold_m.max(0.001) * 2.0;
+    let sd = signed_distances(object, vertices, band);
     let penetration = sd.iter().copied().fold(0.0f64, |m, d| m.max(-d));
     let touching = sd.iter().filter(|d| **d <= cfg.contact_threshold_m).count();
+    // The overlap lies around the hand vertices inside the object: voxels in their bounding
+    // box grown by the penetration depth and one pitch (the object's surface inside the hand
+    // bulges at most about that far beyond them).
     let volume = if penetration > 0.0 {
         let hand = Solid::from_world(vertices, triangles)?;
-        intersection_volume(&hand, object, cfg.voxel_pitch_m)
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for (v, d) in vertices.iter().zip(&sd) {
+            if *d < 0.0 {
+                lo = lo.inf(v);
+                hi = hi.sup(v);
+            }
+        }
+        let grow = Vector3::repeat(penetration + cfg.voxel_pitch_m);
+        intersection_volume_in(&hand, object, cfg.voxel_pitch_m, lo - grow, hi + grow)
     } else {
         0.0
     };
     let mut fingerpad_distance_m = BTreeMap::new();
     let mut fingerpads_in_contact = Vec::new();
     for (name, ids) in fingerpads {
-        let d = ids.iter().filter_map(|&i| sd.get(i as usize)).copied().fold(f64::INFINITY, f64::min);
+        let mut d = ids.iter().filter_map(|&i| sd.get(i as usize)).copied().fold(f64::INFINITY, f64::min);
+        if d >= band {
+            // Beyond the band the distances are lower bounds: the exact one for the report.
+            d = ids.iter().filter_map(|&i| vertices.get(i as usize)).map(|v| object.signed_distance(v)).fold(f64::INFINITY, f64::min);
+        }
         if d.is_finite() {
             if d <= cfg.contact_threshold_m {
                 fingerpads_in_contact.push(name.clone());

@@ -13,6 +13,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+mod align_cmd;
 mod lift_cmd;
 mod transitions_cmd;
 
@@ -120,6 +121,36 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Align hand and object at each grasp (stage `align`): IK fit, then the object's offset
+    /// and a hand pose correction so the fingerpads touch without deep penetration.
+    Align {
+        /// The episode (any supported source).
+        path: PathBuf,
+        /// A `hoi lift` output folder, or a mesh file (PLY/OBJ/GLB, object frame) with `--pose`.
+        #[arg(long)]
+        object: PathBuf,
+        /// With a mesh file: `T_world_from_object` as `x,y,z,qw,qx,qy,qz` (m).
+        #[arg(long)]
+        pose: Option<String>,
+        /// With a mesh file: the grasp frame.
+        #[arg(long)]
+        frame: Option<usize>,
+        /// With a mesh file: the grasping hand.
+        #[arg(long, default_value = "right")]
+        hand: String,
+        /// Hand model: `open` (default), `mano:PATH.npz[,pca=N]` or `umetrack:PATH.json`.
+        #[arg(long, default_value = "open")]
+        model: String,
+        /// JSON config of the stage (every field optional; see the README).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Also write `DIR/summary.json`.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the report as JSON (grasps[].{before, after, object_offset_m, iterations}).
+        #[arg(long)]
+        json: bool,
+    },
     /// Score a stage against ground truth (`<id>.truth.json` files from `hoi synth`).
     Eval {
         #[command(subcommand)]
@@ -190,6 +221,23 @@ impl LiftArgs {
 
 #[derive(Subcommand, Debug)]
 enum EvalWhat {
+    /// Alignment on every episode of DIR with truth: the true object moved by a seeded offset,
+    /// the hand fitted to the tracked keypoints with articulation noise added; before/after
+    /// metrics and the recovered offset.
+    Align {
+        dir: PathBuf,
+        /// Largest object offset (mm); each grasp gets a seeded one of 30–100 % of it.
+        #[arg(long, default_value_t = 30.0)]
+        max_offset_mm: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// JSON config of the stage.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Shape and pose accuracy of `lift` on every episode of DIR with truth (at the true
     /// transition, against the true mesh at its true pose).
     Lift {
@@ -640,6 +688,38 @@ fn main() -> std::process::ExitCode {
                     println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
                 } else {
                     lift_cmd::print_eval(&r);
+                }
+            })
+        }
+        Command::Align { path, object, pose, frame, hand, model, config, out, json } => (|| {
+            let src = if object.is_dir() {
+                align_cmd::ObjectSource::Lifted(object.clone())
+            } else {
+                let pose = pose.as_deref().context("--object is a mesh file: give its pose with --pose x,y,z,qw,qx,qy,qz")?;
+                let frame = frame.context("--object is a mesh file: give the grasp frame with --frame")?;
+                let hand = match hand.as_str() {
+                    "left" => hoiprior_schemas::Side::Left,
+                    "right" => hoiprior_schemas::Side::Right,
+                    other => anyhow::bail!("--hand {other:?}: expected left or right"),
+                };
+                align_cmd::ObjectSource::Mesh { path: object.clone(), pose: align_cmd::parse_pose(pose)?, frame, hand }
+            };
+            let cfg = align_cmd::config(config.as_deref())?;
+            align_cmd::align(&path, &src, &model, &cfg, out.as_deref())
+        })()
+        .map(|r| {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+            } else {
+                align_cmd::print(&r);
+            }
+        }),
+        Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, config, json } } => {
+            align_cmd::config(config.as_deref()).and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, seed)).map(|r| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                } else {
+                    align_cmd::print_eval(&r);
                 }
             })
         }

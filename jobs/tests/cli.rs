@@ -331,3 +331,43 @@ fn lift_writes_meshes_masks_and_a_summary_and_eval_scores_them() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("g.npz") && err.contains("no pixels"), "{err}");
 }
+
+#[test]
+fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("set");
+    let out = hoi(&["synth", "--out", dir.to_str().unwrap(), "--episodes", "1", "--seed", "7", "--size", "200x150"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ep = dir.join("synth-7-0000.mcap");
+    let lifted = tmp.path().join("lifted");
+    let out = hoi(&["lift", ep.to_str().unwrap(), "--out", lifted.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let aligned = tmp.path().join("aligned");
+    let out = hoi(&["align", ep.to_str().unwrap(), "--object", lifted.to_str().unwrap(), "--out", aligned.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let on_disk: serde_json::Value = serde_json::from_slice(&std::fs::read(aligned.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v, on_disk);
+    let g = &v["grasps"][0];
+    for k in ["before", "after", "object_offset_m", "iterations", "T_world_from_object", "attracted"] {
+        assert!(!g[k].is_null(), "grasps[0].{k} missing in {g}");
+    }
+    for k in ["penetration_depth_cm", "intersection_volume_cm3", "contact_ratio"] {
+        assert!(g["after"][k].is_number(), "after.{k}");
+    }
+    assert!(g["after"]["penetration_depth_cm"].as_f64().unwrap() < 0.3, "{g}");
+
+    // A mesh file needs its pose; a bad pose is a clear error.
+    let mesh = lifted.join(v["grasps"][0]["object"].as_str().map(|_| "x").unwrap());
+    let out = hoi(&["align", ep.to_str().unwrap(), "--object", mesh.with_extension("ply").to_str().unwrap(), "--frame", "3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--pose"), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let out = hoi(&["synth", "--out", tmp.path().join("g").to_str().unwrap(), "--episodes", "3", "--seed", "5", "--no-render"]);
+    assert!(out.status.success());
+    let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["grasps"].as_u64(), Some(3));
+    assert!(v["after_penetration_cm"].as_f64().unwrap() < v["before_penetration_cm"].as_f64().unwrap() + 0.05);
+}

@@ -13,6 +13,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -55,6 +56,9 @@ __all__ = [
     "convert",
     "detect_transitions",
     "lift",
+    "align",
+    "signed_distance",
+    "hand_object_metrics",
 ]
 
 
@@ -231,3 +235,79 @@ def lift(
     result: dict[str, Any] = json.loads(text)
     return result
 
+
+
+def align(
+    path: str | os.PathLike[str],
+    object: str | os.PathLike[str],
+    model: str = "open",
+    out_dir: str | os.PathLike[str] | None = None,
+    pose: Sequence[float] | None = None,
+    frame: int | None = None,
+    hand: str = "right",
+    **config: Any,
+) -> dict[str, Any]:
+    """Align hand and object at each grasp (stage ``align``) and return the report.
+
+    ``object`` is a ``hoi lift`` output folder, or a mesh file (PLY/OBJ/GLB, object frame) with
+    ``pose`` (``[x, y, z, qw, qx, qy, qz]``, ``T_world_from_object``), ``frame`` and ``hand``.
+    ``config`` sets fields of the stage config (``penetration_weight=3.0``, ...; see the
+    README); an unknown name raises :class:`InvalidInputError`. Writes ``out_dir/summary.json``
+    when given. Returns ``{"grasps": [{"before", "after", "object_offset_m", "iterations", ...}]}``
+    with penetration in cm and volumes in cm³.
+    """
+    pose_text = None if pose is None else ",".join(repr(float(v)) for v in pose)
+    text = _native.align(
+        os.fspath(path),
+        os.fspath(object),
+        model,
+        json.dumps(config),
+        None if out_dir is None else os.fspath(out_dir),
+        pose_text,
+        frame,
+        hand,
+    )
+    result: dict[str, Any] = json.loads(text)
+    return result
+
+
+def signed_distance(points: Any, object_vertices: Any, object_faces: Any) -> Any:
+    """Signed distances (m, negative inside) of ``points`` (N×3) to a closed mesh (world)."""
+    import numpy as np
+
+    return _native.signed_distance(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(object_vertices, dtype=np.float64),
+        np.ascontiguousarray(object_faces, dtype=np.int64),
+    )
+
+
+def hand_object_metrics(
+    hand_vertices: Any,
+    hand_faces: Any,
+    object_vertices: Any,
+    object_faces: Any,
+    fingerpads: dict[str, Sequence[int]] | None = None,
+    contact_threshold_m: float = 0.005,
+    voxel_pitch_m: float = 0.005,
+) -> dict[str, Any]:
+    """Per-frame hand–object metrics (DESIGN.md §7) in SI units.
+
+    Returns ``penetration_depth_m`` (deepest hand vertex inside), ``intersection_volume_m3``
+    (voxel centres inside both at ``voxel_pitch_m``), ``contact_ratio`` (share of hand vertices
+    within ``contact_threshold_m``), ``in_contact``, ``fingerpad_distance_m``,
+    ``fingerpads_in_contact`` and ``object_watertight``.
+    """
+    import numpy as np
+
+    text = _native.hand_object_metrics(
+        np.ascontiguousarray(hand_vertices, dtype=np.float64),
+        np.ascontiguousarray(hand_faces, dtype=np.int64),
+        np.ascontiguousarray(object_vertices, dtype=np.float64),
+        np.ascontiguousarray(object_faces, dtype=np.int64),
+        None if fingerpads is None else {k: [int(i) for i in v] for k, v in fingerpads.items()},
+        contact_threshold_m,
+        voxel_pitch_m,
+    )
+    result: dict[str, Any] = json.loads(text)
+    return result

@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "channel_schemas", "convert", "detect_transitions", "fit_hand", "hand_forward", "hand_model_info", "inspect_json", "lift", "load_episode_arrays", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "signed_distance", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
@@ -60,4 +60,26 @@ def lift(
     out_dir: str | os.PathLike[str],
     config_json: str = "{}",
     transitions: list[tuple[str, int]] | None = None,
+) -> str: ...
+def align(
+    path: str,
+    object: str,
+    model: str = "open",
+    config_json: str = "{}",
+    out_dir: str | None = None,
+    pose: str | None = None,
+    frame: int | None = None,
+    hand: str = "right",
+) -> str: ...
+def signed_distance(
+    points: npt.NDArray[np.float64], object_vertices: npt.NDArray[np.float64], object_faces: npt.NDArray[np.int64]
+) -> npt.NDArray[np.float64]: ...
+def hand_object_metrics(
+    hand_vertices: npt.NDArray[np.float64],
+    hand_faces: npt.NDArray[np.int64],
+    object_vertices: npt.NDArray[np.float64],
+    object_faces: npt.NDArray[np.int64],
+    fingerpads: dict[str, list[int]] | None = None,
+    contact_threshold_m: float = 0.005,
+    voxel_pitch_m: float = 0.005,
 ) -> str: ...

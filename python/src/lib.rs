@@ -342,6 +342,124 @@ fn write_rendered_synth_fixture(py: Python<'_>, path: PathBuf, seed: u64, index:
     .map_err(to_py_err)
 }
 
+/// Align errors: config problems are invalid input, unreadable files need input; the rest
+/// raise the base class.
+fn align_err(e: hoiprior_align::AlignError) -> PyErr {
+    use hoiprior_align::AlignError as A;
+    match e {
+        A::Config(_) => InvalidInputError::new_err(e.to_string()),
+        A::Input { .. } => NeedsInputError::new_err(e.to_string()),
+        A::Object { .. } | A::Episode { .. } => HoipriorError::new_err(e.to_string()),
+    }
+}
+
+/// Run the `align` stage on an episode file against a `hoi lift` folder or a mesh file with a
+/// pose (`x,y,z,qw,qx,qy,qz`); returns the report as JSON.
+#[pyfunction]
+#[pyo3(signature = (path, object, model="open", config_json="{}", out_dir=None, pose=None, frame=None, hand="right"))]
+#[allow(clippy::too_many_arguments)]
+fn align(
+    py: Python<'_>,
+    path: PathBuf,
+    object: PathBuf,
+    model: &str,
+    config_json: &str,
+    out_dir: Option<PathBuf>,
+    pose: Option<String>,
+    frame: Option<usize>,
+    hand: &str,
+) -> PyResult<String> {
+    use hoiprior_align::files::{ObjectSource, align_files, parse_pose};
+    let cfg = hoiprior_align::config_from_json(config_json).map_err(align_err)?;
+    let src = if object.is_dir() {
+        ObjectSource::Lifted(object)
+    } else {
+        let pose = pose.ok_or_else(|| InvalidInputError::new_err("object is a mesh file: give pose=\"x,y,z,qw,qx,qy,qz\""))?;
+        let frame = frame.ok_or_else(|| InvalidInputError::new_err("object is a mesh file: give frame="))?;
+        let side = parse_side(hand)?;
+        ObjectSource::Mesh { path: object, pose: parse_pose(&pose).map_err(align_err)?, frame, hand: side }
+    };
+    let report = py.detach(|| align_files(&path, &src, model, &cfg, out_dir.as_deref())).map_err(align_err)?;
+    Ok(serde_json::to_string(&report).expect("report serializes"))
+}
+
+fn mesh_of(vertices: &PyReadonlyArray2<'_, f64>, faces: &PyReadonlyArray2<'_, i64>, what: &str) -> PyResult<hoiprior_core::mesh::TriMesh> {
+    if vertices.shape()[1] != 3 || faces.shape()[1] != 3 {
+        return Err(InvalidInputError::new_err(format!("{what}: vertices must be (N, 3) and faces (M, 3)")));
+    }
+    let n = vertices.shape()[0] as i64;
+    let v = vertices.as_array();
+    let f = faces.as_array();
+    let mut tris = Vec::with_capacity(f.nrows());
+    for r in f.rows() {
+        if r.iter().any(|&i| i < 0 || i >= n) {
+            return Err(InvalidInputError::new_err(format!("{what}: a face index is outside 0..{n}")));
+        }
+        tris.push([r[0] as u32, r[1] as u32, r[2] as u32]);
+    }
+    Ok(hoiprior_core::mesh::TriMesh { vertices: v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect(), triangles: tris })
+}
+
+fn solid_of(
+    vertices: &PyReadonlyArray2<'_, f64>,
+    faces: &PyReadonlyArray2<'_, i64>,
+    what: &str,
+) -> PyResult<hoiprior_core::metrics::Solid> {
+    let mesh = mesh_of(vertices, faces, what)?;
+    hoiprior_core::metrics::Solid::new(&mesh, nalgebra::Isometry3::identity())
+        .map_err(|e| InvalidInputError::new_err(format!("{what}: {e}")))
+}
+
+/// Signed distances (m, negative inside) of points (N×3) to a closed mesh (world frame).
+#[pyfunction]
+fn signed_distance<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    object_vertices: PyReadonlyArray2<'py, f64>,
+    object_faces: PyReadonlyArray2<'py, i64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    if points.shape()[1] != 3 {
+        return Err(InvalidInputError::new_err("points must be (N, 3)"));
+    }
+    let solid = solid_of(&object_vertices, &object_faces, "object")?;
+    let pts: Vec<nalgebra::Vector3<f64>> = points.as_array().rows().into_iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect();
+    let d = py.detach(|| pts.iter().map(|p| solid.signed_distance(p)).collect::<Vec<f64>>());
+    Ok(PyArray1::from_vec(py, d))
+}
+
+/// Hand–object metrics of one frame (DESIGN.md §7): hand mesh (world) with named fingerpad
+/// vertex ids against an object mesh (world). Returns a dict in SI units.
+#[pyfunction]
+#[pyo3(signature = (hand_vertices, hand_faces, object_vertices, object_faces, fingerpads=None, contact_threshold_m=0.005, voxel_pitch_m=0.005))]
+#[allow(clippy::too_many_arguments)]
+fn hand_object_metrics<'py>(
+    py: Python<'py>,
+    hand_vertices: PyReadonlyArray2<'py, f64>,
+    hand_faces: PyReadonlyArray2<'py, i64>,
+    object_vertices: PyReadonlyArray2<'py, f64>,
+    object_faces: PyReadonlyArray2<'py, i64>,
+    fingerpads: Option<std::collections::BTreeMap<String, Vec<u32>>>,
+    contact_threshold_m: f64,
+    voxel_pitch_m: f64,
+) -> PyResult<String> {
+    let hand = mesh_of(&hand_vertices, &hand_faces, "hand")?;
+    let object = solid_of(&object_vertices, &object_faces, "object")?;
+    let pads = fingerpads.unwrap_or_default();
+    let n = hand.vertices.len() as u32;
+    if let Some((name, _)) = pads.iter().find(|(_, ids)| ids.iter().any(|&i| i >= n)) {
+        return Err(InvalidInputError::new_err(format!("fingerpad {name}: a vertex id is outside 0..{n}")));
+    }
+    if !(contact_threshold_m > 0.0 && voxel_pitch_m > 0.0) {
+        return Err(InvalidInputError::new_err("contact_threshold_m and voxel_pitch_m must be positive"));
+    }
+    let cfg = hoiprior_core::metrics::MetricsConfig { contact_threshold_m, voxel_pitch_m };
+    let verts: Vec<nalgebra::Vector3<f64>> = hand.vertices.iter().map(|v| nalgebra::Vector3::from(*v)).collect();
+    let m = py
+        .detach(|| hoiprior_core::metrics::hand_object(&verts, &hand.triangles, &pads, &object, &cfg))
+        .map_err(|e| InvalidInputError::new_err(format!("hand: {e}")))?;
+    Ok(serde_json::to_string(&m).expect("metrics serialize"))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -353,6 +471,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("UnknownSourceError", py.get_type::<UnknownSourceError>())?;
     m.add("NeedsInputError", py.get_type::<NeedsInputError>())?;
     m.add_function(wrap_pyfunction!(load_episode_arrays, m)?)?;
+    m.add_function(wrap_pyfunction!(align, m)?)?;
+    m.add_function(wrap_pyfunction!(signed_distance, m)?)?;
+    m.add_function(wrap_pyfunction!(hand_object_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(lift, m)?)?;
     m.add_function(wrap_pyfunction!(write_rendered_synth_fixture, m)?)?;
     m.add_function(wrap_pyfunction!(inspect_json, m)?)?;

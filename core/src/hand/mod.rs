@@ -162,6 +162,11 @@ pub trait HandModel: Send + Sync + std::fmt::Debug {
     }
     /// Posed mesh vertices in the world.
     fn vertices(&self, pose: &HandPose) -> Vec<Vector3<f64>>;
+    /// Posed vertices `ids` only (solvers that look at a subset every iteration).
+    fn vertices_of(&self, pose: &HandPose, ids: &[u32]) -> Vec<Vector3<f64>> {
+        let all = self.vertices(pose);
+        ids.iter().map(|&i| all[i as usize]).collect()
+    }
     /// Posed vertices `ids` and their Jacobian `3|ids| × (6 + n)`.
     fn vertices_jacobian(&self, pose: &HandPose, ids: &[u32]) -> (Vec<Vector3<f64>>, DMatrix<f64>);
     /// World frames of every skeleton joint (`T_world_from_joint`, rest orientation × pose).
@@ -390,6 +395,10 @@ impl HandModel for SkinnedHand {
     fn vertices(&self, pose: &HandPose) -> Vec<Vector3<f64>> {
         let posed = self.posed(pose, false);
         (0..self.rest_vertices.len()).map(|v| self.skeleton.point(&posed, &self.vertex_point(&posed, v))).collect()
+    }
+
+    fn vertices_of(&self, pose: &HandPose, ids: &[u32]) -> Vec<Vector3<f64>> {
+        self.vertex_positions(pose, ids)
     }
 
     fn vertices_jacobian(&self, pose: &HandPose, ids: &[u32]) -> (Vec<Vector3<f64>>, DMatrix<f64>) {

@@ -12,7 +12,7 @@
 //!   the fingerpads attracted, solver figures, and the metrics of [`hoiprior_core::metrics`]
 //!   before and after; warnings go to the [`Reporter`] (object mesh not watertight, no contact
 //!   possible, both hands on one object).
-//! * Does not: read files (the CLI and Python do), detect transitions, reconstruct objects, or
+//! * Does not: read files ([`files`] is the I/O edge the CLI and Python share), detect transitions, reconstruct objects, or
 //!   align frames other than the grasps (propagation is the next stage).
 //!
 //! Which fingerpads to attract is chosen from the data, not all five blindly: a translation-only
@@ -24,13 +24,14 @@
 //! offsets and keeps the lowest cost.
 
 pub mod eval;
+pub mod files;
 pub mod solve;
 
 use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::ik::{IkConfig, IkTargets, fit};
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object, query_band};
+use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object};
 use hoiprior_core::stage::{Reporter, RunKey, Warn};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use hoiprior_schemas::align::{AlignReport, AlignedGrasp, GraspMetrics};
@@ -80,6 +81,10 @@ pub struct Config {
     /// Hand vertices farther than this from the object at the start are left out of the
     /// penetration term (they cannot reach it).
     pub candidate_distance_m: f64,
+    /// The penetration term and the fingerpads use at most this many hand vertices (an even
+    /// subsample of a dense mesh: the open hand has 10 842; MANO's 778 are all kept). The
+    /// reported metrics always use every vertex.
+    pub max_solver_vertices: usize,
     /// Levenberg–Marquardt iterations per start, and the stopping tolerance (relative cost
     /// decrease).
     pub max_iterations: usize,
@@ -104,8 +109,9 @@ impl Default for Config {
             max_contact_distance_m: 0.03,
             robust_scale_m: 0.01,
             candidate_distance_m: 0.05,
+            max_solver_vertices: 1000,
             max_iterations: 30,
-            tolerance: 1e-6,
+            tolerance: 1e-4,
             restarts: 2,
         }
     }
@@ -157,6 +163,8 @@ pub enum AlignError {
     Object { uid: String, reason: String },
     #[error("episode {episode}: {reason}")]
     Episode { episode: String, reason: String },
+    #[error("{path}: {reason}")]
+    Input { path: std::path::PathBuf, reason: String },
 }
 
 /// One grasp to align: the object as lifted (or a catalog mesh with its pose).
@@ -195,6 +203,8 @@ pub struct GraspResult {
     pub contact_residual_m: f64,
     pub keypoint_change_m: f64,
     pub aligned: bool,
+    /// Time spent choosing fingerpads and solving (s), without the before/after metrics.
+    pub solve_seconds: f64,
 }
 
 /// Stage output.
@@ -210,13 +220,16 @@ fn geman_mcclure(d: f64, s: f64) -> f64 {
 }
 
 /// Per fingerpad, the signed distance of its closest vertex to the object moved by `t`.
-fn pad_distances(model: &dyn HandModel, pose: &HandPose, object: &Solid, t: &Vector3<f64>) -> Vec<(String, Vec<u32>, f64)> {
-    let verts = model.vertices(pose);
-    model
-        .fingerpads()
-        .iter()
+fn pad_distances(
+    model: &dyn HandModel,
+    pads: &BTreeMap<String, Vec<u32>>,
+    pose: &HandPose,
+    object: &Solid,
+    t: &Vector3<f64>,
+) -> Vec<(String, Vec<u32>, f64)> {
+    pads.iter()
         .map(|(name, ids)| {
-            let d = ids.iter().map(|&i| object.query(&(verts[i as usize] - t)).distance).fold(f64::INFINITY, f64::min);
+            let d = model.vertices_of(pose, ids).iter().map(|v| object.query(&(v - t)).distance).fold(f64::INFINITY, f64::min);
             (name.clone(), ids.clone(), d)
         })
         .collect()
@@ -237,31 +250,22 @@ pub fn align_grasp(
         let verts: Vec<Vector3<f64>> = model.vertices(pose).iter().map(|v| v - t).collect();
         hand_object(&verts, faces, pads, object, &cfg.metrics).map_err(|e| AlignError::Object { uid: String::new(), reason: e.to_string() })
     };
-    let ik_keypoints = model.keypoints(ik_pose);
-    let verts0 = model.vertices(ik_pose);
+    let started = std::time::Instant::now();
     let t0 = fixed_offset.unwrap_or_else(Vector3::zeros);
-    // Penetration candidates: vertices that can reach the object (margin for the offset).
-    let candidates: Vec<u32> =
-        (0..verts0.len() as u32).filter(|&i| query_band(object, &(verts0[i as usize] - t0), cfg.candidate_distance_m).is_some()).collect();
-    let mut problem = Problem {
-        cfg,
-        model,
-        ik_pose: ik_pose.clone(),
-        ik_keypoints,
-        object,
-        attracted: Vec::new(),
-        translation_only: true,
-        fix_offset: fixed_offset.is_some(),
-        candidates,
-    };
+    let mut problem = Problem::new(cfg, model, ik_pose, object, fixed_offset);
+    let ik_keypoints = problem.ik_keypoints;
+    let pads_thin = problem.pads.clone();
+    let mut metric_seconds = 0.0;
+    let tm = std::time::Instant::now();
     let before = metrics(ik_pose, &t0)?;
+    metric_seconds += tm.elapsed().as_secs_f64();
 
     // Pre-alignment: translation only, robust weights on every fingerpad (IRLS).
     let mut t = t0;
     let mut iterations = 0;
     if fixed_offset.is_none() {
         for _ in 0..4 {
-            let d = pad_distances(model, ik_pose, object, &t);
+            let d = pad_distances(model, &pads_thin, ik_pose, object, &t);
             problem.attracted = d
                 .into_iter()
                 .filter(|(_, _, d)| d.abs() <= 2.0 * cfg.max_contact_distance_m)
@@ -273,7 +277,7 @@ pub fn align_grasp(
         }
     }
     // Choose the fingerpads to attract.
-    let mut dist = pad_distances(model, ik_pose, object, &t);
+    let mut dist = pad_distances(model, &pads_thin, ik_pose, object, &t);
     dist.sort_by(|a, b| a.2.abs().total_cmp(&b.2.abs()).then(a.0.cmp(&b.0)));
     let mut chosen: Vec<(String, Vec<u32>, f64)> =
         dist.iter().filter(|(_, _, d)| d.abs() <= cfg.select_distance_m).map(|(n, ids, _)| (n.clone(), ids.clone(), 1.0)).collect();
@@ -305,6 +309,7 @@ pub fn align_grasp(
             contact_residual_m: f64::NAN,
             keypoint_change_m: 0.0,
             aligned: false,
+            solve_seconds: started.elapsed().as_secs_f64() - metric_seconds,
         });
     }
     chosen.sort_by(|a, b| a.0.cmp(&b.0));
@@ -324,8 +329,9 @@ pub fn align_grasp(
     let (restart, s) = best.expect("at least one start");
     let pose = pose_of(&s.z);
     let offset = offset_of(&s.z);
+    let solve_seconds = started.elapsed().as_secs_f64() - metric_seconds;
     let after = metrics(&pose, &offset)?;
-    let pd = pad_distances(model, &pose, object, &offset);
+    let pd = pad_distances(model, &pads_thin, &pose, object, &offset);
     let attracted: Vec<String> = problem.attracted.iter().map(|a| a.0.clone()).collect();
     let sq: Vec<f64> = pd.iter().filter(|p| attracted.contains(&p.0)).map(|p| p.2 * p.2).collect();
     let contact_residual_m = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();
@@ -346,6 +352,7 @@ pub fn align_grasp(
         contact_residual_m,
         keypoint_change_m,
         aligned: true,
+        solve_seconds,
     })
 }
 

@@ -20,6 +20,7 @@ use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::metrics::{Solid, query_band};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
+use std::collections::BTreeMap;
 
 /// The problem for one grasp.
 pub struct Problem<'a> {
@@ -37,6 +38,10 @@ pub struct Problem<'a> {
     pub fix_offset: bool,
     /// Hand vertices considered for penetration (those that can reach the object).
     pub candidates: Vec<u32>,
+    /// The vertices of the IK pose (the hand does not move in the pre-alignment).
+    pub ik_vertices: Vec<Vector3<f64>>,
+    /// The model's fingerpads, thinned like the candidates.
+    pub pads: BTreeMap<String, Vec<u32>>,
 }
 
 impl std::fmt::Debug for Problem<'_> {
@@ -94,7 +99,52 @@ impl Normal {
     }
 }
 
-impl Problem<'_> {
+impl<'a> Problem<'a> {
+    /// The problem at `ik_pose` against `object` with nothing attracted yet: penetration
+    /// candidates are an even subsample (at most `max_solver_vertices`) of the vertices within
+    /// `candidate_distance_m` of the object; the fingerpads are thinned alike.
+    pub fn new(
+        cfg: &'a Config,
+        model: &'a dyn HandModel,
+        ik_pose: &HandPose,
+        object: &'a Solid,
+        fixed_offset: Option<Vector3<f64>>,
+    ) -> Self {
+        let t0 = fixed_offset.unwrap_or_else(Vector3::zeros);
+        let verts0 = model.vertices(ik_pose);
+        let stride = verts0.len().div_ceil(cfg.max_solver_vertices.max(1)).max(1);
+        let candidates: Vec<u32> = (0..verts0.len() as u32)
+            .step_by(stride)
+            .filter(|&i| query_band(object, &(verts0[i as usize] - t0), cfg.candidate_distance_m).is_some())
+            .collect();
+        let pads = model
+            .fingerpads()
+            .iter()
+            .map(|(n, ids)| {
+                let s = stride.min(ids.len().div_ceil(8).max(1));
+                (n.clone(), ids.iter().copied().step_by(s).collect())
+            })
+            .collect();
+        Problem {
+            cfg,
+            model,
+            ik_pose: ik_pose.clone(),
+            ik_keypoints: model.keypoints(ik_pose),
+            object,
+            attracted: Vec::new(),
+            translation_only: true,
+            fix_offset: fixed_offset.is_some(),
+            candidates,
+            ik_vertices: verts0,
+            pads,
+        }
+    }
+
+    /// Attract the (thinned) fingerpads `names` with weight 1.
+    pub fn attract(&mut self, names: &[String]) {
+        self.attracted = names.iter().filter_map(|n| self.pads.get(n).map(|ids| (n.clone(), ids.clone(), 1.0))).collect();
+    }
+
     pub fn num_unknowns(&self) -> usize {
         3 + 6 + self.model.num_articulation()
     }
@@ -126,7 +176,7 @@ impl Problem<'_> {
                 cols.push((a, -w * grad[a]));
             }
         }
-        for c in 0..jv.ncols() {
+        for c in 0..jv.ncols().min(if jv.nrows() > row + 2 { usize::MAX } else { 0 }) {
             let v = grad.x * jv[(row, c)] + grad.y * jv[(row + 1, c)] + grad.z * jv[(row + 2, c)];
             if v != 0.0 && self.free(3 + c) {
                 cols.push((3 + c, w * v));
@@ -144,16 +194,33 @@ impl Problem<'_> {
         let mut cols = Vec::with_capacity(n + 3);
 
         // Contact: the closest vertex of each attracted fingerpad.
-        let all = self.model.vertices(&pose);
+        // The hand only moves when its pose is free; its Jacobians are only needed then.
+        let moving = !self.translation_only;
+        let hand_jac = with_jac && moving;
         let pad_ids: Vec<u32> = self.attracted.iter().flat_map(|(_, ids, _)| ids.iter().copied()).collect();
-        let pv: Vec<Vector3<f64>> = pad_ids.iter().map(|&i| all[i as usize]).collect();
-        let pj = if with_jac { self.model.vertices_jacobian(&pose, &pad_ids).1 } else { DMatrix::zeros(0, 0) };
+        let (pv, cv): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = if moving {
+            (self.model.vertices_of(&pose, &pad_ids), self.model.vertices_of(&pose, &self.candidates))
+        } else {
+            (
+                pad_ids.iter().map(|&i| self.ik_vertices[i as usize]).collect(),
+                self.candidates.iter().map(|&i| self.ik_vertices[i as usize]).collect(),
+            )
+        };
+        let pj = if hand_jac { self.model.vertices_jacobian(&pose, &pad_ids).1 } else { DMatrix::zeros(0, 0) };
         let mut k = 0;
         for (_, ids, weight) in &self.attracted {
             let mut best: Option<(usize, hoiprior_core::metrics::SdfHit)> = None;
             for i in 0..ids.len() {
-                let h = self.object.query(&(pv[k + i] - t));
-                if best.as_ref().is_none_or(|(_, b)| h.distance < b.distance) {
+                // Only vertices nearer than the best so far can win: the bounded query prunes.
+                let bound = best.as_ref().map_or(f64::INFINITY, |(_, b)| b.distance.max(0.0) + 1e-9);
+                let h = if bound.is_finite() {
+                    self.object.query_within(&(pv[k + i] - t), bound)
+                } else {
+                    Some(self.object.query(&(pv[k + i] - t)))
+                };
+                if let Some(h) = h
+                    && best.as_ref().is_none_or(|(_, b)| h.distance < b.distance)
+                {
                     best = Some((k + i, h));
                 }
             }
@@ -172,8 +239,8 @@ impl Problem<'_> {
 
         // Penetration of every candidate vertex.
         let mut pen: Vec<(usize, hoiprior_core::metrics::SdfHit)> = Vec::new();
-        for (i, &v) in self.candidates.iter().enumerate() {
-            if let Some(h) = query_band(self.object, &(all[v as usize] - t), 0.0)
+        for (i, p) in cv.iter().enumerate() {
+            if let Some(h) = query_band(self.object, &(p - t), 0.0)
                 && h.distance < 0.0
             {
                 pen.push((i, h));
@@ -181,7 +248,7 @@ impl Problem<'_> {
         }
         if !pen.is_empty() {
             let ids: Vec<u32> = pen.iter().map(|(i, _)| self.candidates[*i]).collect();
-            let jv = if with_jac { self.model.vertices_jacobian(&pose, &ids).1 } else { DMatrix::zeros(0, 0) };
+            let jv = if hand_jac { self.model.vertices_jacobian(&pose, &ids).1 } else { DMatrix::zeros(0, 0) };
             for (row, (_, h)) in pen.iter().enumerate() {
                 let r = cfg.penetration_weight * h.distance;
                 if with_jac {
@@ -191,6 +258,18 @@ impl Problem<'_> {
                 }
                 ne.row(r, &cols);
             }
+        }
+
+        if !moving {
+            // Keypoints, prior and limits are constant while the hand is fixed.
+            for axis in 0..3 {
+                cols.clear();
+                if with_jac && self.free(axis) {
+                    cols.push((axis, cfg.offset_weight));
+                }
+                ne.row(cfg.offset_weight * t[axis], &cols);
+            }
+            return ne;
         }
 
         // Closeness to the IK fit (keypoints).

@@ -1,0 +1,237 @@
+//! `hoi align` and `hoi eval align`: I/O around the `align` stage.
+
+use anyhow::{Context, Result, bail};
+use hoiprior_align::Config;
+use hoiprior_align::eval::{EvalRow, evaluate, perturbation};
+use hoiprior_core::frames::iso_from_pose;
+use hoiprior_core::hand::HandPose;
+use hoiprior_core::hand::ik::{IkConfig, fit};
+use hoiprior_core::rng::Lcg;
+use hoiprior_datasets::load_episode;
+use hoiprior_datasets::objects::ObjectKind;
+use hoiprior_datasets::synth::Truth;
+use hoiprior_schemas::Side;
+use hoiprior_schemas::align::AlignReport;
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::path::Path;
+
+pub use hoiprior_align::files::{ObjectSource, parse_pose};
+
+/// The stage config from an optional JSON file.
+pub fn config(path: Option<&Path>) -> Result<Config> {
+    match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            hoiprior_align::config_from_json(&text).with_context(|| format!("{}: bad align config", p.display()))
+        }
+        None => Ok(Config::default()),
+    }
+}
+
+/// `hoi align PATH --object ...`: the report (and `OUT/summary.json` when asked).
+pub fn align(path: &Path, src: &ObjectSource, model: &str, cfg: &Config, out: Option<&Path>) -> Result<AlignReport> {
+    Ok(hoiprior_align::files::align_files(path, src, model, cfg, out)?)
+}
+
+pub fn print(r: &AlignReport) {
+    println!(
+        "align {} (hand model {}, contact ≤ {} mm, voxels {} mm)",
+        r.episode,
+        r.hand_model,
+        1e3 * r.contact_threshold_m,
+        1e3 * r.voxel_pitch_m
+    );
+    println!("hand  frame object           pen cm before→after   vol cm³ before→after   contact ratio   offset mm        iters");
+    for g in &r.grasps {
+        let o = g.object_offset_m;
+        println!(
+            "{:5} {:5} {:16} {:6.2} → {:5.2}       {:6.2} → {:5.2}        {:.3} → {:.3}   {:5.1} {:5.1} {:5.1}  {:4}{}",
+            g.hand.as_str(),
+            g.frame,
+            g.object,
+            g.before.penetration_depth_cm,
+            g.after.penetration_depth_cm,
+            g.before.intersection_volume_cm3,
+            g.after.intersection_volume_cm3,
+            g.before.contact_ratio,
+            g.after.contact_ratio,
+            1e3 * o[0],
+            1e3 * o[1],
+            1e3 * o[2],
+            g.iterations,
+            if g.aligned { "" } else { "  (not aligned: no contact possible)" }
+        );
+    }
+    for w in &r.warnings {
+        println!("warning [{}]: {}", w.code, w.message);
+    }
+}
+
+/// `hoi eval align DIR`.
+#[derive(Debug, Clone, Serialize)]
+pub struct AlignEval {
+    pub grasps: usize,
+    pub max_offset_m: f64,
+    pub articulation_noise_rad: f64,
+    pub contact_threshold_m: f64,
+    pub voxel_pitch_m: f64,
+    pub before_penetration_cm: f64,
+    pub after_penetration_cm: f64,
+    pub before_volume_cm3: f64,
+    pub after_volume_cm3: f64,
+    pub before_contact_ratio: f64,
+    pub after_contact_ratio: f64,
+    /// Truly touching fingerpads in contact (share), before and after.
+    pub before_true_contact: f64,
+    pub after_true_contact: f64,
+    pub offset_error_constrained_mm: f64,
+    pub offset_error_full_mm: f64,
+    pub offset_error_constrained_p90_mm: f64,
+    pub mean_perturbation_mm: f64,
+    pub ms_per_grasp: f64,
+    pub rows: Vec<EvalRow>,
+    pub errors: Vec<String>,
+}
+
+/// Articulation noise added to the IK fit ("pose noise"), radians.
+pub const POSE_NOISE_RAD: f64 = 0.05;
+
+/// Perturb, align and score the true grasp of every synthetic episode of `dir`.
+pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, seed: u64) -> Result<AlignEval> {
+    let pairs = crate::transitions_cmd::truth_pairs(dir)?;
+    if pairs.is_empty() {
+        bail!("{}: no episodes with ground truth (make some with `hoi synth`)", dir.display());
+    }
+    let hand = hoiprior_core::hand::open::open_hand_cached(Side::Right);
+    let (mut rows, mut errors) = (Vec::new(), Vec::new());
+    let (mut before_hit, mut after_hit, mut total) = (0usize, 0usize, 0usize);
+    for (i, (ep_path, truth_path)) in pairs.iter().enumerate() {
+        let row = (|| -> Result<(EvalRow, usize, usize, usize)> {
+            let text = std::fs::read_to_string(truth_path).with_context(|| format!("{}: cannot read", truth_path.display()))?;
+            let t: Truth = serde_json::from_str(&text).with_context(|| format!("{}: not a truth file", truth_path.display()))?;
+            let frame = *t.transitions.get("right").and_then(|v| v.first()).context("truth has no right-hand transition")?;
+            let loaded = load_episode(ep_path)?;
+            let tracked = loaded.episode.hand(Side::Right).get(frame).context("transition past the episode")?;
+            let ik = fit(hand, &hoiprior_align::targets(tracked), &IkConfig::default());
+            // Pose noise on top of the tracking noise.
+            let mut rng = Lcg::new(seed ^ (i as u64).wrapping_mul(0x9e37_79b9));
+            let mut noisy = ik.pose.clone();
+            for a in noisy.articulation.iter_mut() {
+                *a += rng.gauss(POSE_NOISE_RAD);
+            }
+            let tp = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?;
+            let true_pose = HandPose {
+                global: Vector3::from(tp.global),
+                translation: Vector3::from(tp.translation),
+                articulation: tp.articulation.clone(),
+            };
+            let name = t.target.rsplit_once('-').map_or(t.target.as_str(), |(n, _)| n);
+            let kind = ObjectKind::ALL.into_iter().find(|k| k.name() == name).with_context(|| format!("unknown target {}", t.target))?;
+            let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
+            let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);
+            let (r, constrained, k, secs) = evaluate(cfg, hand, &noisy, &true_pose, &kind.mesh(), &pose, &t.contact_fingerpads, shift)?;
+            let hit = |m: &hoiprior_core::metrics::HandObjectMetrics| {
+                t.contact_fingerpads.iter().filter(|c| m.fingerpads_in_contact.contains(c)).count()
+            };
+            let row = EvalRow {
+                episode: t.id.clone(),
+                object: kind.name().into(),
+                perturbation_m: [shift.x, shift.y, shift.z],
+                offset_error_m: (r.offset + shift).norm(),
+                constrained_offset_error_m: constrained,
+                constrained_directions: k,
+                before_penetration_cm: 100.0 * r.before.penetration_depth_m,
+                after_penetration_cm: 100.0 * r.after.penetration_depth_m,
+                before_volume_cm3: 1e6 * r.before.intersection_volume_m3,
+                after_volume_cm3: 1e6 * r.after.intersection_volume_m3,
+                before_contact_ratio: r.before.contact_ratio,
+                after_contact_ratio: r.after.contact_ratio,
+                true_contacts: t.contact_fingerpads.clone(),
+                after_contacts: r.after.fingerpads_in_contact.clone(),
+                attracted: r.attracted.clone(),
+                iterations: r.iterations,
+                aligned: r.aligned,
+                seconds: secs,
+            };
+            Ok((row, hit(&r.before), hit(&r.after), t.contact_fingerpads.len()))
+        })();
+        match row {
+            Ok((r, b, a, n)) => {
+                before_hit += b;
+                after_hit += a;
+                total += n;
+                rows.push(r);
+            }
+            Err(e) => errors.push(format!("{}: {e:#}", ep_path.display())),
+        }
+    }
+    let n = rows.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&EvalRow) -> f64| rows.iter().map(f).sum::<f64>() / n;
+    let mut cons: Vec<f64> = rows.iter().map(|r| r.constrained_offset_error_m).collect();
+    cons.sort_by(f64::total_cmp);
+    Ok(AlignEval {
+        grasps: rows.len(),
+        max_offset_m,
+        articulation_noise_rad: POSE_NOISE_RAD,
+        contact_threshold_m: cfg.metrics.contact_threshold_m,
+        voxel_pitch_m: cfg.metrics.voxel_pitch_m,
+        before_penetration_cm: mean(&|r| r.before_penetration_cm),
+        after_penetration_cm: mean(&|r| r.after_penetration_cm),
+        before_volume_cm3: mean(&|r| r.before_volume_cm3),
+        after_volume_cm3: mean(&|r| r.after_volume_cm3),
+        before_contact_ratio: mean(&|r| r.before_contact_ratio),
+        after_contact_ratio: mean(&|r| r.after_contact_ratio),
+        before_true_contact: before_hit as f64 / total.max(1) as f64,
+        after_true_contact: after_hit as f64 / total.max(1) as f64,
+        offset_error_constrained_mm: 1e3 * mean(&|r| r.constrained_offset_error_m),
+        offset_error_full_mm: 1e3 * mean(&|r| r.offset_error_m),
+        offset_error_constrained_p90_mm: 1e3 * cons.get((cons.len() * 9) / 10).copied().unwrap_or(f64::NAN),
+        mean_perturbation_mm: 1e3 * mean(&|r| Vector3::from(r.perturbation_m).norm()),
+        ms_per_grasp: 1e3 * mean(&|r| r.seconds),
+        rows,
+        errors,
+    })
+}
+
+pub fn print_eval(e: &AlignEval) {
+    println!(
+        "align on {} synthetic grasps (object moved by up to {:.0} mm, mean {:.1} mm; articulation noise {} rad; contact ≤ {} mm, voxels {} mm)",
+        e.grasps,
+        1e3 * e.max_offset_m,
+        e.mean_perturbation_mm,
+        e.articulation_noise_rad,
+        1e3 * e.contact_threshold_m,
+        1e3 * e.voxel_pitch_m
+    );
+    println!("episode        object     pert mm  err mm (constrained/full)  pen cm  vol cm³  true contacts → after");
+    for r in &e.rows {
+        println!(
+            "{:14} {:10} {:6.1}   {:6.2} / {:6.2} ({}D)        {:5.2}→{:4.2}  {:5.2}→{:4.2}  {:?} → {:?}",
+            r.episode,
+            r.object,
+            1e3 * Vector3::from(r.perturbation_m).norm(),
+            1e3 * r.constrained_offset_error_m,
+            1e3 * r.offset_error_m,
+            r.constrained_directions,
+            r.before_penetration_cm,
+            r.after_penetration_cm,
+            r.before_volume_cm3,
+            r.after_volume_cm3,
+            r.true_contacts,
+            r.after_contacts
+        );
+    }
+    println!("                         before    after");
+    println!("penetration (cm)         {:7.3}  {:7.3}", e.before_penetration_cm, e.after_penetration_cm);
+    println!("intersection (cm³)       {:7.3}  {:7.3}", e.before_volume_cm3, e.after_volume_cm3);
+    println!("contact ratio (vertices) {:7.3}  {:7.3}", e.before_contact_ratio, e.after_contact_ratio);
+    println!("true fingerpads touching {:6.1}%  {:6.1}%", 100.0 * e.before_true_contact, 100.0 * e.after_true_contact);
+    println!(
+        "offset error: {:.2} mm along the constrained directions (p90 {:.2}), {:.2} mm in full; {:.1} ms per grasp",
+        e.offset_error_constrained_mm, e.offset_error_constrained_p90_mm, e.offset_error_full_mm, e.ms_per_grasp
+    );
+    for err in &e.errors {
+        println!("error: {err}");
+    }
+}

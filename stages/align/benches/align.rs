@@ -1,0 +1,207 @@
+//! Alignment time per grasp (single core) against a first-order baseline of the ContactOpt
+//! kind in the same run, and metrics throughput.
+//!
+//! * Alignment: generated grasps (seed 3, no pixels), the object moved by a seeded offset of up
+//!   to 3 cm, the open hand fitted by IK to the tracked keypoints. [`align_grasp`] (choice of
+//!   fingerpads, pre-alignment, Levenberg–Marquardt from 2 starts) is timed whole. The
+//!   baseline is Adam (lr 1 mm / 0.01 rad, β 0.9 / 0.999) on the same cost with the same
+//!   attracted fingerpads, from the same start (zero offset, the IK pose), run until it
+//!   reaches the solver's final cost or for 250 iterations as ContactOpt does; the cost it
+//!   reached is reported.
+//! * Metrics: penetration + interpenetration volume (5 mm voxels) + contact for a 778-vertex
+//!   hand (the synthetic MANO-topology hand) against a ~10k-triangle object, per frame.
+//!
+//! Run: `cargo bench -p hoiprior-align --bench align [-- GRASPS]` (default 12).
+
+use hoiprior_align::eval::perturbation;
+use hoiprior_align::solve::Problem;
+use hoiprior_align::{Config, align_grasp, targets};
+use hoiprior_core::frames::iso_from_pose;
+use hoiprior_core::hand::ik::{IkConfig, fit};
+use hoiprior_core::hand::mano::{ManoOptions, mano_hand, synthetic_data};
+use hoiprior_core::hand::open::open_hand_cached;
+use hoiprior_core::hand::{HandModel, HandPose};
+use hoiprior_core::mesh::{TriMesh, marching_tetrahedra};
+use hoiprior_core::metrics::{MetricsConfig, Solid, hand_object};
+use hoiprior_datasets::objects::ObjectKind;
+use hoiprior_datasets::synth::{SynthConfig, generate};
+use hoiprior_schemas::Side;
+use nalgebra::{DVector, Translation3, Vector3};
+use std::time::Instant;
+
+fn adam(problem: &Problem<'_>, start: DVector<f64>, target: f64, max_iter: usize) -> (usize, f64) {
+    let n = start.len();
+    let mut z = start;
+    let (mut m, mut v): (DVector<f64>, DVector<f64>) = (DVector::zeros(n), DVector::zeros(n));
+    let lr: Vec<f64> = (0..n).map(|i| if (3..6).contains(&i) || i < 3 { 1e-3 } else { 1e-2 }).collect();
+    let (b1, b2, eps): (f64, f64, f64) = (0.9, 0.999, 1e-12);
+    let mut cost = problem.cost(&z);
+    for it in 1..=max_iter {
+        let (g, c) = problem.gradient(&z);
+        cost = c;
+        if cost <= target {
+            return (it - 1, cost);
+        }
+        for i in 0..n {
+            m[i] = b1 * m[i] + (1.0 - b1) * g[i];
+            v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
+            let mh = m[i] / (1.0 - b1.powi(it as i32));
+            let vh = v[i] / (1.0 - b2.powi(it as i32));
+            z[i] -= lr[i] * mh / (vh.sqrt() + eps);
+        }
+    }
+    cost = cost.min(problem.cost(&z));
+    (max_iter, cost)
+}
+
+fn main() {
+    let n: usize = std::env::args().skip(1).find(|a| !a.starts_with('-')).and_then(|a| a.parse().ok()).unwrap_or(12);
+    let cfg = Config::default();
+    let hand = open_hand_cached(Side::Right);
+    let (mut t_lm, mut t_adam, mut lm_costs, mut adam_costs, mut reached, mut adam_iters) = (0.0, 0.0, 0.0, 0.0, 0, 0);
+    for i in 0..n {
+        let ep = generate(3, i, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
+        let t = &ep.truth;
+        let frame = t.transitions["right"][0];
+        let ik = fit(hand, &targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default()).pose;
+        let name = t.target.rsplit_once('-').map_or(t.target.as_str(), |(n, _)| n);
+        let kind = ObjectKind::ALL.into_iter().find(|k| k.name() == name).unwrap();
+        let pose = Translation3::from(perturbation(i as u64, 0.03)) * iso_from_pose(&t.object_poses[&t.target][frame]);
+        let object = Solid::new(&kind.mesh(), pose).unwrap();
+        let t0 = Instant::now();
+        let r = align_grasp(&cfg, hand, &ik, &object, None).unwrap();
+        let total = t0.elapsed().as_secs_f64();
+        let lm = r.solve_seconds;
+        // The same cost for the baseline: the solver's problem with its attracted fingerpads.
+        let mut problem = Problem::new(&cfg, hand, &ik, &object, None);
+        problem.translation_only = false;
+        problem.attract(&r.attracted);
+        if i == 0 {
+            let z = problem.start(Vector3::zeros());
+            let t1 = Instant::now();
+            for _ in 0..20 {
+                std::hint::black_box(problem.gradient(&z));
+            }
+            let tg = t1.elapsed().as_secs_f64() / 20.0;
+            let t1 = Instant::now();
+            for _ in 0..20 {
+                std::hint::black_box(problem.cost(&z));
+            }
+            let tc = t1.elapsed().as_secs_f64() / 20.0;
+            let t1 = Instant::now();
+            for _ in 0..20 {
+                std::hint::black_box(hand.vertices(&ik));
+            }
+            let tv = t1.elapsed().as_secs_f64() / 20.0;
+            println!(
+                "problem size: {} hand vertices, {} object triangles, {} penetration candidates, {} unknowns; one gradient {:.2} ms, one cost {:.2} ms, posing the hand {:.2} ms",
+                hand.vertices(&ik).len(),
+                kind.mesh().triangles.len(),
+                problem.candidates.len(),
+                problem.num_unknowns(),
+                1e3 * tg,
+                1e3 * tc,
+                1e3 * tv
+            );
+        }
+        let t0 = Instant::now();
+        let (it, c) = adam(&problem, problem.start(Vector3::zeros()), r.cost_after, 250);
+        let ad = t0.elapsed().as_secs_f64();
+        println!(
+            "grasp {i:2} {:9}: LM {:7.1} ms ({:.1} ms with the before/after metrics) cost {:.3e} ({} its) | Adam {:8.1} ms cost {:.3e} ({} its){}",
+            kind.name(),
+            1e3 * lm,
+            1e3 * total,
+            r.cost_after,
+            r.iterations,
+            1e3 * ad,
+            c,
+            it,
+            if c <= r.cost_after { "" } else { " (did not reach LM's cost)" }
+        );
+        t_lm += lm;
+        t_adam += ad;
+        lm_costs += r.cost_after;
+        adam_costs += c;
+        adam_iters += it;
+        reached += usize::from(c <= r.cost_after);
+    }
+    let nf = n as f64;
+    println!(
+        "alignment: LM {:.1} ms per grasp (mean cost {:.3e}); Adam baseline {:.1} ms per grasp (mean cost {:.3e}, {:.0} iterations, reached LM's cost on {reached} of {n}); speed-up {:.1}×",
+        1e3 * t_lm / nf,
+        lm_costs / nf,
+        1e3 * t_adam / nf,
+        adam_costs / nf,
+        adam_iters as f64 / nf,
+        t_adam / t_lm
+    );
+    println!(
+        "{{\"bench\":\"align\",\"grasps\":{n},\"lm_ms\":{:.3},\"adam_ms\":{:.3},\"lm_cost\":{:.6e},\"adam_cost\":{:.6e},\"adam_reached\":{reached},\"speedup\":{:.2}}}",
+        1e3 * t_lm / nf,
+        1e3 * t_adam / nf,
+        lm_costs / nf,
+        adam_costs / nf,
+        t_adam / t_lm
+    );
+
+    // Metrics throughput: a 778-vertex hand around a ~10k-triangle ball.
+    let mano = mano_hand(&synthetic_data(1), Side::Right, &ManoOptions::default()).unwrap();
+    let pose = HandPose { global: Vector3::zeros(), translation: Vector3::zeros(), articulation: vec![0.3; mano.num_articulation()] };
+    let verts = mano.vertices(&pose);
+    let pads = mano.fingerpads().clone();
+    // A 3 cm ball (~10k triangles) against the palm side, 3 mm deep into the hand: the ball
+    // centre is moved along z from the hand's centroid until the deepest vertex is at −3 mm.
+    let r = 0.03;
+    let centroid = verts.iter().sum::<Vector3<f64>>() / verts.len() as f64;
+    let depth = |c: &Vector3<f64>| verts.iter().map(|v| r - (v - c).norm()).fold(f64::NEG_INFINITY, f64::max);
+    let (mut lo, mut hi) = (0.0, 0.3);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if depth(&(centroid + Vector3::z() * mid)) > 0.003 { lo = mid } else { hi = mid }
+    }
+    let c = centroid + Vector3::z() * hi;
+    let (v, tri) = marching_tetrahedra(|p| (p - c).norm() - r, c - Vector3::repeat(r + 0.005), c + Vector3::repeat(r + 0.005), 0.0032);
+    let ball = TriMesh { vertices: v.iter().map(|p| [p.x, p.y, p.z]).collect(), triangles: tri };
+    let object = Solid::new(&ball, nalgebra::Isometry3::identity()).unwrap();
+    let mcfg = MetricsConfig::default();
+    let reps = 200;
+    let t0 = Instant::now();
+    let mut m = None;
+    for _ in 0..reps {
+        m = Some(hand_object(&verts, mano.faces(), &pads, &object, &mcfg).unwrap());
+    }
+    let per = t0.elapsed().as_secs_f64() / reps as f64;
+    let m = m.unwrap();
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        std::hint::black_box(hoiprior_core::metrics::signed_distances(&object, &verts, 0.01));
+    }
+    let per_sd = t0.elapsed().as_secs_f64() / reps as f64;
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        std::hint::black_box(Solid::from_world(&verts, mano.faces()).unwrap());
+    }
+    let per_build = t0.elapsed().as_secs_f64() / reps as f64;
+    println!(
+        "  of which: signed distances {:.3} ms, building the hand solid {:.3} ms, the rest (volume) {:.3} ms",
+        1e3 * per_sd,
+        1e3 * per_build,
+        1e3 * (per - per_sd - per_build)
+    );
+    println!(
+        "metrics: {} hand vertices, {} object triangles: {:.3} ms per frame (penetration {:.2} cm, volume {:.2} cm³, contact ratio {:.3})",
+        verts.len(),
+        ball.triangles.len(),
+        1e3 * per,
+        100.0 * m.penetration_depth_m,
+        1e6 * m.intersection_volume_m3,
+        m.contact_ratio
+    );
+    println!(
+        "{{\"bench\":\"metrics\",\"hand_vertices\":{},\"object_triangles\":{},\"ms_per_frame\":{:.4}}}",
+        verts.len(),
+        ball.triangles.len(),
+        1e3 * per
+    );
+}
