@@ -31,7 +31,7 @@ use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::ik::{IkConfig, IkTargets, fit};
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object};
+use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object, query_band};
 use hoiprior_core::stage::{Reporter, RunKey, Warn};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use hoiprior_schemas::align::{AlignReport, AlignedGrasp, GraspMetrics};
@@ -91,6 +91,11 @@ pub struct Config {
     pub tolerance: f64,
     /// Deterministic starts (pre-aligned offset, zero offset, halfway).
     pub restarts: usize,
+    /// Step of the coarse offset search before the pre-alignment (0: none).
+    pub coarse_step_m: f64,
+    /// In that search each penetrating vertex costs its depth over this (a touching
+    /// fingerpad scores 1).
+    pub grip_penetration_scale_m: f64,
 }
 
 impl Default for Config {
@@ -113,6 +118,8 @@ impl Default for Config {
             max_iterations: 30,
             tolerance: 1e-4,
             restarts: 2,
+            coarse_step_m: 0.015,
+            grip_penetration_scale_m: 0.03,
         }
     }
 }
@@ -130,6 +137,10 @@ impl Config {
         pos("max_contact_distance_m", self.max_contact_distance_m)?;
         pos("robust_scale_m", self.robust_scale_m)?;
         pos("candidate_distance_m", self.candidate_distance_m)?;
+        pos("grip_penetration_scale_m", self.grip_penetration_scale_m)?;
+        if !(self.coarse_step_m >= 0.0 && self.coarse_step_m.is_finite()) {
+            return Err(AlignError::Config(format!("coarse_step_m must be zero or positive, got {}", self.coarse_step_m)));
+        }
         for (name, v) in [
             ("keypoint_weight", self.keypoint_weight),
             ("prior_weight", self.prior_weight),
@@ -235,6 +246,57 @@ fn pad_distances(
         .collect()
 }
 
+/// How well the hand, fixed at its IK pose, grips the object moved by `t`: the fingerpads'
+/// Geman–McClure weights (1 touching, → 0 far) minus a penetration penalty (every penetrating
+/// solver vertex costs its depth in units of `grip_penetration_scale_m`).
+fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>) -> f64 {
+    let far = 2.0 * cfg.max_contact_distance_m;
+    let mut score = 0.0;
+    for ids in problem.pads.values() {
+        let d = ids
+            .iter()
+            .map(|&i| query_band(problem.object, &(problem.ik_vertices[i as usize] - t), far).map_or(far, |h| h.distance))
+            .fold(f64::INFINITY, f64::min);
+        score += geman_mcclure(d, cfg.robust_scale_m);
+    }
+    for &i in &problem.candidates {
+        if let Some(h) = query_band(problem.object, &(problem.ik_vertices[i as usize] - t), 0.0)
+            && h.distance < 0.0
+        {
+            score += h.distance / cfg.grip_penetration_scale_m;
+        }
+    }
+    score
+}
+
+/// The best offset of a 3 × 3 × 3 grid (±`coarse_step_m` around `t0`), refined by a second
+/// grid at half the step around the winner.
+fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vector3<f64> {
+    let mut best = (grip_score(cfg, problem, &t0), t0);
+    let mut center = t0;
+    for step in [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m] {
+        if step <= 0.0 {
+            break;
+        }
+        for i in -1..=1 {
+            for j in -1..=1 {
+                for k in -1..=1 {
+                    if (i, j, k) == (0, 0, 0) {
+                        continue;
+                    }
+                    let t = center + Vector3::new(i as f64, j as f64, k as f64) * step;
+                    let s = grip_score(cfg, problem, &t);
+                    if s > best.0 + 1e-9 {
+                        best = (s, t);
+                    }
+                }
+            }
+        }
+        center = best.1;
+    }
+    best.1
+}
+
 /// Align one grasp: `ik_pose` is the IK fit of `model` at the grasp, `object` the object as
 /// given. `fixed_offset`: an offset already decided (the other hand on the same object).
 pub fn align_grasp(
@@ -260,10 +322,13 @@ pub fn align_grasp(
     let before = metrics(ik_pose, &t0)?;
     metric_seconds += tm.elapsed().as_secs_f64();
 
-    // Pre-alignment: translation only, robust weights on every fingerpad (IRLS).
+    // Pre-alignment: a coarse search over offsets with the hand fixed (where do the most
+    // fingerpads close around the object without going into it?), then translation only with
+    // robust weights on every fingerpad (IRLS).
     let mut t = t0;
     let mut iterations = 0;
     if fixed_offset.is_none() {
+        t = coarse_offset(cfg, &problem, t0);
         for _ in 0..4 {
             let d = pad_distances(model, &pads_thin, ik_pose, object, &t);
             problem.attracted = d
