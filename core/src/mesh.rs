@@ -96,6 +96,17 @@ impl TriMesh {
         Ok(())
     }
 
+    /// Parse `bytes` in `format` (`glb`, `ply` or `obj`, case-insensitive).
+    pub fn from_format(format: &str, bytes: &[u8]) -> Result<TriMesh, CoreError> {
+        let text = || String::from_utf8_lossy(bytes).into_owned();
+        match format.to_ascii_lowercase().as_str() {
+            "glb" => TriMesh::from_glb(bytes),
+            "ply" => TriMesh::from_ply(&text()),
+            "obj" => TriMesh::from_obj(&text()),
+            other => Err(CoreError::Mesh { format: "mesh", reason: format!("unsupported format {other:?} (glb, ply, obj)") }),
+        }
+    }
+
     /// Import a glTF binary (`.glb`): every triangle primitive of the default scene, with node
     /// transforms applied.
     pub fn from_glb(bytes: &[u8]) -> Result<TriMesh, CoreError> {

@@ -99,6 +99,18 @@ pub fn mesh_ref(mesh: &hoiprior_core::mesh::TriMesh, uri: String, format: &str, 
 }
 
 /// SHA-256 of bytes as lowercase hex.
+/// Write `bytes` to `path` through a temporary file beside it (`.<name>.tmp`), renamed into
+/// place: a reader never sees a half-written file, and a failed write leaves the old one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    if let Err(e) = std::fs::write(&tmp, bytes) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(DatasetError::io(path, "write", e));
+    }
+    std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, "rename into place", e))
+}
+
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest as _;
     hex::encode(sha2::Sha256::digest(bytes))

@@ -126,7 +126,8 @@ enum Command {
     Align {
         /// The episode (any supported source).
         path: PathBuf,
-        /// A `hoi lift` output folder, or a mesh file (PLY/OBJ/GLB, object frame) with `--pose`.
+        /// A `hoi lift` output folder, a mesh file (PLY/OBJ/GLB, object frame) with `--pose`, or
+        /// `episode`: the episode's own object meshes and poses, every frame a hand touches one.
         #[arg(long)]
         object: PathBuf,
         /// With a mesh file: `T_world_from_object` as `x,y,z,qw,qx,qy,qz` (m).
@@ -267,10 +268,7 @@ enum EvalWhat {
 /// Write `bytes` to a temporary file beside `path`, then rename it into place, so a reader
 /// never sees a half-written file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot rename into place", path.display()))
+    Ok(hoiprior_datasets::write_atomic(path, bytes)?)
 }
 
 fn spinner(msg: String) -> ProgressBar {
@@ -692,7 +690,9 @@ fn main() -> std::process::ExitCode {
             })
         }
         Command::Align { path, object, pose, frame, hand, model, config, out, json } => (|| {
-            let src = if object.is_dir() {
+            let src = if object.as_os_str() == "episode" {
+                align_cmd::ObjectSource::Episode
+            } else if object.is_dir() {
                 align_cmd::ObjectSource::Lifted(object.clone())
             } else {
                 let pose = pose.as_deref().context("--object is a mesh file: give its pose with --pose x,y,z,qw,qx,qy,qz")?;

@@ -293,13 +293,20 @@ fn transitions_reads_egodex_files() {
     assert!(v["transitions"].is_array() && v["stats"]["left"]["frames"] == 30, "{v}");
 }
 
-#[test]
-fn lift_writes_meshes_masks_and_a_summary_and_eval_scores_them() {
+/// One rendered synthetic episode (seed 7, 200×150) in a temporary folder: (folder guard, set
+/// folder, episode path).
+fn one_rendered_episode() -> (tempfile::TempDir, std::path::PathBuf, std::path::PathBuf) {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("set");
     let out = hoi(&["synth", "--out", dir.to_str().unwrap(), "--episodes", "1", "--seed", "7", "--size", "200x150"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let ep = dir.join("synth-7-0000.mcap");
+    (tmp, dir, ep)
+}
+
+#[test]
+fn lift_writes_meshes_masks_and_a_summary_and_eval_scores_them() {
+    let (tmp, dir, ep) = one_rendered_episode();
     let lifted = tmp.path().join("lifted");
     let out = hoi(&["lift", ep.to_str().unwrap(), "--out", lifted.to_str().unwrap(), "--mesh", "tsdf", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -334,11 +341,7 @@ fn lift_writes_meshes_masks_and_a_summary_and_eval_scores_them() {
 
 #[test]
 fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("set");
-    let out = hoi(&["synth", "--out", dir.to_str().unwrap(), "--episodes", "1", "--seed", "7", "--size", "200x150"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let ep = dir.join("synth-7-0000.mcap");
+    let (tmp, _dir, ep) = one_rendered_episode();
     let lifted = tmp.path().join("lifted");
     let out = hoi(&["lift", ep.to_str().unwrap(), "--out", lifted.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -358,8 +361,8 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     assert!(g["after"]["penetration_depth_cm"].as_f64().unwrap() < 0.3, "{g}");
 
     // A mesh file needs its pose; a bad pose is a clear error.
-    let mesh = lifted.join(v["grasps"][0]["object"].as_str().map(|_| "x").unwrap());
-    let out = hoi(&["align", ep.to_str().unwrap(), "--object", mesh.with_extension("ply").to_str().unwrap(), "--frame", "3"]);
+    let mesh = lifted.join("object.ply");
+    let out = hoi(&["align", ep.to_str().unwrap(), "--object", mesh.to_str().unwrap(), "--frame", "3"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pose"), "{}", String::from_utf8_lossy(&out.stderr));
 

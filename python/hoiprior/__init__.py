@@ -249,8 +249,9 @@ def align(
 ) -> dict[str, Any]:
     """Align hand and object at each grasp (stage ``align``) and return the report.
 
-    ``object`` is a ``hoi lift`` output folder, or a mesh file (PLY/OBJ/GLB, object frame) with
-    ``pose`` (``[x, y, z, qw, qx, qy, qz]``, ``T_world_from_object``), ``frame`` and ``hand``.
+    ``object`` is a ``hoi lift`` output folder, a mesh file (PLY/OBJ/GLB, object frame) with
+    ``pose`` (``[x, y, z, qw, qx, qy, qz]``, ``T_world_from_object``), ``frame`` and ``hand``, or
+    ``"episode"``: the episode's own object meshes and poses, every frame a hand touches one.
     ``config`` sets fields of the stage config (``penetration_weight=3.0``, ...; see the
     README); an unknown name raises :class:`InvalidInputError`. Writes ``out_dir/summary.json``
     when given. Returns ``{"grasps": [{"before", "after", "object_offset_m", "iterations", ...}]}``

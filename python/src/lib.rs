@@ -371,7 +371,9 @@ fn align(
 ) -> PyResult<String> {
     use hoiprior_align::files::{ObjectSource, align_files, parse_pose};
     let cfg = hoiprior_align::config_from_json(config_json).map_err(align_err)?;
-    let src = if object.is_dir() {
+    let src = if object.as_os_str() == "episode" {
+        ObjectSource::Episode
+    } else if object.is_dir() {
         ObjectSource::Lifted(object)
     } else {
         let pose = pose.ok_or_else(|| InvalidInputError::new_err("object is a mesh file: give pose=\"x,y,z,qw,qx,qy,qz\""))?;

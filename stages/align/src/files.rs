@@ -20,6 +20,9 @@ pub enum ObjectSource {
     Lifted(PathBuf),
     /// A mesh file (PLY, OBJ or GLB, object frame) with its pose, at one grasp.
     Mesh { path: PathBuf, pose: Pose, frame: usize, hand: Side },
+    /// The episode's own object meshes and per-frame poses (HOT3D, GRAB, synthetic): every
+    /// frame where a hand touches an object ([`crate::contact_frames`]).
+    Episode,
 }
 
 fn input_err(path: &Path, reason: String) -> AlignError {
@@ -29,15 +32,8 @@ fn input_err(path: &Path, reason: String) -> AlignError {
 /// Read a mesh file by its extension.
 pub fn read_mesh(path: &Path) -> Result<TriMesh, AlignError> {
     let bytes = std::fs::read(path).map_err(|e| input_err(path, format!("cannot read: {e}")))?;
-    let text = || String::from_utf8_lossy(&bytes).into_owned();
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    let mesh = match ext.as_str() {
-        "ply" => TriMesh::from_ply(&text()),
-        "obj" => TriMesh::from_obj(&text()),
-        "glb" => TriMesh::from_glb(&bytes),
-        other => return Err(input_err(path, format!("unsupported mesh format {other:?} (ply, obj, glb)"))),
-    };
-    mesh.map_err(|e| input_err(path, e.to_string()))
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    TriMesh::from_format(ext, &bytes).map_err(|e| input_err(path, e.to_string()))
 }
 
 /// Parse `x,y,z,qw,qx,qy,qz` (metres, unit quaternion).
@@ -54,9 +50,29 @@ pub fn parse_pose(s: &str) -> Result<Pose, AlignError> {
     Ok(Pose { translation: [v[0], v[1], v[2]], rotation_wxyz: [v[3], v[4], v[5], v[6]] })
 }
 
-/// The grasps an object source describes.
-pub fn grasps(src: &ObjectSource) -> Result<Vec<GraspObject>, AlignError> {
+/// The grasps an object source describes (`loaded`: the episode, for [`ObjectSource::Episode`]).
+pub fn grasps(
+    src: &ObjectSource,
+    loaded: &hoiprior_datasets::LoadedEpisode,
+    episode_path: &Path,
+    cfg: &Config,
+) -> Result<Vec<GraspObject>, AlignError> {
     match src {
+        ObjectSource::Episode => {
+            let mut meshes = Vec::new();
+            for m in &loaded.meshes {
+                let mesh =
+                    TriMesh::from_format(&m.format, &m.bytes).map_err(|e| input_err(episode_path, format!("mesh {}: {e}", m.uid)))?;
+                meshes.push((m.uid.clone(), mesh));
+            }
+            if meshes.is_empty() {
+                return Err(input_err(
+                    episode_path,
+                    "the episode has no object meshes: give --object with a lift folder or a mesh file".into(),
+                ));
+            }
+            Ok(crate::contact_frames(&loaded.episode, &meshes, cfg.contact_frame_distance_m))
+        }
         ObjectSource::Lifted(dir) => {
             let p = dir.join("summary.json");
             let text = std::fs::read_to_string(&p).map_err(|e| input_err(&p, format!("cannot read (a `hoi lift` output folder?): {e}")))?;
@@ -83,11 +99,7 @@ pub fn grasps(src: &ObjectSource) -> Result<Vec<GraspObject>, AlignError> {
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AlignError> {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let io = |e: std::io::Error| input_err(path, format!("cannot write: {e}"));
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    hoiprior_datasets::write_atomic(path, bytes).map_err(|e| input_err(path, e.to_string()))
 }
 
 /// Align the episode at `path` against `src` with hand `model` (`open`, `mano:…`,
@@ -97,7 +109,7 @@ pub fn align_files(path: &Path, src: &ObjectSource, model: &str, cfg: &Config, o
     let spec = ModelSpec::parse(model).map_err(|e| AlignError::Config(e.to_string()))?;
     let load = |s| spec.load(s).map_err(|e| AlignError::Config(e.to_string()));
     let (left, right) = (load(Side::Left)?, load(Side::Right)?);
-    let input = Input { episode: &loaded.episode, left: &left, right: &right, grasps: grasps(src)? };
+    let input = Input { episode: &loaded.episode, left: &left, right: &right, grasps: grasps(src, &loaded, path, cfg)? };
     let key = crate::run_key(cfg, &input);
     let output = crate::run(cfg, &input, &mut Collect::default())?;
     let report = output.report(&loaded.episode, cfg, right.name(), key);

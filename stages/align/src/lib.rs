@@ -91,6 +91,9 @@ pub struct Config {
     pub tolerance: f64,
     /// Deterministic starts (pre-aligned offset, zero offset, halfway).
     pub restarts: usize,
+    /// With the episode's own object poses: a frame is aligned when a confident fingertip of a
+    /// hand is within this of an object's surface.
+    pub contact_frame_distance_m: f64,
     /// Step of the coarse offset search before the pre-alignment (0: none).
     pub coarse_step_m: f64,
     /// In that search each penetrating vertex costs its depth over this (a touching
@@ -118,6 +121,7 @@ impl Default for Config {
             max_iterations: 30,
             tolerance: 1e-4,
             restarts: 2,
+            contact_frame_distance_m: 0.01,
             coarse_step_m: 0.015,
             grip_penetration_scale_m: 0.03,
         }
@@ -137,6 +141,7 @@ impl Config {
         pos("max_contact_distance_m", self.max_contact_distance_m)?;
         pos("robust_scale_m", self.robust_scale_m)?;
         pos("candidate_distance_m", self.candidate_distance_m)?;
+        pos("contact_frame_distance_m", self.contact_frame_distance_m)?;
         pos("grip_penetration_scale_m", self.grip_penetration_scale_m)?;
         if !(self.coarse_step_m >= 0.0 && self.coarse_step_m.is_finite()) {
             return Err(AlignError::Config(format!("coarse_step_m must be zero or positive, got {}", self.coarse_step_m)));
@@ -419,6 +424,38 @@ pub fn align_grasp(
         aligned: true,
         solve_seconds,
     })
+}
+
+/// Every (hand, frame, object) where a confident fingertip keypoint (confidence ≥ 0.3) is
+/// within `max_distance` of the object's surface, for sources that carry object poses per
+/// frame; sorted by frame, object, hand.
+pub fn contact_frames(episode: &Episode, meshes: &[(String, TriMesh)], max_distance: f64) -> Vec<GraspObject> {
+    const TIPS: [usize; 5] = [4, 8, 12, 16, 20];
+    let mut out = Vec::new();
+    for (uid, mesh) in meshes {
+        let Some(poses) = episode.object_poses.get(uid) else { continue };
+        for (frame, pose) in poses.iter().enumerate() {
+            let Some(pose) = pose else { continue };
+            let world_from_object = hoiprior_core::frames::iso_from_pose(pose);
+            let Ok(solid) = Solid::new(mesh, world_from_object) else { continue };
+            for side in Side::BOTH {
+                let Some(h) = episode.hand(side).get(frame) else { continue };
+                let touching = TIPS.iter().any(|&i| {
+                    h.confidence.get(i).is_some_and(|c| *c >= 0.3)
+                        && h.keypoints
+                            .get(i)
+                            .copied()
+                            .flatten()
+                            .is_some_and(|k| query_band(&solid, &Vector3::from(k), max_distance).is_some())
+                });
+                if touching {
+                    out.push(GraspObject { hand: side, frame, uid: uid.clone(), mesh: mesh.clone(), world_from_object });
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| (a.frame, &a.uid, a.hand).cmp(&(b.frame, &b.uid, b.hand)));
+    out
 }
 
 /// IK targets of one tracked frame.

@@ -133,3 +133,31 @@ fn both_hands_on_one_object_share_the_offset() {
     assert!(right.1.aligned);
     assert_eq!(left.1.offset, right.1.offset);
 }
+
+#[test]
+fn every_frame_in_contact_is_found_from_the_episodes_own_object_poses() {
+    let ep = episode(11, 4);
+    let meshes = episode_meshes(&ep);
+    let grasps = hoiprior_align::contact_frames(&ep.loaded.episode, &meshes, 0.01);
+    let t = &ep.truth;
+    let transition = t.transitions["right"][0];
+    let release = t.releases["right"][0];
+    let right: Vec<usize> = grasps.iter().filter(|g| g.hand == Side::Right && g.uid == t.target).map(|g| g.frame).collect();
+    // The hand holds the target from the transition to the release: those frames are found,
+    // frames well before the reach are not.
+    assert!(right.contains(&transition) && right.contains(&((transition + release) / 2)), "{right:?}");
+    assert!(!right.contains(&2), "{right:?}");
+    // They align like single grasps.
+    let input = Input {
+        episode: &ep.loaded.episode,
+        left: open_hand_cached(Side::Left),
+        right: open_hand_cached(Side::Right),
+        grasps: grasps.into_iter().filter(|g| g.frame == transition || g.frame == transition + 10).collect(),
+    };
+    let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
+    assert!(out.grasps.iter().filter(|g| g.0.hand == Side::Right).all(|g| g.1.aligned && g.1.after.penetration_depth_m < 0.004));
+}
+
+fn episode_meshes(ep: &SynthEpisode) -> Vec<(String, TriMesh)> {
+    ep.loaded.meshes.iter().map(|m| (m.uid.clone(), TriMesh::from_format(&m.format, &m.bytes).unwrap())).collect()
+}

@@ -15,14 +15,8 @@ use std::path::Path;
 pub fn catalog(loaded: &LoadedEpisode, path: &Path) -> Result<Vec<(String, TriMesh)>, LiftError> {
     let mut out = Vec::new();
     for m in &loaded.meshes {
-        let text = || String::from_utf8_lossy(&m.bytes).into_owned();
-        let mesh = match m.format.as_str() {
-            "glb" => TriMesh::from_glb(&m.bytes),
-            "ply" => TriMesh::from_ply(&text()),
-            "obj" => TriMesh::from_obj(&text()),
-            other => return Err(LiftError::Frames { path: path.into(), reason: format!("mesh {} has unsupported format {other}", m.uid) }),
-        }
-        .map_err(|e| LiftError::Frames { path: path.into(), reason: format!("mesh {}: {e}", m.uid) })?;
+        let mesh = TriMesh::from_format(&m.format, &m.bytes)
+            .map_err(|e| LiftError::Frames { path: path.into(), reason: format!("mesh {}: {e}", m.uid) })?;
         out.push((m.uid.clone(), mesh));
     }
     Ok(out)
@@ -46,11 +40,7 @@ pub fn run_loaded(
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LiftError> {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let io = |e: std::io::Error| LiftError::Frames { path: path.into(), reason: format!("cannot write: {e}") };
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    hoiprior_datasets::write_atomic(path, bytes).map_err(|e| LiftError::Frames { path: path.into(), reason: e.to_string() })
 }
 
 fn points_ply(points: &[[f32; 3]]) -> String {
