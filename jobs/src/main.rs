@@ -586,7 +586,11 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     }
     // Stage `lift` on the synthetic episodes (the ones with pixels): TSDF reconstruction and
     // catalog registration of the grasped object.
-    println!("\nGrasped objects (stage `lift`), written under {}:", out.join("lift").display());
+    println!(
+        "\nGrasped objects (stage `lift`) and hand–object alignment (stage `align`), written under {} and {}:",
+        out.join("lift").display(),
+        out.join("align").display()
+    );
     for src in sources.iter().filter(|s| s.extension().is_some_and(|e| e == "mcap")) {
         let name = src.file_stem().and_then(|s| s.to_str()).unwrap_or("episode").to_string();
         for mesh in ["tsdf", "catalog"] {
@@ -602,6 +606,16 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
             let dir = out.join("lift").join(format!("{name}-{mesh}"));
             match lift_cmd::lift(src, &dir, &o) {
                 Ok(r) => lift_cmd::print(&r, &dir),
+                Err(e) => {
+                    failures += 1;
+                    eprintln!("error: {e:#}");
+                    continue;
+                }
+            }
+            // Stage `align` on the lifted objects.
+            let aligned = out.join("align").join(format!("{name}-{mesh}"));
+            match align_cmd::align(src, &align_cmd::ObjectSource::Lifted(dir), "open", &hoiprior_align::Config::default(), Some(&aligned)) {
+                Ok(r) => align_cmd::print(&r),
                 Err(e) => {
                     failures += 1;
                     eprintln!("error: {e:#}");
