@@ -56,7 +56,7 @@ fn adam(problem: &Problem<'_>, start: DVector<f64>, target: f64, max_iter: usize
 
 fn main() {
     let n: usize = std::env::args().skip(1).find(|a| !a.starts_with('-')).and_then(|a| a.parse().ok()).unwrap_or(12);
-    let cfg = Config::default();
+    let cfg: Config = std::env::var("ALIGN_CONFIG").ok().map(|s| hoiprior_align::config_from_json(&s).unwrap()).unwrap_or_default();
     let hand = open_hand_cached(Side::Right);
     let (mut t_lm, mut t_adam, mut lm_costs, mut adam_costs, mut reached, mut adam_iters) = (0.0, 0.0, 0.0, 0.0, 0, 0);
     for i in 0..n {

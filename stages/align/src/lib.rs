@@ -78,6 +78,8 @@ pub struct Config {
     pub max_contact_distance_m: f64,
     /// Robust scale of the pre-alignment's fingerpad weights.
     pub robust_scale_m: f64,
+    /// Reweighting rounds of the translation-only pre-alignment.
+    pub prealign_rounds: usize,
     /// Hand vertices farther than this from the object at the start are left out of the
     /// penetration term (they cannot reach it).
     pub candidate_distance_m: f64,
@@ -94,8 +96,10 @@ pub struct Config {
     /// With the episode's own object poses: a frame is aligned when a confident fingertip of a
     /// hand is within this of an object's surface.
     pub contact_frame_distance_m: f64,
-    /// Step of the coarse offset search before the pre-alignment (0: none).
+    /// Step of the coarse offset search before the pre-alignment (0: none), and its levels
+    /// (a 3 × 3 × 3 grid, then one at half the step around the winner).
     pub coarse_step_m: f64,
+    pub coarse_levels: usize,
     /// In that search each penetrating vertex costs its depth over this (a touching
     /// fingerpad scores 1).
     pub grip_penetration_scale_m: f64,
@@ -116,13 +120,15 @@ impl Default for Config {
             min_attracted: 2,
             max_contact_distance_m: 0.03,
             robust_scale_m: 0.01,
+            prealign_rounds: 2,
             candidate_distance_m: 0.05,
             max_solver_vertices: 1000,
             max_iterations: 30,
             tolerance: 1e-4,
-            restarts: 2,
+            restarts: 1,
             contact_frame_distance_m: 0.01,
             coarse_step_m: 0.015,
+            coarse_levels: 2,
             grip_penetration_scale_m: 0.03,
         }
     }
@@ -264,11 +270,12 @@ fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>) -> f64 {
             .fold(f64::INFINITY, f64::min);
         score += geman_mcclure(d, cfg.robust_scale_m);
     }
-    for &i in &problem.candidates {
+    // Every 4th solver vertex: the score ranks offsets, it does not need every vertex.
+    for &i in problem.candidates.iter().step_by(4) {
         if let Some(h) = query_band(problem.object, &(problem.ik_vertices[i as usize] - t), 0.0)
             && h.distance < 0.0
         {
-            score += h.distance / cfg.grip_penetration_scale_m;
+            score += 4.0 * h.distance / cfg.grip_penetration_scale_m;
         }
     }
     score
@@ -279,7 +286,7 @@ fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>) -> f64 {
 fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vector3<f64> {
     let mut best = (grip_score(cfg, problem, &t0), t0);
     let mut center = t0;
-    for step in [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m] {
+    for step in [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m].into_iter().take(cfg.coarse_levels) {
         if step <= 0.0 {
             break;
         }
@@ -334,7 +341,7 @@ pub fn align_grasp(
     let mut iterations = 0;
     if fixed_offset.is_none() {
         t = coarse_offset(cfg, &problem, t0);
-        for _ in 0..4 {
+        for _ in 0..cfg.prealign_rounds {
             let d = pad_distances(model, &pads_thin, ik_pose, object, &t);
             problem.attracted = d
                 .into_iter()
