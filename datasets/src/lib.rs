@@ -46,6 +46,21 @@ pub struct LoadedEpisode {
     pub meshes: Vec<MeshBlob>,
 }
 
+impl LoadedEpisode {
+    /// The object meshes parsed (`glb`, `ply`, `obj`), with their uids, in stored order;
+    /// `path` is the episode's file, for messages.
+    pub fn parse_meshes(&self, path: &Path) -> Result<Vec<(String, hoiprior_core::mesh::TriMesh)>> {
+        self.meshes
+            .iter()
+            .map(|m| {
+                hoiprior_core::mesh::TriMesh::from_format(&m.format, &m.bytes)
+                    .map(|mesh| (m.uid.clone(), mesh))
+                    .map_err(|e| DatasetError::invalid(path, format!("mesh {}", m.uid), e.to_string()))
+            })
+            .collect()
+    }
+}
+
 /// Which adapter reads `path`, from its extension or folder layout.
 pub fn detect_source(path: &Path) -> Result<SourceKind> {
     if path.is_dir() {

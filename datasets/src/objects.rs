@@ -38,6 +38,12 @@ impl ObjectKind {
         ObjectKind::Spatula,
     ];
 
+    /// The kind of a synthetic object uid (`<name>-<index>`, e.g. `mug-0`), or of a bare name.
+    pub fn from_uid(uid: &str) -> Option<ObjectKind> {
+        let name = uid.rsplit_once('-').map_or(uid, |(n, _)| n);
+        ObjectKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+
     /// Lower-case name (`mug`, `bottle`, ...).
     pub fn name(self) -> &'static str {
         match self {

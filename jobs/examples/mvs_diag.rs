@@ -27,8 +27,7 @@ fn main() {
         let loaded = load_episode(&p).unwrap();
         let ep = &loaded.episode;
         let k = Pinhole::from_calibration(ep.meta.cameras.first().unwrap());
-        let name = t.target.rsplit_once('-').map_or(t.target.as_str(), |(n, _)| n);
-        let kind = hoiprior_datasets::objects::ObjectKind::ALL.into_iter().find(|k| k.name() == name).unwrap();
+        let kind = hoiprior_datasets::objects::ObjectKind::from_uid(&t.target).unwrap();
         let truth = Placed::new(&kind.mesh(), iso_from_pose(&t.object_poses[&t.target][frame])).unwrap();
         let mut frames = hoiprior_lift::source::open_frames(&p, ep).unwrap();
         let first = frame.saturating_sub((win_s * 30.0) as usize);

@@ -126,8 +126,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, seed: u64) -> Result<Al
                 translation: Vector3::from(tp.translation),
                 articulation: tp.articulation.clone(),
             };
-            let name = t.target.rsplit_once('-').map_or(t.target.as_str(), |(n, _)| n);
-            let kind = ObjectKind::ALL.into_iter().find(|k| k.name() == name).with_context(|| format!("unknown target {}", t.target))?;
+            let kind = ObjectKind::from_uid(&t.target).with_context(|| format!("unknown target {}", t.target))?;
             let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
             let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);
             let (r, constrained, k, secs) = evaluate(cfg, hand, &noisy, &true_pose, &kind.mesh(), &pose, &t.contact_fingerpads, shift)?;

@@ -150,11 +150,6 @@ pub struct LiftEval {
     pub errors: Vec<String>,
 }
 
-fn kind_of(uid: &str) -> Option<ObjectKind> {
-    let name = uid.rsplit_once('-').map_or(uid, |(n, _)| n);
-    ObjectKind::ALL.into_iter().find(|k| k.name() == name)
-}
-
 fn group(rows: &[&EvalRow]) -> EvalGroup {
     let n = rows.len().max(1) as f64;
     let mean = |f: &dyn Fn(&EvalRow) -> f64| rows.iter().map(|r| f(r)).sum::<f64>() / n;
@@ -186,7 +181,7 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
             let frame = *t.transitions.get("right").and_then(|v| v.first()).context("truth has no right-hand transition")?;
             let (_, out, _) = run(&ep_path, cfg, Some(vec![(Side::Right, frame)]))?;
             let obj = out.objects.first().context("nothing lifted")?;
-            let kind = kind_of(&t.target).with_context(|| format!("{}: unknown target {}", truth_path.display(), t.target))?;
+            let kind = ObjectKind::from_uid(&t.target).with_context(|| format!("{}: unknown target {}", truth_path.display(), t.target))?;
             let pose = t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no target pose at the transition")?;
             let truth_mesh = Placed::new(&kind.mesh(), iso_from_pose(pose)).context("true mesh")?;
             let recon = Placed::new(&obj.mesh, obj.world_from_object).context("reconstructed mesh is empty")?;

@@ -348,6 +348,7 @@ fn align_err(e: hoiprior_align::AlignError) -> PyErr {
     use hoiprior_align::AlignError as A;
     match e {
         A::Config(_) => InvalidInputError::new_err(e.to_string()),
+        A::Dataset(d) => to_py_err(d),
         A::Input { .. } => NeedsInputError::new_err(e.to_string()),
         A::Object { .. } | A::Episode { .. } => HoipriorError::new_err(e.to_string()),
     }

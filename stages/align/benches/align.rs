@@ -64,8 +64,7 @@ fn main() {
         let t = &ep.truth;
         let frame = t.transitions["right"][0];
         let ik = fit(hand, &targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default()).pose;
-        let name = t.target.rsplit_once('-').map_or(t.target.as_str(), |(n, _)| n);
-        let kind = ObjectKind::ALL.into_iter().find(|k| k.name() == name).unwrap();
+        let kind = ObjectKind::from_uid(&t.target).unwrap();
         let pose = Translation3::from(perturbation(i as u64, 0.03)) * iso_from_pose(&t.object_poses[&t.target][frame]);
         let object = Solid::new(&kind.mesh(), pose).unwrap();
         let t0 = Instant::now();

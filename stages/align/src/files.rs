@@ -59,12 +59,7 @@ pub fn grasps(
 ) -> Result<Vec<GraspObject>, AlignError> {
     match src {
         ObjectSource::Episode => {
-            let mut meshes = Vec::new();
-            for m in &loaded.meshes {
-                let mesh =
-                    TriMesh::from_format(&m.format, &m.bytes).map_err(|e| input_err(episode_path, format!("mesh {}: {e}", m.uid)))?;
-                meshes.push((m.uid.clone(), mesh));
-            }
+            let meshes = loaded.parse_meshes(episode_path)?;
             if meshes.is_empty() {
                 return Err(input_err(
                     episode_path,
@@ -105,7 +100,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AlignError> {
 /// Align the episode at `path` against `src` with hand `model` (`open`, `mano:…`,
 /// `umetrack:…`); writes `out/summary.json` when given. Returns the report.
 pub fn align_files(path: &Path, src: &ObjectSource, model: &str, cfg: &Config, out: Option<&Path>) -> Result<AlignReport, AlignError> {
-    let loaded = load_episode(path).map_err(|e| input_err(path, e.to_string()))?;
+    let loaded = load_episode(path)?;
     let spec = ModelSpec::parse(model).map_err(|e| AlignError::Config(e.to_string()))?;
     let load = |s| spec.load(s).map_err(|e| AlignError::Config(e.to_string()));
     let (left, right) = (load(Side::Left)?, load(Side::Right)?);

@@ -187,6 +187,9 @@ pub enum AlignError {
     Episode { episode: String, reason: String },
     #[error("{path}: {reason}")]
     Input { path: std::path::PathBuf, reason: String },
+    /// Reading the episode or its meshes (the message starts with the path).
+    #[error(transparent)]
+    Dataset(#[from] hoiprior_datasets::DatasetError),
 }
 
 /// One grasp to align: the object as lifted (or a catalog mesh with its pose).
@@ -241,17 +244,17 @@ fn geman_mcclure(d: f64, s: f64) -> f64 {
     1.0 / (1.0 + u * u)
 }
 
-/// Per fingerpad, the signed distance of its closest vertex to the object moved by `t`.
+/// Per fingerpad, the signed distance of its closest vertex to the object moved by `t`;
+/// `positions` gives the posed vertices of ids.
 fn pad_distances(
-    model: &dyn HandModel,
     pads: &BTreeMap<String, Vec<u32>>,
-    pose: &HandPose,
+    positions: impl Fn(&[u32]) -> Vec<Vector3<f64>>,
     object: &Solid,
     t: &Vector3<f64>,
 ) -> Vec<(String, Vec<u32>, f64)> {
     pads.iter()
         .map(|(name, ids)| {
-            let d = model.vertices_of(pose, ids).iter().map(|v| object.query(&(v - t)).distance).fold(f64::INFINITY, f64::min);
+            let d = positions(ids).iter().map(|v| object.query(&(v - t)).distance).fold(f64::INFINITY, f64::min);
             (name.clone(), ids.clone(), d)
         })
         .collect()
@@ -329,6 +332,9 @@ pub fn align_grasp(
     let mut problem = Problem::new(cfg, model, ik_pose, object, fixed_offset);
     let ik_keypoints = problem.ik_keypoints;
     let pads_thin = problem.pads.clone();
+    // The hand stays at the IK pose until the full solve: its vertices are computed once.
+    let ik_vertices = problem.ik_vertices.clone();
+    let at_ik = |ids: &[u32]| ids.iter().map(|&i| ik_vertices[i as usize]).collect::<Vec<_>>();
     let mut metric_seconds = 0.0;
     let tm = std::time::Instant::now();
     let before = metrics(ik_pose, &t0)?;
@@ -342,7 +348,7 @@ pub fn align_grasp(
     if fixed_offset.is_none() {
         t = coarse_offset(cfg, &problem, t0);
         for _ in 0..cfg.prealign_rounds {
-            let d = pad_distances(model, &pads_thin, ik_pose, object, &t);
+            let d = pad_distances(&pads_thin, at_ik, object, &t);
             problem.attracted = d
                 .into_iter()
                 .filter(|(_, _, d)| d.abs() <= 2.0 * cfg.max_contact_distance_m)
@@ -354,7 +360,7 @@ pub fn align_grasp(
         }
     }
     // Choose the fingerpads to attract.
-    let mut dist = pad_distances(model, &pads_thin, ik_pose, object, &t);
+    let mut dist = pad_distances(&pads_thin, at_ik, object, &t);
     dist.sort_by(|a, b| a.2.abs().total_cmp(&b.2.abs()).then(a.0.cmp(&b.0)));
     let mut chosen: Vec<(String, Vec<u32>, f64)> =
         dist.iter().filter(|(_, _, d)| d.abs() <= cfg.select_distance_m).map(|(n, ids, _)| (n.clone(), ids.clone(), 1.0)).collect();
@@ -408,7 +414,7 @@ pub fn align_grasp(
     let offset = offset_of(&s.z);
     let solve_seconds = started.elapsed().as_secs_f64() - metric_seconds;
     let after = metrics(&pose, &offset)?;
-    let pd = pad_distances(model, &pads_thin, &pose, object, &offset);
+    let pd = pad_distances(&pads_thin, |ids| model.vertices_of(&pose, ids), object, &offset);
     let attracted: Vec<String> = problem.attracted.iter().map(|a| a.0.clone()).collect();
     let sq: Vec<f64> = pd.iter().filter(|p| attracted.contains(&p.0)).map(|p| p.2 * p.2).collect();
     let contact_residual_m = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();

@@ -176,7 +176,11 @@ impl<'a> Problem<'a> {
                 cols.push((a, -w * grad[a]));
             }
         }
-        for c in 0..jv.ncols().min(if jv.nrows() > row + 2 { usize::MAX } else { 0 }) {
+        // `jv` is empty while the hand is fixed (pre-alignment): offset columns only.
+        if jv.nrows() < row + 3 {
+            return;
+        }
+        for c in 0..jv.ncols() {
             let v = grad.x * jv[(row, c)] + grad.y * jv[(row + 1, c)] + grad.z * jv[(row + 2, c)];
             if v != 0.0 && self.free(3 + c) {
                 cols.push((3 + c, w * v));
@@ -260,15 +264,16 @@ impl<'a> Problem<'a> {
             }
         }
 
+        // Weak prior on the offset.
+        for axis in 0..3 {
+            cols.clear();
+            if with_jac && self.free(axis) {
+                cols.push((axis, cfg.offset_weight));
+            }
+            ne.row(cfg.offset_weight * t[axis], &cols);
+        }
         if !moving {
             // Keypoints, prior and limits are constant while the hand is fixed.
-            for axis in 0..3 {
-                cols.clear();
-                if with_jac && self.free(axis) {
-                    cols.push((axis, cfg.offset_weight));
-                }
-                ne.row(cfg.offset_weight * t[axis], &cols);
-            }
             return ne;
         }
 
@@ -335,14 +340,6 @@ impl<'a> Problem<'a> {
             ne.row(cfg.limit_weight * e, &cols);
         }
 
-        // Weak prior on the offset.
-        for axis in 0..3 {
-            cols.clear();
-            if with_jac && self.free(axis) {
-                cols.push((axis, cfg.offset_weight));
-            }
-            ne.row(cfg.offset_weight * t[axis], &cols);
-        }
         ne
     }
 

@@ -19,8 +19,7 @@ fn episode(seed: u64, index: usize) -> SynthEpisode {
 }
 
 fn kind(ep: &SynthEpisode) -> ObjectKind {
-    let name = ep.truth.target.rsplit_once('-').map_or(ep.truth.target.as_str(), |(n, _)| n);
-    ObjectKind::ALL.into_iter().find(|k| k.name() == name).unwrap()
+    ObjectKind::from_uid(&ep.truth.target).unwrap()
 }
 
 fn grasp(ep: &SynthEpisode) -> (usize, HandPose, HandPose, TriMesh, Isometry3<f64>) {
@@ -137,7 +136,7 @@ fn both_hands_on_one_object_share_the_offset() {
 #[test]
 fn every_frame_in_contact_is_found_from_the_episodes_own_object_poses() {
     let ep = episode(11, 4);
-    let meshes = episode_meshes(&ep);
+    let meshes = ep.loaded.parse_meshes(std::path::Path::new("memory")).unwrap();
     let grasps = hoiprior_align::contact_frames(&ep.loaded.episode, &meshes, 0.01);
     let t = &ep.truth;
     let transition = t.transitions["right"][0];
@@ -156,8 +155,4 @@ fn every_frame_in_contact_is_found_from_the_episodes_own_object_poses() {
     };
     let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
     assert!(out.grasps.iter().filter(|g| g.0.hand == Side::Right).all(|g| g.1.aligned && g.1.after.penetration_depth_m < 0.004));
-}
-
-fn episode_meshes(ep: &SynthEpisode) -> Vec<(String, TriMesh)> {
-    ep.loaded.meshes.iter().map(|m| (m.uid.clone(), TriMesh::from_format(&m.format, &m.bytes).unwrap())).collect()
 }

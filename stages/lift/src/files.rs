@@ -13,13 +13,7 @@ use std::path::Path;
 
 /// The meshes an episode carries, as a registration catalog.
 pub fn catalog(loaded: &LoadedEpisode, path: &Path) -> Result<Vec<(String, TriMesh)>, LiftError> {
-    let mut out = Vec::new();
-    for m in &loaded.meshes {
-        let mesh = TriMesh::from_format(&m.format, &m.bytes)
-            .map_err(|e| LiftError::Frames { path: path.into(), reason: format!("mesh {}: {e}", m.uid) })?;
-        out.push((m.uid.clone(), mesh));
-    }
-    Ok(out)
+    Ok(loaded.parse_meshes(path)?)
 }
 
 /// Run the stage on the loaded episode read from `path` (pixels from the same file, or the

@@ -1,20 +1,17 @@
 //! Surface and volume comparison of two meshes placed in the world: accuracy (reconstructed →
 //! true, mean), completeness (true → reconstructed, mean), F-score at a distance, volume IoU,
-//! and the coverage of the true surface by observed points. Distances use parry's point
-//! projection onto triangle meshes (BVH-accelerated); inside tests its pseudo-normal
-//! containment on oriented meshes.
+//! and the coverage of the true surface by observed points. Distances and inside tests are
+//! [`hoiprior_core::metrics::Solid`]'s (parry's BVH projection, pseudo-normal containment).
 
 use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::metrics::Solid;
 use hoiprior_core::rng::Lcg;
 use nalgebra::{Isometry3, Point3, Vector3};
-use parry3d::math::Vector as PVec;
-use parry3d::query::PointQuery;
-use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
 
-/// A mesh placed in the world, ready for distance queries.
+/// A mesh placed in the world, ready for distance queries: the core [`Solid`] (one
+/// implementation of distance and containment) plus the source mesh, for surface samples.
 pub struct Placed {
-    mesh: PMesh,
-    world_from_mesh: Isometry3<f64>,
+    solid: Solid,
     source: TriMesh,
 }
 
@@ -27,43 +24,28 @@ impl std::fmt::Debug for Placed {
 impl Placed {
     /// `None` for an empty or degenerate mesh.
     pub fn new(mesh: &TriMesh, world_from_mesh: Isometry3<f64>) -> Option<Self> {
-        let verts: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-        let pm = PMesh::with_flags(verts, mesh.triangles.clone(), TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES).ok()?;
-        Some(Placed { mesh: pm, world_from_mesh, source: mesh.clone() })
-    }
-
-    fn local(&self, p: &Vector3<f64>) -> PVec {
-        let q = self.world_from_mesh.inverse() * Point3::from(*p);
-        PVec::new(q.x as f32, q.y as f32, q.z as f32)
+        Some(Placed { solid: Solid::new(mesh, world_from_mesh).ok()?, source: mesh.clone() })
     }
 
     /// Unsigned distance from world point `p` to the surface (m).
     pub fn distance(&self, p: &Vector3<f64>) -> f64 {
-        let q = self.local(p);
-        let proj = self.mesh.project_local_point(q, false);
-        (proj.point - q).length() as f64
+        self.solid.query(p).distance.abs()
     }
 
     /// Whether world point `p` is inside the (closed, outward-oriented) mesh.
     pub fn contains(&self, p: &Vector3<f64>) -> bool {
-        self.mesh.project_local_point(self.local(p), true).is_inside
+        self.solid.contains(p)
     }
 
     /// `n` points on the surface, area-weighted, deterministic for `seed` (world frame).
     pub fn sample(&self, n: usize, seed: u64) -> Vec<Vector3<f64>> {
-        sample_surface(&self.source, n, seed).iter().map(|p| (self.world_from_mesh * Point3::from(*p)).coords).collect()
+        let world_from_mesh = self.solid.world_from_mesh();
+        sample_surface(&self.source, n, seed).iter().map(|p| (world_from_mesh * Point3::from(*p)).coords).collect()
     }
 
     /// World bounding box.
     pub fn bbox(&self) -> (Vector3<f64>, Vector3<f64>) {
-        let mut lo = Vector3::repeat(f64::INFINITY);
-        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-        for v in &self.source.vertices {
-            let p = (self.world_from_mesh * Point3::from(Vector3::from(*v))).coords;
-            lo = lo.inf(&p);
-            hi = hi.sup(&p);
-        }
-        (lo, hi)
+        self.solid.bbox()
     }
 }
 

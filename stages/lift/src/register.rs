@@ -7,10 +7,8 @@
 
 use crate::geometry::{Plane, kabsch, pt};
 use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::metrics::Solid;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use parry3d::math::Vector as PVec;
-use parry3d::query::PointQuery;
-use parry3d::shape::TriMesh as PMesh;
 
 /// Result of registering one catalog mesh.
 #[derive(Debug, Clone, PartialEq)]
@@ -24,12 +22,7 @@ pub struct Registration {
     pub height_error_m: f64,
 }
 
-fn closest(mesh: &PMesh, q: &Vector3<f64>) -> Vector3<f64> {
-    let p = mesh.project_local_point(PVec::new(q.x as f32, q.y as f32, q.z as f32), false).point;
-    Vector3::new(p.x as f64, p.y as f64, p.z as f64)
-}
-
-fn icp(mesh: &PMesh, points: &[Vector3<f64>], mut t: Isometry3<f64>, iterations: usize) -> (Isometry3<f64>, f64) {
+fn icp(mesh: &Solid, points: &[Vector3<f64>], mut t: Isometry3<f64>, iterations: usize) -> (Isometry3<f64>, f64) {
     let mut score = f64::INFINITY;
     for it in 0..=iterations {
         let inv = t.inverse();
@@ -37,7 +30,7 @@ fn icp(mesh: &PMesh, points: &[Vector3<f64>], mut t: Isometry3<f64>, iterations:
             .iter()
             .map(|q| {
                 let local = (inv * pt(q)).coords;
-                let c = closest(mesh, &local);
+                let c = mesh.query(&local).closest;
                 ((c - local).norm(), c, *q)
             })
             .collect();
@@ -63,8 +56,8 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
     if observed.len() < 10 || catalog.triangles.is_empty() {
         return None;
     }
-    let verts: Vec<PVec> = catalog.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-    let mesh = PMesh::new(verts, catalog.triangles.clone()).ok()?;
+    // The catalog mesh in its own frame: closest points for ICP.
+    let mesh = Solid::new(catalog, Isometry3::identity()).ok()?;
     let stride = |n: usize| (observed.len() / n).max(1);
     let coarse: Vec<Vector3<f64>> = observed.iter().step_by(stride(300)).copied().collect();
     let fine: Vec<Vector3<f64>> = observed.iter().step_by(stride(2000)).copied().collect();
@@ -111,7 +104,7 @@ pub fn register(catalog: &TriMesh, observed: &[Vector3<f64>], plane: &Plane, inl
     }
     let (_, t) = best?;
     let inv = t.inverse();
-    let d: Vec<f64> = observed.iter().map(|q| (closest(&mesh, &(inv * pt(q)).coords) - (inv * pt(q)).coords).norm()).collect();
+    let d: Vec<f64> = observed.iter().map(|q| mesh.query(&(inv * pt(q)).coords).distance.abs()).collect();
     let residual_m = d.iter().sum::<f64>() / d.len() as f64;
     let inlier_fraction = d.iter().filter(|x| **x < inlier_m).count() as f64 / d.len() as f64;
     let mesh_height =

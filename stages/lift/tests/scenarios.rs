@@ -43,7 +43,7 @@ fn lift(ep: &SynthEpisode, frames: &mut MemoryFrames, cfg: &Config, catalog: boo
 /// (accuracy m, F-score at 5 mm, position error m) of the first lifted object.
 fn score(ep: &SynthEpisode, out: &Output) -> (f64, f64, f64) {
     let t = &ep.truth;
-    let kind = ObjectKind::ALL.into_iter().find(|k| t.target.starts_with(k.name())).unwrap();
+    let kind = ObjectKind::from_uid(&t.target).unwrap();
     let truth = Placed::new(&kind.mesh(), iso_from_pose(&t.object_poses[&t.target][transition(ep)])).unwrap();
     let o = &out.objects[0];
     let recon = Placed::new(&o.mesh, o.world_from_object).unwrap();
