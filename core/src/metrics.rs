@@ -193,11 +193,9 @@ pub fn query_band(object: &Solid, p: &Vector3<f64>, band: f64) -> Option<SdfHit>
     if (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm() > band {
         return None;
     }
-    match object.query_within(p, band) {
-        Some(h) => Some(h),
-        None if object.contains(p) => Some(object.query(p)),
-        None => None,
-    }
+    // Not within the band: only a point inside matters, and one full projection gives both
+    // the side and the depth.
+    object.query_within(p, band).or_else(|| Some(object.query(p)).filter(|h| h.distance < 0.0))
 }
 
 /// Signed distances of `points` to `object` (m): exact within `band` of the surface and for
