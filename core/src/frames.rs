@@ -89,6 +89,74 @@ pub fn transform_point(t: &Isometry3<f64>, p: [f64; 3]) -> [f64; 3] {
     [q.x, q.y, q.z]
 }
 
+/// Weighted least-squares rigid transform mapping `src[i]` onto `dst[i]` (Kabsch with the
+/// reflection fix): minimises `Σ wᵢ |T·srcᵢ − dstᵢ|²`. `None` with fewer than 3 points of
+/// positive weight or a degenerate cross-covariance. Hand-written: 3×3 SVD in nalgebra is
+/// all it needs, and no geometry crate exposes the weighted form.
+pub fn rigid_fit(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> Option<Isometry3<f64>> {
+    if src.len() != dst.len() {
+        return None;
+    }
+    let w = |i: usize| weights.map_or(1.0, |w| w[i].max(0.0));
+    let (mut cs, mut cd, mut total, mut used) = (Vector3::zeros(), Vector3::zeros(), 0.0, 0);
+    for i in 0..src.len() {
+        let wi = w(i);
+        if wi > 0.0 {
+            cs += src[i] * wi;
+            cd += dst[i] * wi;
+            total += wi;
+            used += 1;
+        }
+    }
+    if used < 3 || total <= 0.0 {
+        return None;
+    }
+    cs /= total;
+    cd /= total;
+    let mut h = Matrix3::zeros();
+    for i in 0..src.len() {
+        h += (src[i] - cs) * (dst[i] - cd).transpose() * w(i);
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = vt.transpose() * d * u.transpose();
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Some(Isometry3::from_parts(Translation3::from(cd - rot * cs), rot))
+}
+
+/// Gaussian kernel with standard deviation `sigma` samples (radius 3σ), normalized; `[1]` for
+/// `sigma <= 0`.
+pub fn gaussian_kernel(sigma: f64) -> Vec<f64> {
+    if sigma <= 0.0 {
+        return vec![1.0];
+    }
+    let r = (3.0 * sigma).ceil() as i64;
+    let k: Vec<f64> = (-r..=r).map(|i| (-(i as f64).powi(2) / (2.0 * sigma * sigma)).exp()).collect();
+    let s: f64 = k.iter().sum();
+    k.into_iter().map(|v| v / s).collect()
+}
+
+/// The 6D rotation representation: the first two columns of the rotation matrix
+/// (`r00 r10 r20 r01 r11 r21`).
+pub fn rotation_6d(q: &UnitQuaternion<f64>) -> [f64; 6] {
+    let m = q.to_rotation_matrix();
+    let m = m.matrix();
+    [m[(0, 0)], m[(1, 0)], m[(2, 0)], m[(0, 1)], m[(1, 1)], m[(2, 1)]]
+}
+
+/// The rotation of a 6D representation (Gram–Schmidt on the two columns).
+pub fn rotation_from_6d(r: &[f64; 6]) -> Option<UnitQuaternion<f64>> {
+    let a = Vector3::new(r[0], r[1], r[2]).try_normalize(1e-12)?;
+    let b = Vector3::new(r[3], r[4], r[5]);
+    let b = (b - a * a.dot(&b)).try_normalize(1e-12)?;
+    let c = a.cross(&b);
+    Some(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[a, b, c]))))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -131,5 +199,20 @@ mod tests {
             let from_m = iso_from_matrix(&m).unwrap();
             prop_assert!((from_m.to_homogeneous() - m).norm() < 1e-9);
         }
+    }
+
+    #[test]
+    fn rigid_fit_recovers_a_transform_and_6d_round_trips() {
+        let t = Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.3), UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1));
+        let src: Vec<Vector3<f64>> = (0..6).map(|i| Vector3::new(i as f64 * 0.01, (i * i) as f64 * 0.003, (i % 2) as f64 * 0.02)).collect();
+        let dst: Vec<Vector3<f64>> = src.iter().map(|p| (t * Point3::from(*p)).coords).collect();
+        let w = [1.0, 2.0, 0.5, 1.0, 1.0, 3.0];
+        let f = rigid_fit(&src, &dst, Some(&w)).unwrap();
+        assert!((f.translation.vector - t.translation.vector).norm() < 1e-9 && f.rotation.angle_to(&t.rotation) < 1e-9);
+        assert!(rigid_fit(&src[..2], &dst[..2], None).is_none());
+        let q = rotation_from_6d(&rotation_6d(&t.rotation)).unwrap();
+        assert!(q.angle_to(&t.rotation) < 1e-12);
+        let k = gaussian_kernel(1.5);
+        assert!((k.iter().sum::<f64>() - 1.0).abs() < 1e-12 && k.len() == 11);
     }
 }

@@ -54,6 +54,15 @@ impl RunKey {
         RunKey(h)
     }
 
+    /// One key for several runs (the run keys of one stage over several grasps), in order.
+    pub fn combine(keys: &[String]) -> String {
+        let mut k = RunKey::new("combined", "", &());
+        for key in keys {
+            k.bytes(key.as_bytes());
+        }
+        k.finish()
+    }
+
     /// Add raw input bytes.
     pub fn bytes(&mut self, b: &[u8]) -> &mut Self {
         self.0.update((b.len() as u64).to_le_bytes());

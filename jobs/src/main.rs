@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 mod align_cmd;
+mod export_cmd;
 mod lift_cmd;
 mod transitions_cmd;
 
@@ -152,6 +153,32 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Build the prior of one episode and add it to a prior dataset: transitions, align,
+    /// propagate (the grasp carried back through the approach, the object along with the hand),
+    /// export (`DATASET/task/N.hdf5`, `manifest.jsonl`, `meta/info.json`).
+    Export {
+        /// The episode (any supported source).
+        path: PathBuf,
+        /// The dataset folder (created; an existing one gets this episode added or replaced).
+        #[arg(long)]
+        out: PathBuf,
+        /// `episode` (the episode's own object meshes and poses, at each hand's first transition)
+        /// or a `hoi lift` output folder.
+        #[arg(long, default_value = "episode")]
+        object: PathBuf,
+        /// Hand model: `open` (default), `mano:PATH.npz[,pca=N]` or `umetrack:PATH.json`.
+        #[arg(long, default_value = "open")]
+        model: String,
+        /// Grasp-window length in frames (default 50, FlowHOI's).
+        #[arg(long)]
+        window: Option<usize>,
+        /// JSON config with optional sections `transitions`, `align`, `propagate`, `export`.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the manifest row and the propagate reports as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Score a stage against ground truth (`<id>.truth.json` files from `hoi synth`).
     Eval {
         #[command(subcommand)]
@@ -222,6 +249,18 @@ impl LiftArgs {
 
 #[derive(Subcommand, Debug)]
 enum EvalWhat {
+    /// Propagation on every episode of DIR with truth: the true grasp aligned, then the object
+    /// carried on the hand's tracked motion; object pose error through manipulation, approach
+    /// penetration, contacts at the transition, release frame.
+    Propagate {
+        dir: PathBuf,
+        /// JSON config with optional sections `align`, `propagate`.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Alignment on every episode of DIR with truth: the true object moved by a seeded offset,
     /// the hand fitted to the tracked keypoints with articulation noise added; before/after
     /// metrics and the recovered offset.
@@ -728,6 +767,25 @@ fn main() -> std::process::ExitCode {
                 align_cmd::print(&r);
             }
         }),
+        Command::Export { path, out, object, model, window, config, json } => export_cmd::settings(config.as_deref(), &model, window)
+            .and_then(|s| export_cmd::objects(&object).and_then(|o| export_cmd::export(&path, &o, &s, &out)))
+            .map(|r| {
+                if json {
+                    let v = serde_json::json!({ "file": r.added.file, "row": r.added.row, "propagate": r.reports, "warnings": r.warnings });
+                    println!("{}", serde_json::to_string_pretty(&v).expect("report serializes"));
+                } else {
+                    export_cmd::print(&r, &out);
+                }
+            }),
+        Command::Eval { what: EvalWhat::Propagate { dir, config, json } } => {
+            export_cmd::settings(config.as_deref(), "open", None).and_then(|s| export_cmd::eval(&dir, &s)).map(|r| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                } else {
+                    export_cmd::print_eval(&r);
+                }
+            })
+        }
         Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, config, json } } => {
             align_cmd::config(config.as_deref()).and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, seed)).map(|r| {
                 if json {

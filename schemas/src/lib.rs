@@ -20,12 +20,13 @@ use std::collections::BTreeMap;
 pub mod align;
 pub mod foxglove;
 pub mod lift;
+pub mod prior;
 pub mod stage;
 pub mod transitions;
 
 /// Version of every record in this crate. Bump the minor version for additive changes, the
 /// major version when an old reader would misread new data.
-pub const SCHEMA_VERSION: &str = "1.3.0";
+pub const SCHEMA_VERSION: &str = "1.4.0";
 
 /// Number of hand keypoints in the common landmark order.
 pub const NUM_KEYPOINTS: usize = 21;
@@ -404,6 +405,10 @@ pub fn channel_schemas() -> Vec<ChannelSchema> {
         schema_of::<transitions::TransitionsReport>("hoiprior.TransitionsReport", "hoiprior.TransitionsReport.json"),
         schema_of::<lift::LiftReport>("hoiprior.LiftReport", "hoiprior.LiftReport.json"),
         schema_of::<align::AlignReport>("hoiprior.AlignReport", "hoiprior.AlignReport.json"),
+        schema_of::<prior::PropagateReport>("hoiprior.PropagateReport", "hoiprior.PropagateReport.json"),
+        schema_of::<prior::ManifestRow>("hoiprior.ManifestRow", "hoiprior.ManifestRow.json"),
+        schema_of::<prior::PriorInfo>("hoiprior.PriorInfo", "hoiprior.PriorInfo.json"),
+        schema_of::<prior::Provenance>("hoiprior.Provenance", "hoiprior.Provenance.json"),
     ];
     v.sort_by_key(|s| s.name);
     v

@@ -13,7 +13,7 @@
 
 use super::{HandModel, HandPose};
 use hoiprior_schemas::NUM_KEYPOINTS;
-use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 
 /// How Jacobians are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,19 +99,7 @@ pub struct IkResult {
 
 /// Kabsch: rotation best mapping `a` (centred) onto `b` (centred).
 fn kabsch(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> UnitQuaternion<f64> {
-    let ca = a.iter().sum::<Vector3<f64>>() / a.len() as f64;
-    let cb = b.iter().sum::<Vector3<f64>>() / b.len() as f64;
-    let mut h = Matrix3::zeros();
-    for (p, q) in a.iter().zip(b) {
-        h += (p - ca) * (q - cb).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, vt) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
-    let mut d = Matrix3::identity();
-    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
-        d[(2, 2)] = -1.0;
-    }
-    UnitQuaternion::from_matrix(&(vt.transpose() * d * u.transpose()))
+    crate::frames::rigid_fit(a, b, None).map(|t| t.rotation).unwrap_or_else(UnitQuaternion::identity)
 }
 
 /// A cold-start pose: prior-mean articulation, wrist at the wrist target, global rotation from

@@ -659,3 +659,27 @@ impl Output {
         }
     }
 }
+
+/// The grasp of `hand` at `frame` on the episode's own objects (sources with object poses and
+/// meshes): the object whose surface is nearest to the hand's confident fingertips, when one is
+/// within `max_distance`.
+pub fn episode_grasp(episode: &Episode, meshes: &[(String, TriMesh)], hand: Side, frame: usize, max_distance: f64) -> Option<GraspObject> {
+    const TIPS: [usize; 5] = [4, 8, 12, 16, 20];
+    let h = episode.hand(hand).get(frame)?;
+    let mut best: Option<(f64, GraspObject)> = None;
+    for (uid, mesh) in meshes {
+        let Some(pose) = episode.object_poses.get(uid).and_then(|p| p.get(frame)).copied().flatten() else { continue };
+        let world_from_object = hoiprior_core::frames::iso_from_pose(&pose);
+        let Ok(solid) = Solid::new(mesh, world_from_object) else { continue };
+        let d = TIPS
+            .iter()
+            .filter(|&&i| h.confidence.get(i).is_some_and(|c| *c >= 0.3))
+            .filter_map(|&i| h.keypoints.get(i).copied().flatten())
+            .filter_map(|k| query_band(&solid, &Vector3::from(k), max_distance).map(|q| q.distance.abs()))
+            .fold(f64::INFINITY, f64::min);
+        if d.is_finite() && best.as_ref().is_none_or(|(b, _)| d < *b) {
+            best = Some((d, GraspObject { hand, frame, uid: uid.clone(), mesh: mesh.clone(), world_from_object }));
+        }
+    }
+    best.map(|(_, g)| g)
+}

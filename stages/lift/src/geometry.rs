@@ -139,28 +139,9 @@ pub fn plane_frame(plane: &Plane, origin: &Vector3<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(o), UnitQuaternion::from_rotation_matrix(&rot))
 }
 
-/// Least-squares rigid transform mapping `src[i]` onto `dst[i]` (Kabsch, with reflection fix).
+/// Least-squares rigid transform mapping `src[i]` onto `dst[i]` (core's Kabsch).
 pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> Option<Isometry3<f64>> {
-    if src.len() < 3 || src.len() != dst.len() {
-        return None;
-    }
-    let n = src.len() as f64;
-    let cs = src.iter().sum::<Vector3<f64>>() / n;
-    let cd = dst.iter().sum::<Vector3<f64>>() / n;
-    let mut h = Matrix3::zeros();
-    for (s, d) in src.iter().zip(dst) {
-        h += (s - cs) * (d - cd).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    let mut d = Matrix3::identity();
-    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
-        d[(2, 2)] = -1.0;
-    }
-    let r = vt.transpose() * d * u.transpose();
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    let t = cd - rot * cs;
-    Some(Isometry3::from_parts(Translation3::from(t), rot))
+    hoiprior_core::frames::rigid_fit(src, dst, None)
 }
 
 /// `p` as a point (for isometry products).

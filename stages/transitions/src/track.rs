@@ -354,16 +354,7 @@ pub fn segments(ok: &[bool]) -> Vec<(usize, usize)> {
     out
 }
 
-/// Gaussian kernel with standard deviation `sigma` frames (radius 3σ), normalized.
-pub fn gaussian_kernel(sigma: f64) -> Vec<f64> {
-    if sigma <= 0.0 {
-        return vec![1.0];
-    }
-    let r = (3.0 * sigma).ceil() as i64;
-    let k: Vec<f64> = (-r..=r).map(|i| (-(i as f64).powi(2) / (2.0 * sigma * sigma)).exp()).collect();
-    let s: f64 = k.iter().sum();
-    k.into_iter().map(|v| v / s).collect()
-}
+pub use hoiprior_core::frames::gaussian_kernel;
 
 /// Convolve `x[lo..hi]` with `kernel`, renormalizing at the segment ends (no padding bias).
 pub fn smooth_vec3(x: &[Vector3<f64>], lo: usize, hi: usize, kernel: &[f64], out: &mut [Vector3<f64>]) {

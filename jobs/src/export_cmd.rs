@@ -1,0 +1,195 @@
+//! `hoi export` and `hoi eval propagate`: I/O around the pipeline's propagate and export stages.
+
+use anyhow::{Context, Result, bail};
+use hoiprior_datasets::load_episode;
+use hoiprior_datasets::synth::Truth;
+use hoiprior_jobs::pipeline::{EpisodeResult, Objects, Settings, prior_episode, propagate_truth};
+use hoiprior_propagate::eval::Score;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The JSON config of `hoi export` / `hoi eval propagate`: one optional section per stage.
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct ConfigFile {
+    transitions: Option<serde_json::Value>,
+    align: Option<serde_json::Value>,
+    propagate: Option<serde_json::Value>,
+    export: Option<serde_json::Value>,
+}
+
+/// Settings from an optional config file, the model and the window.
+pub fn settings(config: Option<&Path>, model: &str, window: Option<usize>) -> Result<Settings> {
+    let mut s = Settings { model: model.to_string(), ..Settings::default() };
+    if let Some(p) = config {
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        let f: ConfigFile = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a config (sections transitions, align, propagate, export)", p.display()))?;
+        let ctx = |section: &str| format!("{}: section {section}", p.display());
+        if let Some(v) = f.transitions {
+            s.transitions = serde_json::from_value(v).with_context(|| ctx("transitions"))?;
+        }
+        if let Some(v) = f.align {
+            s.align = hoiprior_align::config_from_json(&v.to_string()).with_context(|| ctx("align"))?;
+        }
+        if let Some(v) = f.propagate {
+            s.propagate = hoiprior_propagate::config_from_json(&v.to_string()).with_context(|| ctx("propagate"))?;
+        }
+        if let Some(v) = f.export {
+            s.export = hoiprior_export::config_from_json(&v.to_string()).with_context(|| ctx("export"))?;
+        }
+    }
+    if let Some(w) = window {
+        if w == 0 {
+            bail!("--window must be at least 1 frame");
+        }
+        s.export.window_frames = w;
+    }
+    Ok(s)
+}
+
+/// `--object`: `episode` or a lift folder.
+pub fn objects(arg: &Path) -> Result<Objects> {
+    if arg.as_os_str() == "episode" {
+        Ok(Objects::Episode)
+    } else if arg.is_dir() {
+        Ok(Objects::Lifted(arg.to_path_buf()))
+    } else {
+        bail!("--object {}: expected `episode` or a `hoi lift` output folder", arg.display())
+    }
+}
+
+pub fn export(path: &Path, objects: &Objects, s: &Settings, out: &Path) -> Result<EpisodeResult> {
+    Ok(prior_episode(path, objects, s, out)?)
+}
+
+pub fn print(r: &EpisodeResult, out: &Path) {
+    println!("exported {} → {} (split {})", r.id, r.added.file.display(), r.added.row.split);
+    println!("hand  object           transition release  approach pen cm  manipulation pen cm  repaired  contacts at transition");
+    for (q, rep) in r.added.row.grasps.iter().zip(&r.reports) {
+        println!(
+            "{:5} {:16} {:10} {:7}{}  {:15.3}  {:19.3}  {:8}  {}",
+            q.hand.as_str(),
+            q.object,
+            q.transition_frame,
+            q.release_frame,
+            if rep.release_source == "end" { "*" } else { " " },
+            q.max_approach_penetration_cm,
+            q.max_manipulation_penetration_cm,
+            q.repaired_frames,
+            q.fingerpads_in_contact.join(", ")
+        );
+    }
+    for w in &r.warnings {
+        println!("warning {w}");
+    }
+    println!("dataset: {} (manifest.jsonl, meta/info.json)", out.display());
+}
+
+/// `hoi eval propagate DIR`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PropagateEval {
+    pub episodes: usize,
+    /// Means over episodes of the per-episode figures.
+    pub object_error_mean_mm: f64,
+    pub object_error_max_mm: f64,
+    pub rotation_error_mean_deg: f64,
+    pub rotation_error_max_deg: f64,
+    pub motion_error_max_mm: f64,
+    pub transition_error_mm: f64,
+    /// Worst episode's figures.
+    pub worst_motion_error_mm: f64,
+    pub worst_rotation_error_deg: f64,
+    pub worst_approach_penetration_cm: f64,
+    /// Episodes whose approach stays within 0.3 cm, and whose true contacts are all in contact
+    /// at the transition.
+    pub approach_within_3mm: usize,
+    pub contacts_kept: usize,
+    pub release_within_3_frames: usize,
+    pub rows: Vec<(String, Score)>,
+    pub errors: Vec<String>,
+}
+
+pub fn eval(dir: &Path, s: &Settings) -> Result<PropagateEval> {
+    let pairs = crate::transitions_cmd::truth_pairs(dir)?;
+    if pairs.is_empty() {
+        bail!("{}: no episodes with ground truth (make some with `hoi synth`)", dir.display());
+    }
+    let (mut rows, mut errors) = (Vec::new(), Vec::new());
+    for (ep_path, truth_path) in &pairs {
+        let r = (|| -> Result<(String, Score)> {
+            let text = std::fs::read_to_string(truth_path).with_context(|| format!("{}: cannot read", truth_path.display()))?;
+            let t: Truth = serde_json::from_str(&text).with_context(|| format!("{}: not a truth file", truth_path.display()))?;
+            let loaded = load_episode(ep_path)?;
+            let (score, _) = propagate_truth(ep_path, &loaded, &t, s)?;
+            Ok((t.id, score))
+        })();
+        match r {
+            Ok(r) => rows.push(r),
+            Err(e) => errors.push(format!("{e:#}")),
+        }
+    }
+    let n = rows.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&Score) -> f64| rows.iter().map(|(_, s)| f(s)).sum::<f64>() / n;
+    let worst = |f: &dyn Fn(&Score) -> f64| rows.iter().map(|(_, s)| f(s)).fold(0.0, f64::max);
+    Ok(PropagateEval {
+        episodes: rows.len(),
+        object_error_mean_mm: mean(&|s| s.object_error_mean_mm),
+        object_error_max_mm: mean(&|s| s.object_error_max_mm),
+        rotation_error_mean_deg: mean(&|s| s.rotation_error_mean_deg),
+        rotation_error_max_deg: mean(&|s| s.rotation_error_max_deg),
+        motion_error_max_mm: mean(&|s| s.motion_error_max_mm),
+        transition_error_mm: mean(&|s| s.transition_error_mm),
+        worst_motion_error_mm: worst(&|s| s.motion_error_max_mm),
+        worst_rotation_error_deg: worst(&|s| s.rotation_error_max_deg),
+        worst_approach_penetration_cm: worst(&|s| s.max_approach_penetration_cm),
+        approach_within_3mm: rows.iter().filter(|(_, s)| s.max_approach_penetration_cm <= 0.3).count(),
+        contacts_kept: rows.iter().filter(|(_, s)| s.true_contacts.iter().all(|c| s.contacts_at_transition.contains(c))).count(),
+        release_within_3_frames: rows.iter().filter(|(_, s)| s.release_error_frames.abs() <= 3).count(),
+        rows,
+        errors,
+    })
+}
+
+pub fn print_eval(e: &PropagateEval) {
+    println!("propagate on {} synthetic episodes (true grasp aligned, object riding on the hand)", e.episodes);
+    println!("episode          object mm mean/max  rot deg mean/max  motion max mm  transition mm  release  approach pen cm");
+    for (id, s) in &e.rows {
+        println!(
+            "{:16} {:6.2} / {:6.2}     {:5.2} / {:5.2}     {:6.2}         {:6.2}        {:+4}     {:.3}",
+            id,
+            s.object_error_mean_mm,
+            s.object_error_max_mm,
+            s.rotation_error_mean_deg,
+            s.rotation_error_max_deg,
+            s.motion_error_max_mm,
+            s.transition_error_mm,
+            s.release_error_frames,
+            s.max_approach_penetration_cm
+        );
+    }
+    println!(
+        "mean over episodes: object {:.2} mm (max {:.2}), rotation {:.2}° (max {:.2}), motion max {:.2} mm, transition (align) {:.2} mm",
+        e.object_error_mean_mm,
+        e.object_error_max_mm,
+        e.rotation_error_mean_deg,
+        e.rotation_error_max_deg,
+        e.motion_error_max_mm,
+        e.transition_error_mm
+    );
+    println!(
+        "worst: motion {:.2} mm, rotation {:.2}°, approach penetration {:.3} cm; approach ≤ 0.3 cm {}/{}, true contacts kept {}/{}, release within 3 frames {}/{}",
+        e.worst_motion_error_mm,
+        e.worst_rotation_error_deg,
+        e.worst_approach_penetration_cm,
+        e.approach_within_3mm,
+        e.episodes,
+        e.contacts_kept,
+        e.episodes,
+        e.release_within_3_frames,
+        e.episodes
+    );
+    for err in &e.errors {
+        println!("error: {err}");
+    }
+}

@@ -1,0 +1,274 @@
+//! One episode from source to prior dataset: the grasps (transitions on the episode's own objects,
+//! or a lift folder), `align`, `propagate` per grasping hand, `export`.
+
+use hoiprior_align::GraspObject;
+use hoiprior_core::hand::{HandModel, ModelSpec};
+use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::stage::Collect;
+use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_hex};
+use hoiprior_export::dataset::Added;
+use hoiprior_propagate::AlignedGrasp;
+use hoiprior_schemas::prior::{PropagateReport, Provenance, StageProvenance};
+use hoiprior_schemas::{SCHEMA_VERSION, Side};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Where the grasped objects come from.
+#[derive(Debug, Clone)]
+pub enum Objects {
+    /// The episode's own meshes and per-frame poses (HOT3D, GRAB, synthetic): at each hand's
+    /// first transition (stage `transitions`), the object its fingertips are nearest.
+    Episode,
+    /// A `hoi lift` output folder: its lifted objects at their grasps.
+    Lifted(PathBuf),
+}
+
+/// Settings of every stage of the pipeline.
+#[derive(Debug, Clone, Default)]
+pub struct Settings {
+    pub transitions: hoiprior_transitions::Config,
+    pub align: hoiprior_align::Config,
+    pub propagate: hoiprior_propagate::Config,
+    pub export: hoiprior_export::Config,
+    /// Hand model spec: `open`, `mano:PATH.npz[,pca=N]`, `umetrack:PATH.json`.
+    pub model: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Dataset(#[from] hoiprior_datasets::DatasetError),
+    #[error("{path}: transitions: {source}")]
+    Transitions { path: PathBuf, source: hoiprior_transitions::Error },
+    #[error("{path}: {source}")]
+    Align { path: PathBuf, source: hoiprior_align::AlignError },
+    #[error("{path}: {source}")]
+    Propagate { path: PathBuf, source: hoiprior_propagate::PropagateError },
+    #[error("{path}: {source}")]
+    Export { path: PathBuf, source: hoiprior_export::ExportError },
+    #[error("{path}: {reason}")]
+    Input { path: PathBuf, reason: String },
+}
+
+/// What one episode gave.
+#[derive(Debug, Clone)]
+pub struct EpisodeResult {
+    pub id: String,
+    pub added: Added,
+    pub reports: Vec<PropagateReport>,
+    pub warnings: Vec<String>,
+}
+
+/// SHA-256 of a source: the file, or a folder's `metadata.json` (HOT3D clips).
+pub fn source_hash(path: &Path) -> Result<String, PipelineError> {
+    let p = if path.is_dir() { path.join("metadata.json") } else { path.to_path_buf() };
+    let bytes = std::fs::read(&p).map_err(|e| PipelineError::Input { path: p.clone(), reason: format!("cannot read: {e}") })?;
+    Ok(sha256_hex(&bytes))
+}
+
+/// The grasps to align: per hand its first one (by frame).
+fn grasps(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    objects: &Objects,
+    s: &Settings,
+    prov: &mut BTreeMap<String, StageProvenance>,
+) -> Result<Vec<GraspObject>, PipelineError> {
+    let ep = &loaded.episode;
+    let mut all = match objects {
+        Objects::Episode => {
+            let meshes = loaded.parse_meshes(path)?;
+            if meshes.is_empty() {
+                return Err(PipelineError::Input {
+                    path: path.into(),
+                    reason: "the episode has no object meshes: lift it first (`hoi lift`) and pass the lift folder with --object".into(),
+                });
+            }
+            let input = hoiprior_transitions::Input::from_episode(ep);
+            let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
+            let out = hoiprior_transitions::run(&s.transitions, &input, &mut Collect::default())
+                .map_err(|source| PipelineError::Transitions { path: path.into(), source })?;
+            prov.insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
+            out.transitions()
+                .iter()
+                .filter_map(|t| hoiprior_align::episode_grasp(ep, &meshes, t.hand, t.frame, s.align.max_contact_distance_m))
+                .collect::<Vec<_>>()
+        }
+        Objects::Lifted(dir) => {
+            let text = std::fs::read_to_string(dir.join("summary.json")).map_err(|e| PipelineError::Input {
+                path: dir.join("summary.json"),
+                reason: format!("cannot read (a `hoi lift` folder?): {e}"),
+            })?;
+            if let Ok(r) = serde_json::from_str::<hoiprior_schemas::lift::LiftReport>(&text) {
+                prov.insert("lift".into(), StageProvenance { version: r.stage_version, run_key: r.run_key });
+            }
+            hoiprior_align::files::grasps(&hoiprior_align::files::ObjectSource::Lifted(dir.clone()), loaded, path, &s.align)
+                .map_err(|source| PipelineError::Align { path: path.into(), source })?
+        }
+    };
+    all.sort_by_key(|g| (g.hand, g.frame));
+    let mut seen = std::collections::BTreeSet::new();
+    all.retain(|g| seen.insert(g.hand));
+    Ok(all)
+}
+
+/// A built prior (nothing written yet).
+#[derive(Debug, Clone)]
+pub struct Built {
+    pub prior: hoiprior_export::PriorEpisode,
+    pub info: hoiprior_schemas::prior::PriorInfo,
+    pub reports: Vec<PropagateReport>,
+    pub warnings: Vec<String>,
+}
+
+/// Run the pipeline on the episode at `path` and add it to the dataset at `root`.
+pub fn prior_episode(path: &Path, objects: &Objects, s: &Settings, root: &Path) -> Result<EpisodeResult, PipelineError> {
+    let loaded = load_episode(path)?;
+    let b = build_prior(path, &loaded, objects, s)?;
+    let added = hoiprior_export::dataset::add(root, &b.prior, &s.export, &b.info)
+        .map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    Ok(EpisodeResult { id: b.prior.id.clone(), added, reports: b.reports, warnings: b.warnings })
+}
+
+/// The stages on an episode already loaded from `path`: the prior file's contents.
+pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &Settings) -> Result<Built, PipelineError> {
+    let ep = &loaded.episode;
+    let spec = ModelSpec::parse(if s.model.is_empty() { "open" } else { &s.model })
+        .map_err(|e| PipelineError::Input { path: path.into(), reason: format!("hand model: {e}") })?;
+    let load = |side| spec.load(side).map_err(|e| PipelineError::Input { path: path.into(), reason: format!("hand model: {e}") });
+    let (left, right) = (load(Side::Left)?, load(Side::Right)?);
+    let mut stages = BTreeMap::new();
+    let grasps = grasps(path, loaded, objects, s, &mut stages)?;
+    if grasps.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: "no grasp found (no transition near an object): nothing to export".into(),
+        });
+    }
+    let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps };
+    let align_key = hoiprior_align::run_key(&s.align, &input);
+    let aligned = hoiprior_align::run(&s.align, &input, &mut Collect::default())
+        .map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    stages.insert(hoiprior_align::NAME.into(), StageProvenance { version: hoiprior_align::VERSION.into(), run_key: align_key });
+    let mut warnings: Vec<String> = aligned.warnings.iter().map(|w| format!("align [{}]: {}", w.code, w.message)).collect();
+    // One grasp window for both stages: the export's.
+    let pcfg = hoiprior_propagate::Config { window_frames: s.export.window_frames, ..s.propagate.clone() };
+    let mut propagated = Vec::new();
+    let mut keys = Vec::new();
+    for (g, r) in aligned.grasps.iter().filter(|(_, r)| r.aligned) {
+        let model: &dyn HandModel = match g.hand {
+            Side::Left => &left,
+            Side::Right => &right,
+        };
+        let moved = Isometry3::from_parts(Translation3::from(r.offset), UnitQuaternion::identity()) * g.world_from_object;
+        let grasp = AlignedGrasp {
+            hand: g.hand,
+            frame: g.frame,
+            uid: g.uid.clone(),
+            mesh: g.mesh.clone(),
+            world_from_object: moved,
+            offset: r.offset,
+            pose: r.pose.clone(),
+            attracted: r.attracted.clone(),
+        };
+        let pin = hoiprior_propagate::Input { episode: ep, model, grasp };
+        let key = hoiprior_propagate::run_key(&pcfg, &pin);
+        let out = hoiprior_propagate::run(&pcfg, &pin, &mut Collect::default())
+            .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
+        warnings.extend(out.warnings.iter().map(|w| format!("propagate [{}]: {}", w.code, w.message)));
+        let report = out.report(ep, &pcfg, key.clone());
+        keys.push(key);
+        propagated.push((out, report, g.mesh.clone(), g.uid.clone(), r.offset));
+    }
+    if propagated.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: "no grasp could be aligned (no contact possible): nothing to export".into(),
+        });
+    }
+    stages.insert(
+        hoiprior_propagate::NAME.into(),
+        StageProvenance { version: hoiprior_propagate::VERSION.into(), run_key: hoiprior_core::stage::RunKey::combine(&keys) },
+    );
+    let name_of = |uid: &str| ep.meta.objects.iter().find(|o| o.uid == uid).map(|o| o.name.clone()).unwrap_or_else(|| uid.to_string());
+    let meshes: Vec<&TriMesh> = propagated.iter().map(|p| &p.2).collect();
+    let grasp_inputs: Vec<hoiprior_export::GraspInput<'_>> = propagated
+        .iter()
+        .zip(&meshes)
+        .map(|((out, report, _, uid, offset), mesh)| hoiprior_export::GraspInput {
+            propagated: out,
+            report: report.clone(),
+            mesh,
+            object_name: name_of(uid),
+            align_offset_m: *offset,
+        })
+        .collect();
+    let mut provenance = Provenance {
+        source_path: path.display().to_string(),
+        source_sha256: source_hash(path)?,
+        schema_version: SCHEMA_VERSION.to_string(),
+        hoiprior_version: env!("CARGO_PKG_VERSION").to_string(),
+        stages,
+    };
+    let xin = hoiprior_export::Input { episode: ep, left: &left, right: &right, grasps: grasp_inputs, provenance: provenance.clone() };
+    let export_key = hoiprior_export::run_key(&s.export, &xin);
+    provenance
+        .stages
+        .insert(hoiprior_export::NAME.into(), StageProvenance { version: hoiprior_export::VERSION.into(), run_key: export_key });
+    let xin = hoiprior_export::Input { provenance, ..xin };
+    let prior = hoiprior_export::run(&s.export, &xin, &mut Collect::default())
+        .map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    let info = hoiprior_export::dataset::info(&s.export, &right, s.propagate.metrics.contact_threshold_m);
+    Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.1).collect(), warnings })
+}
+
+/// Propagation of one synthetic episode against its truth: the true grasp (the episode's object
+/// at its pose at the true transition) aligned, propagated with the object riding on the hand
+/// (the source's poses are not used), and scored ([`hoiprior_propagate::eval::score`]).
+pub fn propagate_truth(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    truth: &hoiprior_datasets::synth::Truth,
+    s: &Settings,
+) -> Result<(hoiprior_propagate::eval::Score, PropagateReport), PipelineError> {
+    let ep = &loaded.episode;
+    let bad = |reason: String| PipelineError::Input { path: path.into(), reason };
+    let frame = *truth.transitions.get("right").and_then(|v| v.first()).ok_or_else(|| bad("truth has no right-hand transition".into()))?;
+    let release = *truth.releases.get("right").and_then(|v| v.first()).ok_or_else(|| bad("truth has no right-hand release".into()))?;
+    let meshes = loaded.parse_meshes(path)?;
+    let g = hoiprior_align::episode_grasp(ep, &meshes, Side::Right, frame, s.align.max_contact_distance_m)
+        .ok_or_else(|| bad(format!("no object near the right hand at the true transition {frame}")))?;
+    let spec = ModelSpec::parse(if s.model.is_empty() { "open" } else { &s.model }).map_err(|e| bad(format!("hand model: {e}")))?;
+    let (left, right) = (spec.load(Side::Left).map_err(|e| bad(e.to_string()))?, spec.load(Side::Right).map_err(|e| bad(e.to_string()))?);
+    let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
+    let aligned = hoiprior_align::run(&s.align, &input, &mut Collect::default())
+        .map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    let (g, r) = aligned.grasps.first().ok_or_else(|| bad("the grasp was not aligned (hand not tracked)".into()))?;
+    let grasp = AlignedGrasp {
+        hand: Side::Right,
+        frame,
+        uid: g.uid.clone(),
+        mesh: g.mesh.clone(),
+        world_from_object: Isometry3::from_parts(Translation3::from(r.offset), UnitQuaternion::identity()) * g.world_from_object,
+        offset: r.offset,
+        pose: r.pose.clone(),
+        attracted: r.attracted.clone(),
+    };
+    let cfg = hoiprior_propagate::Config { object_motion: hoiprior_propagate::ObjectMotion::Hand, ..s.propagate.clone() };
+    let pin = hoiprior_propagate::Input { episode: ep, model: &right, grasp };
+    let key = hoiprior_propagate::run_key(&cfg, &pin);
+    let out = hoiprior_propagate::run(&cfg, &pin, &mut Collect::default())
+        .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
+    let poses: Vec<Isometry3<f64>> = truth
+        .object_poses
+        .get(&truth.target)
+        .ok_or_else(|| bad(format!("truth has no poses of {}", truth.target)))?
+        .iter()
+        .map(hoiprior_core::frames::iso_from_pose)
+        .collect();
+    let (lo, hi) = g.mesh.bbox().ok_or_else(|| bad("empty object mesh".into()))?;
+    let centre = (nalgebra::Vector3::from(lo) + nalgebra::Vector3::from(hi)) / 2.0;
+    let score = hoiprior_propagate::eval::score(&out, &poses, release, &truth.contact_fingerpads, centre);
+    Ok((score, out.report(ep, &cfg, key)))
+}

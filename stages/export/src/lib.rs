@@ -1,0 +1,543 @@
+//! # hoiprior-export — stage `export`
+//!
+//! Turns propagated grasps into the **prior dataset**: one HDF5 per episode in an EgoDex-style
+//! layout (`task/N.hdf5`) with the FlowHOI representation of each grasp, a manifest, and
+//! `meta/info.json`. Also the Rust reader of those files.
+//!
+//! * Input ([`Input`]): the episode, the hand model, the propagated grasps (stage `propagate`)
+//!   with their object meshes, and the provenance (source hash, stage versions, run keys).
+//! * Output ([`PriorEpisode`]): every array of the file, typed ([`Array`]), built by the pure
+//!   [`run`]; [`write`] stores it (temporary file, then rename), [`read`] loads it back with the
+//!   schema version checked, [`dataset`] adds it to a dataset folder (manifest row, info, split).
+//! * Does not: align or propagate (earlier stages), train (generators), or decide quality gates
+//!   (QA); the manifest carries the figures QA reads.
+//!
+//! The file (all lengths in metres, world frame z up, our conventions):
+//! ```text
+//! /                       attrs: llm_description (the instruction), llm_* / task / environment
+//!                         copied from the source where it has them, fps, episode_id,
+//!                         hoiprior_format, hoiprior_schema_version, conventions, provenance (JSON)
+//! /transforms/camera      N×4×4 float32 T_world_from_camera (OpenCV axes), row-major
+//! /transforms/<joint>     N×4×4 tracked joints, EgoDex names (rightIndexFingerTip, ...): the
+//!                         keypoint and the source's joint rotation (else the wrist's)
+//! /confidences/<joint>    N tracked confidence (0 where the source had no keypoint)
+//! /hoi/<side>/            attrs: object, object_name, transition_frame, release_frame,
+//!                         release_source, window_start, window, object_motion, quality (JSON),
+//!                         propagate_report (JSON: per-frame metrics)
+//! /hoi/<side>/full/*      the fields of `PRIOR_FIELDS`, N frames
+//! /hoi/<side>/grasp/*     the same for the grasp window: W frames ending at the transition,
+//!                         padded at the start (valid = 0) when the episode is shorter
+//! /hoi/<side>/object/*    vertices V×3, faces F×3 (uint32), bps B, bps_basis B×3, bps_centre 3
+//! ```
+
+pub mod dataset;
+mod hdf;
+
+use hoiprior_core::frames::{iso_from_pose, rotation_6d};
+use hoiprior_core::hand::HandModel;
+use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::metrics::Solid;
+use hoiprior_core::rng::Lcg;
+use hoiprior_core::stage::{Reporter, RunKey};
+use hoiprior_propagate::Output as Propagated;
+use hoiprior_schemas::prior::{GraspQuality, Phase, PropagateReport, Provenance};
+use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION, Side};
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub use hdf::{read, read_grasp, write};
+
+/// Stage name (provenance, run keys).
+pub const NAME: &str = "export";
+/// Stage version: bump when the written arrays change for the same config and input.
+pub const VERSION: &str = "1.0.0";
+
+/// Stage settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Grasp-window length in frames (FlowHOI: 50).
+    pub window_frames: usize,
+    /// Basis points of the object encoding.
+    pub bps_points: usize,
+    /// Radius of the ball the basis points are drawn in (m), around the object's box centre.
+    pub bps_radius_m: f64,
+    /// Seed of the basis (fixed: every file of a dataset shares one basis).
+    pub bps_seed: u64,
+    /// Split fractions by the hash of `task/object` (the rest is `test`).
+    pub train_fraction: f64,
+    pub val_fraction: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config { window_frames: 50, bps_points: 1024, bps_radius_m: 0.15, bps_seed: 7, train_fraction: 0.8, val_fraction: 0.1 }
+    }
+}
+
+impl Config {
+    pub fn validate(&self) -> Result<(), ExportError> {
+        let bad = |m: String| Err(ExportError::Config(m));
+        if self.window_frames == 0 || self.bps_points == 0 {
+            return bad("window_frames and bps_points must be at least 1".into());
+        }
+        if !(self.bps_radius_m.is_finite() && self.bps_radius_m > 0.0) {
+            return bad(format!("bps_radius_m must be > 0 (got {})", self.bps_radius_m));
+        }
+        let (t, v) = (self.train_fraction, self.val_fraction);
+        if !(0.0..=1.0).contains(&t) || !(0.0..=1.0).contains(&v) || t + v > 1.0 + 1e-12 {
+            return bad(format!("split fractions must lie in [0, 1] and sum to at most 1 (train {t}, val {v})"));
+        }
+        Ok(())
+    }
+}
+
+/// Parse a JSON config (unknown fields refused).
+pub fn config_from_json(text: &str) -> Result<Config, ExportError> {
+    let c: Config = serde_json::from_str(text).map_err(|e| ExportError::Config(e.to_string()))?;
+    c.validate()?;
+    Ok(c)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("export config: {0}")]
+    Config(String),
+    #[error("episode {episode}: {reason}")]
+    Episode { episode: String, reason: String },
+    /// A prior file that cannot be read or written (the path first).
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    /// Written by a different major schema version.
+    #[error("{path}: written with prior schema {found}, this reader reads {expected}.x; re-export it or use a matching hoiprior")]
+    SchemaVersion { path: PathBuf, found: String, expected: String },
+}
+
+impl ExportError {
+    pub(crate) fn file(path: &Path, reason: impl std::fmt::Display) -> Self {
+        ExportError::File { path: path.into(), reason: reason.to_string() }
+    }
+}
+
+/// Typed values of one array.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Data {
+    F32(Vec<f32>),
+    U8(Vec<u8>),
+    U32(Vec<u32>),
+    I64(Vec<i64>),
+}
+
+impl Data {
+    pub fn len(&self) -> usize {
+        match self {
+            Data::F32(v) => v.len(),
+            Data::U8(v) => v.len(),
+            Data::U32(v) => v.len(),
+            Data::I64(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// An n-dimensional array (row-major).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Array {
+    pub shape: Vec<usize>,
+    pub data: Data,
+}
+
+impl Array {
+    pub fn f32(shape: Vec<usize>, v: Vec<f32>) -> Self {
+        debug_assert_eq!(shape.iter().product::<usize>(), v.len());
+        Array { shape, data: Data::F32(v) }
+    }
+    pub fn f32_values(&self) -> Option<&[f32]> {
+        match &self.data {
+            Data::F32(v) => Some(v),
+            _ => None,
+        }
+    }
+}
+
+/// One exported grasp.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PriorGrasp {
+    pub hand: Side,
+    pub object: String,
+    pub object_name: String,
+    pub transition_frame: usize,
+    pub release_frame: usize,
+    pub release_source: String,
+    pub window_start: usize,
+    pub window: usize,
+    pub object_motion: String,
+    pub quality: GraspQuality,
+    pub report: PropagateReport,
+    /// `full` and `grasp` parts: field name → array (frame axis first).
+    pub full: BTreeMap<String, Array>,
+    pub grasp: BTreeMap<String, Array>,
+    /// vertices, faces, bps, bps_basis, bps_centre.
+    pub object_arrays: BTreeMap<String, Array>,
+}
+
+/// Everything one prior file holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PriorEpisode {
+    pub id: String,
+    pub schema_version: String,
+    pub fps: f64,
+    /// Root string attributes (EgoDex `llm_*`, `task`, `environment`), sorted.
+    pub attrs: BTreeMap<String, String>,
+    pub provenance: Provenance,
+    /// `camera` and the tracked joints (N×4×4).
+    pub transforms: BTreeMap<String, Array>,
+    /// Tracked joints' confidence (N).
+    pub confidences: BTreeMap<String, Array>,
+    pub grasps: Vec<PriorGrasp>,
+}
+
+impl PriorEpisode {
+    /// The dataset task (`task` attribute).
+    pub fn task(&self) -> &str {
+        self.attrs.get("task").map(String::as_str).unwrap_or("unknown")
+    }
+}
+
+/// One grasp to export.
+#[derive(Debug)]
+pub struct GraspInput<'a> {
+    pub propagated: &'a Propagated,
+    pub report: PropagateReport,
+    pub mesh: &'a TriMesh,
+    pub object_name: String,
+    /// The align offset (quality figure).
+    pub align_offset_m: Vector3<f64>,
+}
+
+/// Stage input.
+#[derive(Debug)]
+pub struct Input<'a> {
+    pub episode: &'a Episode,
+    /// Hand models by side (the grasping sides must be present).
+    pub left: &'a dyn HandModel,
+    pub right: &'a dyn HandModel,
+    pub grasps: Vec<GraspInput<'a>>,
+    pub provenance: Provenance,
+}
+
+/// EgoDex joint names of our 21 keypoints (`right` + `IndexFingerTip`, ...).
+pub const EGODEX_JOINTS: [&str; NUM_KEYPOINTS] = [
+    "Hand",
+    "ThumbKnuckle",
+    "ThumbIntermediateBase",
+    "ThumbIntermediateTip",
+    "ThumbTip",
+    "IndexFingerKnuckle",
+    "IndexFingerIntermediateBase",
+    "IndexFingerIntermediateTip",
+    "IndexFingerTip",
+    "MiddleFingerKnuckle",
+    "MiddleFingerIntermediateBase",
+    "MiddleFingerIntermediateTip",
+    "MiddleFingerTip",
+    "RingFingerKnuckle",
+    "RingFingerIntermediateBase",
+    "RingFingerIntermediateTip",
+    "RingFingerTip",
+    "LittleFingerKnuckle",
+    "LittleFingerIntermediateBase",
+    "LittleFingerIntermediateTip",
+    "LittleFingerTip",
+];
+
+/// The basis point set: `points` uniform in a ball of `radius` (seeded, the same on every
+/// machine).
+pub fn bps_basis(points: usize, radius: f64, seed: u64) -> Vec<Vector3<f64>> {
+    let mut rng = Lcg::new(seed);
+    let mut out = Vec::with_capacity(points);
+    while out.len() < points {
+        let p = Vector3::new(rng.centered(), rng.centered(), rng.centered());
+        if p.norm_squared() <= 1.0 {
+            out.push(p * radius);
+        }
+    }
+    out
+}
+
+/// BPS encoding of `mesh` (object frame): per basis point (around the bounding-box centre) the
+/// distance to the surface. Returns the encoding and the centre.
+pub fn bps_encode(mesh: &TriMesh, basis: &[Vector3<f64>]) -> Result<(Vec<f64>, Vector3<f64>), String> {
+    let (lo, hi) = mesh.bbox().ok_or("the object mesh is empty")?;
+    let centre = (Vector3::from(lo) + Vector3::from(hi)) / 2.0;
+    let solid = Solid::new(mesh, Isometry3::identity()).map_err(|e| e.to_string())?;
+    Ok((basis.iter().map(|b| solid.query(&(centre + b)).distance.abs()).collect(), centre))
+}
+
+/// The run key of an export: config, stage version, and the propagate run keys of its grasps.
+pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
+    let mut k = RunKey::new(NAME, VERSION, cfg);
+    k.bytes(input.episode.meta.id.as_bytes());
+    k.bytes(input.provenance.source_sha256.as_bytes());
+    for g in &input.grasps {
+        k.bytes(g.report.run_key.as_bytes()).bytes(g.object_name.as_bytes());
+    }
+    k.finish()
+}
+
+fn f32s(v: impl IntoIterator<Item = f64>) -> Vec<f32> {
+    v.into_iter().map(|x| x as f32).collect()
+}
+
+/// The per-frame fields of one propagated grasp (frames `0..n`), in [`PRIOR_FIELDS`] order.
+///
+/// [`PRIOR_FIELDS`]: hoiprior_schemas::prior::PRIOR_FIELDS
+fn grasp_fields(ep: &Episode, model: &dyn HandModel, p: &Propagated, mesh: &TriMesh) -> Result<BTreeMap<String, Array>, String> {
+    let n = p.frames.len();
+    let solid = Solid::new(mesh, Isometry3::identity()).map_err(|e| e.to_string())?;
+    let pads: Vec<&String> = model.fingerpads().keys().collect();
+    let a = model.num_articulation();
+    let origin = p.frames[p.transition].world_from_object.translation.vector;
+    let mut cols: BTreeMap<&str, Vec<f32>> = BTreeMap::new();
+    let mut phase = Vec::with_capacity(n);
+    let mut contact = Vec::with_capacity(n * pads.len());
+    for fr in &p.frames {
+        let w = fr.pose.world_from_wrist();
+        let kp = model.keypoints(&fr.pose);
+        let inv = fr.world_from_object.inverse();
+        let (mut vecs, mut sdf) = (Vec::with_capacity(63), Vec::with_capacity(21));
+        for k in &kp {
+            let local = (inv * Point3::from(*k)).coords;
+            let h = solid.query(&local);
+            vecs.extend((fr.world_from_object.rotation * (local - h.closest)).iter().copied());
+            sdf.push(h.distance);
+        }
+        let mut push = |name: &'static str, v: Vec<f32>| cols.entry(name).or_default().extend(v);
+        push("root_translation", f32s((w.translation.vector - origin).iter().copied()));
+        push("global_orient_6d", f32s(rotation_6d(&w.rotation)));
+        push("global_orient", f32s(fr.pose.global.iter().copied()));
+        push("pose", f32s(fr.pose.articulation.iter().copied()));
+        push("keypoints", f32s(kp.iter().flat_map(|k| [k.x, k.y, k.z])));
+        push("joint_sdf_vectors", f32s(vecs));
+        push("joint_sdf", f32s(sdf));
+        push("object_translation", f32s(fr.world_from_object.translation.vector.iter().copied()));
+        push("object_rot_6d", f32s(rotation_6d(&fr.world_from_object.rotation)));
+        push("fingerpad_distance", f32s(pads.iter().map(|k| fr.metrics.fingerpad_distance_m.get(*k).copied().unwrap_or(f64::NAN))));
+        push("penetration_cm", vec![(100.0 * fr.metrics.penetration_depth_m) as f32]);
+        push("contact_ratio", vec![fr.metrics.contact_ratio as f32]);
+        contact.extend(pads.iter().map(|k| u8::from(fr.metrics.fingerpads_in_contact.contains(k))));
+        phase.push(fr.phase as u8);
+    }
+    let width = |name: &str| match name {
+        "root_translation" | "global_orient" | "object_translation" => vec![3],
+        "global_orient_6d" | "object_rot_6d" => vec![6],
+        "pose" => vec![a],
+        "keypoints" | "joint_sdf_vectors" => vec![NUM_KEYPOINTS, 3],
+        "joint_sdf" => vec![NUM_KEYPOINTS],
+        "fingerpad_distance" => vec![pads.len()],
+        _ => vec![],
+    };
+    let mut out: BTreeMap<String, Array> = cols
+        .into_iter()
+        .map(|(k, v)| {
+            let mut shape = vec![n];
+            shape.extend(width(k));
+            (k.to_string(), Array::f32(shape, v))
+        })
+        .collect();
+    out.insert("fingerpad_contact".into(), Array { shape: vec![n, pads.len()], data: Data::U8(contact) });
+    out.insert("phase".into(), Array { shape: vec![n], data: Data::U8(phase) });
+    out.insert("valid".into(), Array { shape: vec![n], data: Data::U8(vec![1; n]) });
+    out.insert("timestamps_ns".into(), Array { shape: vec![n], data: Data::I64(ep.timestamps_ns.clone()) });
+    Ok(out)
+}
+
+/// Frames `start..end` of every field (`start` may be negative: the first frame repeated, with
+/// `valid` 0, pads the window).
+fn window(full: &BTreeMap<String, Array>, start: i64, len: usize) -> BTreeMap<String, Array> {
+    full.iter()
+        .map(|(name, a)| {
+            let row: usize = a.shape[1..].iter().product();
+            let frames: Vec<usize> = (0..len as i64).map(|i| (start + i).max(0) as usize).collect();
+            let data = match &a.data {
+                Data::F32(v) => Data::F32(frames.iter().flat_map(|&f| v[f * row..(f + 1) * row].iter().copied()).collect()),
+                Data::U8(_) if name == "valid" => Data::U8((0..len as i64).map(|i| u8::from(start + i >= 0)).collect()),
+                Data::U8(v) => Data::U8(frames.iter().flat_map(|&f| v[f * row..(f + 1) * row].iter().copied()).collect()),
+                Data::U32(v) => Data::U32(frames.iter().flat_map(|&f| v[f * row..(f + 1) * row].iter().copied()).collect()),
+                Data::I64(v) => Data::I64(frames.iter().flat_map(|&f| v[f * row..(f + 1) * row].iter().copied()).collect()),
+            };
+            let mut shape = a.shape.clone();
+            shape[0] = len;
+            (name.clone(), Array { shape, data })
+        })
+        .collect()
+}
+
+/// Tracked joints of both hands as N×4×4 transforms and N confidences; a frame where a keypoint
+/// is missing repeats its last position (the first seen before any) with confidence 0.
+fn tracked_transforms(ep: &Episode) -> (BTreeMap<String, Array>, BTreeMap<String, Array>) {
+    let n = ep.len();
+    let mut transforms = BTreeMap::new();
+    let mut confidences = BTreeMap::new();
+    let row_major = |iso: &Isometry3<f64>| -> [f32; 16] {
+        let m = iso.to_homogeneous();
+        let mut out = [0.0f32; 16];
+        for r in 0..4 {
+            for c in 0..4 {
+                out[r * 4 + c] = m[(r, c)] as f32;
+            }
+        }
+        out
+    };
+    let camera: Vec<f32> =
+        ep.camera_poses.iter().flat_map(|p| row_major(&p.map(|p| iso_from_pose(&p)).unwrap_or_else(Isometry3::identity))).collect();
+    transforms.insert("camera".to_string(), Array::f32(vec![n, 4, 4], camera));
+    for side in Side::BOTH {
+        let track = ep.hand(side);
+        for (k, joint) in EGODEX_JOINTS.iter().enumerate() {
+            let first = track.iter().find_map(|f| f.keypoints.get(k).copied().flatten()).unwrap_or([0.0; 3]);
+            let mut last = (first, nalgebra::UnitQuaternion::identity());
+            let (mut data, mut conf) = (Vec::with_capacity(n * 16), Vec::with_capacity(n));
+            for f in track {
+                let present = f.keypoints.get(k).copied().flatten();
+                if let Some(p) = present {
+                    let q = f
+                        .joint_rotations_wxyz
+                        .as_ref()
+                        .and_then(|r| r.get(k).copied())
+                        .or(f.wrist.map(|w| w.rotation_wxyz))
+                        .map(|q| nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3])))
+                        .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+                    last = (p, q);
+                }
+                data.extend(row_major(&Isometry3::from_parts(nalgebra::Translation3::new(last.0[0], last.0[1], last.0[2]), last.1)));
+                conf.push(if present.is_some() { f.confidence.get(k).copied().unwrap_or(0.0) } else { 0.0 });
+            }
+            let name = format!("{}{joint}", side.as_str());
+            transforms.insert(name.clone(), Array::f32(vec![n, 4, 4], data));
+            confidences.insert(name, Array::f32(vec![n], conf));
+        }
+    }
+    (transforms, confidences)
+}
+
+/// The root string attributes: the instruction as `llm_description`, and the source's EgoDex
+/// annotations where it has them; `task` always (the source's, else from the id).
+fn root_attrs(ep: &Episode) -> BTreeMap<String, String> {
+    let mut a = BTreeMap::new();
+    for key in ["llm_description2", "which_llm_description", "llm_verbs", "llm_objects", "environment"] {
+        if let Some(v) = ep.meta.annotations.get(key) {
+            a.insert(key.to_string(), v.clone());
+        }
+    }
+    if let Some(i) = ep.meta.instruction.as_ref().or(ep.meta.annotations.get("llm_description")) {
+        a.insert("llm_description".to_string(), i.clone());
+    }
+    a.insert("task".to_string(), task_of(ep));
+    a
+}
+
+/// The dataset task of an episode: the source's `task` annotation, else the middle part of an
+/// id like `egodex/basic_pick_place/3`, else the source kind.
+pub fn task_of(ep: &Episode) -> String {
+    if let Some(t) = ep.meta.annotations.get("task").filter(|t| !t.is_empty()) {
+        return sanitize(t);
+    }
+    let parts: Vec<&str> = ep.meta.id.split('/').collect();
+    if parts.len() >= 3 {
+        return sanitize(parts[parts.len() - 2]);
+    }
+    ep.meta.source.as_str().to_string()
+}
+
+/// A file-name-safe version of `s` (letters, digits, `-`, `_`, `.`; others become `_`).
+pub fn sanitize(s: &str) -> String {
+    let t: String = s.chars().map(|c| if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') { c } else { '_' }).collect();
+    if t.is_empty() || t.starts_with('.') { format!("_{t}") } else { t }
+}
+
+/// Build the prior file of one episode (pure: nothing is written).
+pub fn run(cfg: &Config, input: &Input<'_>, _reporter: &mut dyn Reporter) -> Result<PriorEpisode, ExportError> {
+    cfg.validate()?;
+    let ep = input.episode;
+    let err = |reason: String| ExportError::Episode { episode: ep.meta.id.clone(), reason };
+    if input.grasps.is_empty() {
+        return Err(err("no propagated grasp to export".into()));
+    }
+    let basis = bps_basis(cfg.bps_points, cfg.bps_radius_m, cfg.bps_seed);
+    let mut grasps = Vec::new();
+    let mut sides = std::collections::BTreeSet::new();
+    for g in &input.grasps {
+        let p = g.propagated;
+        if !sides.insert(p.hand) {
+            return Err(err(format!("two grasps of the {} hand: export takes one per hand", p.hand.as_str())));
+        }
+        if p.frames.len() != ep.len() {
+            return Err(err(format!("the propagated {} hand has {} frames, the episode {}", p.hand.as_str(), p.frames.len(), ep.len())));
+        }
+        let model = match p.hand {
+            Side::Left => input.left,
+            Side::Right => input.right,
+        };
+        let full = grasp_fields(ep, model, p, g.mesh).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
+        let start = p.transition as i64 + 1 - cfg.window_frames as i64;
+        let grasp = window(&full, start, cfg.window_frames);
+        let (bps, centre) = bps_encode(g.mesh, &basis).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
+        let mut object_arrays = BTreeMap::new();
+        object_arrays
+            .insert("vertices".to_string(), Array::f32(vec![g.mesh.vertices.len(), 3], f32s(g.mesh.vertices.iter().flatten().copied())));
+        object_arrays.insert(
+            "faces".to_string(),
+            Array { shape: vec![g.mesh.triangles.len(), 3], data: Data::U32(g.mesh.triangles.iter().flatten().copied().collect()) },
+        );
+        object_arrays.insert("bps".to_string(), Array::f32(vec![basis.len()], f32s(bps)));
+        object_arrays.insert("bps_basis".to_string(), Array::f32(vec![basis.len(), 3], f32s(basis.iter().flat_map(|b| [b.x, b.y, b.z]))));
+        object_arrays.insert("bps_centre".to_string(), Array::f32(vec![3], f32s(centre.iter().copied())));
+        let t = &p.frames[p.transition].metrics;
+        let quality = GraspQuality {
+            hand: p.hand,
+            object: p.uid.clone(),
+            transition_frame: p.transition,
+            release_frame: p.release,
+            transition_penetration_cm: 100.0 * t.penetration_depth_m,
+            transition_contact_ratio: t.contact_ratio,
+            fingerpads_in_contact: t.fingerpads_in_contact.clone(),
+            max_approach_penetration_cm: g.report.max_approach_penetration_cm,
+            max_manipulation_penetration_cm: g.report.max_manipulation_penetration_cm,
+            repaired_frames: g.report.repaired_frames,
+            align_offset_mm: 1e3 * g.align_offset_m.norm(),
+        };
+        debug_assert!(p.frames.iter().any(|f| f.phase == Phase::Manipulation));
+        grasps.push(PriorGrasp {
+            hand: p.hand,
+            object: p.uid.clone(),
+            object_name: g.object_name.clone(),
+            transition_frame: p.transition,
+            release_frame: p.release,
+            release_source: p.release_source.to_string(),
+            window_start: start.max(0) as usize,
+            window: cfg.window_frames,
+            object_motion: p.object_motion.to_string(),
+            quality,
+            report: g.report.clone(),
+            full,
+            grasp,
+            object_arrays,
+        });
+    }
+    let (transforms, confidences) = tracked_transforms(ep);
+    Ok(PriorEpisode {
+        id: ep.meta.id.clone(),
+        schema_version: SCHEMA_VERSION.to_string(),
+        fps: ep.meta.fps,
+        attrs: root_attrs(ep),
+        provenance: input.provenance.clone(),
+        transforms,
+        confidences,
+        grasps,
+    })
+}

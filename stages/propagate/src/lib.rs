@@ -1,0 +1,688 @@
+//! # hoiprior-propagate — stage `propagate`
+//!
+//! Carries one aligned grasp (stage `align`) through the whole episode, FlowHOI's last
+//! reconstruction step: a full aligned hand–object sequence.
+//!
+//! * Input ([`Input`]): the episode (hand tracks, and object poses where the source has them),
+//!   the hand model of the grasping side, and the aligned grasp ([`AlignedGrasp`]: frame, object
+//!   mesh and aligned `T_world_from_object`, the aligned hand pose, the attracted fingerpads).
+//! * Output ([`Output`]): per frame the hand pose, `T_world_from_object`, the phase (before,
+//!   approach, manipulation, after), whether the frame was repaired, and the hand–object metrics
+//!   of [`hoiprior_core::metrics`]; warnings go to the [`Reporter`].
+//! * Does not: read or write files, detect transitions, align the grasp itself, or export.
+//!
+//! How: the hand model is fitted to the whole track ([`fit_sequence`]: warm starts, glitch
+//! rejection, short gaps bridged). The correction `align` found at the transition (wrist rotation,
+//! wrist translation, articulation: aligned pose minus the track's fit there) is faded in over the
+//! grasp window with a smoothstep (0 at the window start: no pop) and held through manipulation.
+//! Before the transition the object is static. From the transition to the release it rides
+//! rigidly with the hand: the hand's motion is a robust weighted rigid fit of the tracked
+//! keypoints (palm keypoints weighted up, moving fingers down-weighted by Geman–McClure),
+//! smoothed by a local quadratic regression over time and anchored at the transition frame. The wrist
+//! rides with the same motion, so the hand–object relation of the aligned grasp is kept; the
+//! fingers follow the track plus the correction. Where the source has object poses
+//! (HOT3D, GRAB, synthetic) [`ObjectMotion::Auto`] uses them instead, moved by `align`'s offset.
+//! The release is where the fingers leave their grip configuration (their drift from the
+//! palm's rigid motion passes `release_distance_m`, walked back to where it started); after it
+//! the object stays where it was put and the correction fades out. Every frame whose hand
+//! penetrates the object deeper than `repair_threshold_m` is pushed out by the align solver
+//! (penetration hinge, closeness to the frame's keypoints, prior; object fixed).
+
+use hoiprior_align::solve::{Problem, pose_of};
+use hoiprior_core::frames::{pose_from_iso, rigid_fit};
+use hoiprior_core::hand::ik::{IkConfig, fit_sequence};
+use hoiprior_core::hand::{HandModel, HandPose};
+use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object};
+use hoiprior_core::stage::{Reporter, RunKey, Warn};
+use hoiprior_schemas::prior::{FrameMetrics, Phase, PropagateReport};
+use hoiprior_schemas::stage::{Severity, StageWarning};
+use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION, Side};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Stage name (warnings, run keys).
+pub const NAME: &str = "propagate";
+/// Stage version: bump when results change for the same config and input.
+pub const VERSION: &str = "1.0.0";
+
+const WARN: Warn = Warn { stage: NAME };
+
+/// Palm keypoints (wrist, thumb CMC, the four MCPs): rigid with the wrist in every hand model.
+const PALM: [usize; 6] = [0, 1, 5, 9, 13, 17];
+
+/// Where the object's poses through manipulation come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectMotion {
+    /// The source's object poses when it has them at the transition, else [`ObjectMotion::Hand`].
+    Auto,
+    /// Rigidly with the hand from the transition to the release.
+    Hand,
+    /// The source's object poses (moved by the align offset); an error without them.
+    Source,
+}
+
+/// Stage settings (lengths in metres, times in seconds).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Grasp-window length in frames, ending at the transition (FlowHOI: 50); the correction
+    /// fades in over it.
+    pub window_frames: usize,
+    /// Half-width of the local quadratic regression of the hand's rigid motion (s).
+    pub motion_window_s: f64,
+    /// Geman–McClure scale of the rigid fit's keypoint weights.
+    pub robust_scale_m: f64,
+    /// Weight of the palm keypoints relative to the finger keypoints in the rigid fit.
+    pub palm_weight: f64,
+    /// Drift of the finger keypoints from their grip configuration (seen from the palm) that
+    /// means release.
+    pub release_distance_m: f64,
+    /// The drift must last this many frames.
+    pub release_frames: usize,
+    /// The correction fades out over this after the release (s).
+    pub fade_out_s: f64,
+    pub object_motion: ObjectMotion,
+    /// Frames penetrating deeper than this are pushed out.
+    pub repair_threshold_m: f64,
+    /// Solver settings of the repair (the align solver; nothing is attracted).
+    pub repair: hoiprior_align::Config,
+    /// Contact threshold and voxel pitch of the per-frame metrics.
+    pub metrics: MetricsConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            window_frames: 50,
+            motion_window_s: 0.2,
+            robust_scale_m: 0.01,
+            palm_weight: 2.0,
+            release_distance_m: 0.01,
+            release_frames: 3,
+            fade_out_s: 0.3,
+            object_motion: ObjectMotion::Auto,
+            repair_threshold_m: 0.002,
+            repair: hoiprior_align::Config { max_iterations: 15, ..hoiprior_align::Config::default() },
+            metrics: MetricsConfig::default(),
+        }
+    }
+}
+
+impl Config {
+    pub fn validate(&self) -> Result<(), PropagateError> {
+        let bad = |m: &str| Err(PropagateError::Config(m.to_string()));
+        if self.window_frames == 0 {
+            return bad("window_frames must be at least 1");
+        }
+        for (name, v) in
+            [("motion_window_s", self.motion_window_s), ("fade_out_s", self.fade_out_s), ("repair_threshold_m", self.repair_threshold_m)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(&format!("{name} must be a finite number ≥ 0 (got {v})"));
+            }
+        }
+        for (name, v) in
+            [("robust_scale_m", self.robust_scale_m), ("release_distance_m", self.release_distance_m), ("palm_weight", self.palm_weight)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(&format!("{name} must be a finite number > 0 (got {v})"));
+            }
+        }
+        self.repair.validate().map_err(|e| PropagateError::Config(format!("repair: {e}")))
+    }
+}
+
+/// Parse a JSON config (unknown fields refused).
+pub fn config_from_json(text: &str) -> Result<Config, PropagateError> {
+    let c: Config = serde_json::from_str(text).map_err(|e| PropagateError::Config(e.to_string()))?;
+    c.validate()?;
+    Ok(c)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PropagateError {
+    #[error("propagate config: {0}")]
+    Config(String),
+    #[error("episode {episode}: {reason}")]
+    Episode { episode: String, reason: String },
+    #[error("object {uid}: {reason}")]
+    Object { uid: String, reason: String },
+}
+
+/// The aligned grasp to propagate (stage `align`'s result).
+#[derive(Debug, Clone)]
+pub struct AlignedGrasp {
+    pub hand: Side,
+    /// The transition frame.
+    pub frame: usize,
+    pub uid: String,
+    /// Object mesh in its own frame.
+    pub mesh: TriMesh,
+    /// Aligned `T_world_from_object` (the offset applied).
+    pub world_from_object: Isometry3<f64>,
+    /// The align offset (world translation applied to the object).
+    pub offset: Vector3<f64>,
+    /// Aligned hand pose at the transition.
+    pub pose: HandPose,
+    /// Fingerpads align attracted (the gripping digits).
+    pub attracted: Vec<String>,
+}
+
+/// Stage input.
+#[derive(Debug)]
+pub struct Input<'a> {
+    pub episode: &'a Episode,
+    /// Hand model of the grasping side.
+    pub model: &'a dyn HandModel,
+    pub grasp: AlignedGrasp,
+}
+
+/// One propagated frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub pose: HandPose,
+    pub world_from_object: Isometry3<f64>,
+    pub phase: Phase,
+    pub repaired: bool,
+    pub metrics: HandObjectMetrics,
+}
+
+/// Stage output.
+#[derive(Debug, Clone)]
+pub struct Output {
+    pub hand: Side,
+    pub uid: String,
+    pub frames: Vec<Frame>,
+    pub transition: usize,
+    /// First frame after the grip (`frames.len()` when held to the end).
+    pub release: usize,
+    pub release_source: &'static str,
+    pub window_start: usize,
+    pub object_motion: &'static str,
+    pub warnings: Vec<StageWarning>,
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// A pose correction: wrist rotation (applied on the left), wrist translation, articulation.
+#[derive(Debug, Clone)]
+struct Correction {
+    rotation: UnitQuaternion<f64>,
+    translation: Vector3<f64>,
+    articulation: Vec<f64>,
+}
+
+impl Correction {
+    /// `to` minus `from`.
+    fn between(from: &HandPose, to: &HandPose) -> Self {
+        let r = UnitQuaternion::from_scaled_axis(to.global) * UnitQuaternion::from_scaled_axis(from.global).inverse();
+        Correction {
+            rotation: r,
+            translation: to.translation - from.translation,
+            articulation: to.articulation.iter().zip(&from.articulation).map(|(a, b)| a - b).collect(),
+        }
+    }
+
+    /// `pose` with the fraction `w` of the correction.
+    fn apply(&self, pose: &HandPose, w: f64) -> HandPose {
+        let r = UnitQuaternion::identity().slerp(&self.rotation, w) * UnitQuaternion::from_scaled_axis(pose.global);
+        HandPose {
+            global: r.scaled_axis(),
+            translation: pose.translation + self.translation * w,
+            articulation: pose.articulation.iter().zip(&self.articulation).map(|(a, d)| a + d * w).collect(),
+        }
+    }
+}
+
+/// Robust weighted rigid fit of `src` onto the tracked keypoints `dst` (None = missing) with base
+/// weights `base`; three reweighting rounds. Returns the transform and the residuals.
+fn robust_fit(
+    src: &[Vector3<f64>; NUM_KEYPOINTS],
+    dst: &[Option<Vector3<f64>>; NUM_KEYPOINTS],
+    base: &[f64; NUM_KEYPOINTS],
+    scale: f64,
+) -> Option<(Isometry3<f64>, [f64; NUM_KEYPOINTS])> {
+    let idx: Vec<usize> = (0..NUM_KEYPOINTS).filter(|&k| dst[k].is_some() && base[k] > 0.0).collect();
+    let s: Vec<Vector3<f64>> = idx.iter().map(|&k| src[k]).collect();
+    let d: Vec<Vector3<f64>> = idx.iter().map(|&k| dst[k].expect("filtered")).collect();
+    let mut w: Vec<f64> = idx.iter().map(|&k| base[k]).collect();
+    let mut t = rigid_fit(&s, &d, Some(&w))?;
+    for _ in 0..3 {
+        for (i, &k) in idx.iter().enumerate() {
+            let r = ((t * Point3::from(s[i])).coords - d[i]).norm() / scale;
+            w[i] = base[k] / (1.0 + r * r).powi(2);
+        }
+        t = rigid_fit(&s, &d, Some(&w))?;
+    }
+    let mut res = [f64::NAN; NUM_KEYPOINTS];
+    for (i, &k) in idx.iter().enumerate() {
+        res[k] = ((t * Point3::from(s[i])).coords - d[i]).norm();
+    }
+    Some((t, res))
+}
+
+/// Local quadratic regression (Savitzky–Golay) of rigid transforms: at each frame of `lo..hi`,
+/// a quadratic in time is fitted by least squares to the transforms within `half` frames
+/// (those of `fits` that exist, also after `hi`) and evaluated at the frame. Each transform
+/// is parametrized about `pivot` (its image, and its rotation relative to the centre frame's as
+/// a rotation vector), so a rotation far from the world origin does not leak into the
+/// translation. Unbiased for motions up to cubic in time, unlike a Gaussian, which flattens
+/// every acceleration.
+fn regress_motion(fits: &[Option<Isometry3<f64>>], lo: usize, hi: usize, half: usize, pivot: &Point3<f64>) -> Vec<Option<Isometry3<f64>>> {
+    let n = fits.len();
+    let mut out = vec![None; n];
+    for f in lo..hi {
+        let Some(centre) = fits[f].or_else(|| (1..=half).find_map(|d| fits.get(f + d).copied().flatten().or(fits[f.saturating_sub(d)])))
+        else {
+            continue;
+        };
+        // Rows: [1, dt, dt²] → 6 coordinates (pivot image, rotation vector about the centre).
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        let mut atb = nalgebra::Matrix3x6::<f64>::zeros();
+        let mut count = 0;
+        for s in f.saturating_sub(half)..(f + half + 1).min(n) {
+            let Some(t) = fits[s] else { continue };
+            let dt = s as f64 - f as f64;
+            let row = Vector3::new(1.0, dt, dt * dt);
+            let p = (t * pivot).coords;
+            let r = (t.rotation * centre.rotation.inverse()).scaled_axis();
+            let y = nalgebra::Vector6::new(p.x, p.y, p.z, r.x, r.y, r.z);
+            ata += row * row.transpose();
+            atb += row * y.transpose();
+            count += 1;
+        }
+        // Fewer than 3 samples: no quadratic; keep the transform as it is.
+        let coef = if count >= 3 { ata.try_inverse().map(|inv| inv * atb) } else { None };
+        out[f] = Some(match coef {
+            Some(c) => {
+                let rot = UnitQuaternion::from_scaled_axis(Vector3::new(c[(0, 3)], c[(0, 4)], c[(0, 5)])) * centre.rotation;
+                let p = Vector3::new(c[(0, 0)], c[(0, 1)], c[(0, 2)]);
+                Isometry3::from_parts(Translation3::from(p - rot * pivot.coords), rot)
+            }
+            None => centre,
+        });
+    }
+    out
+}
+
+/// The run key: config, stage version, model, the grasp (frame, mesh, poses) and the track.
+pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
+    let g = &input.grasp;
+    let mut k = RunKey::new(NAME, VERSION, cfg);
+    k.bytes(input.episode.meta.id.as_bytes()).bytes(input.model.name().as_bytes());
+    k.bytes(g.hand.as_str().as_bytes()).bytes(g.uid.as_bytes()).f64s(&[g.frame as f64]);
+    k.f64s(&g.mesh.vertices.iter().flatten().copied().collect::<Vec<f64>>());
+    k.f64s(&g.mesh.triangles.iter().flatten().map(|&i| i as f64).collect::<Vec<f64>>());
+    let p = pose_from_iso(&g.world_from_object);
+    k.f64s(&p.translation).f64s(&p.rotation_wxyz).f64s(g.offset.as_slice());
+    k.f64s(&g.pose.to_vec().as_slice().to_vec());
+    for a in &g.attracted {
+        k.bytes(a.as_bytes());
+    }
+    for h in input.episode.hand(g.hand) {
+        k.f64s(&h.keypoints.iter().flat_map(|p| p.unwrap_or([f64::NAN; 3])).collect::<Vec<f64>>());
+        k.f64s(&h.confidence.iter().map(|c| *c as f64).collect::<Vec<f64>>());
+    }
+    if let Some(poses) = input.episode.object_poses.get(&g.uid) {
+        for p in poses.iter().flatten() {
+            k.f64s(&p.translation).f64s(&p.rotation_wxyz);
+        }
+    }
+    k.finish()
+}
+
+/// Run the stage.
+pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, PropagateError> {
+    cfg.validate()?;
+    let ep = input.episode;
+    let g = &input.grasp;
+    let model = input.model;
+    let n = ep.len();
+    let ep_err = |reason: String| PropagateError::Episode { episode: ep.meta.id.clone(), reason };
+    if g.frame >= n {
+        return Err(ep_err(format!("transition frame {} is past the episode's {} frames", g.frame, n)));
+    }
+    if model.side() != g.hand {
+        return Err(ep_err(format!("the hand model is a {} hand, the grasp is by the {} hand", model.side().as_str(), g.hand.as_str())));
+    }
+    let mut warnings = Vec::new();
+    let track = ep.hand(g.hand);
+    let targets: Vec<_> = track.iter().map(hoiprior_align::targets).collect();
+
+    // The hand model through the whole track; unfitted frames hold the nearest fit.
+    let fits = fit_sequence(model, &targets, ep.meta.fps.max(1.0), &IkConfig::default());
+    let fitted: Vec<usize> = (0..n).filter(|&f| fits[f].is_some()).collect();
+    if fitted.is_empty() {
+        return Err(ep_err(format!("the {} hand could not be fitted at any frame", g.hand.as_str())));
+    }
+    let held = n - fitted.len();
+    if held > 0 {
+        warnings.push(WARN.make(
+            Severity::Info,
+            "frames_held",
+            format!("{held} frames of the {} hand had no fit and hold the nearest fitted pose", g.hand.as_str()),
+            Some(g.hand),
+            None,
+        ));
+    }
+    let ik: Vec<HandPose> = (0..n)
+        .map(|f| {
+            let nearest = fitted.iter().min_by_key(|&&h| (h as i64 - f as i64).abs()).copied().expect("some fitted frame");
+            fits[nearest].as_ref().expect("fitted").pose.clone()
+        })
+        .collect();
+    let correction = Correction::between(&ik[g.frame], &g.pose);
+
+    // The hand's rigid motion from the transition on.
+    let src = model.keypoints(&ik[g.frame]);
+    let mut base = [0.0; NUM_KEYPOINTS];
+    let tracked = |f: usize| -> [Option<Vector3<f64>>; NUM_KEYPOINTS] {
+        let mut d = [None; NUM_KEYPOINTS];
+        for k in 0..NUM_KEYPOINTS {
+            if targets[f].confidence[k] > 0.0 {
+                d[k] = targets[f].keypoints[k];
+            }
+        }
+        d
+    };
+    // Weights constant over the sequence (a keypoint's per-frame confidence would move the fit
+    // whenever the model's keypoints and the tracked ones disagree); a missing keypoint drops out.
+    for k in 0..NUM_KEYPOINTS {
+        base[k] = if PALM.contains(&k) { cfg.palm_weight } else { 1.0 };
+    }
+    let half = ((cfg.motion_window_s * ep.meta.fps).round() as usize).max(1);
+    let mut palm_only = [0.0; NUM_KEYPOINTS];
+    for k in PALM {
+        palm_only[k] = 1.0;
+    }
+    // Rigid fits of every keypoint (robust: fingers still closing just before the transition,
+    // or shifting during manipulation, lose weight).
+    let mut raw: Vec<Option<(Isometry3<f64>, [f64; NUM_KEYPOINTS])>> = vec![None; n];
+    for f in g.frame.saturating_sub(half)..n {
+        raw[f] = robust_fit(&src, &tracked(f), &base, cfg.robust_scale_m);
+    }
+    let Some((anchor, _)) = raw[g.frame] else {
+        return Err(ep_err(format!("the {} hand has fewer than 3 tracked keypoints at the transition frame {}", g.hand.as_str(), g.frame)));
+    };
+    // Release: the fingers leave the grip configuration, seen from the palm (mean distance of the
+    // finger keypoints from where the palm's rigid motion carries them, above its level just
+    // after the transition).
+    let drift: Vec<f64> = (0..n)
+        .map(|f| {
+            if f < g.frame {
+                return f64::NAN;
+            }
+            let Some((p, _)) = robust_fit(&src, &tracked(f), &palm_only, 1.0) else { return f64::NAN };
+            let d = tracked(f);
+            let v: Vec<f64> = (0..NUM_KEYPOINTS)
+                .filter(|k| !PALM.contains(k))
+                .filter_map(|k| d[k].map(|q| ((p * Point3::from(src[k])).coords - q).norm()))
+                .collect();
+            if v.len() < 3 { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+        })
+        .collect();
+    let mut early: Vec<f64> = drift[g.frame..(g.frame + half + 1).min(n)].iter().copied().filter(|d| d.is_finite()).collect();
+    early.sort_by(f64::total_cmp);
+    let level = early.get(early.len() / 2).copied().unwrap_or(0.0);
+    let mut release = n;
+    let need = cfg.release_frames.max(1);
+    let mut run_len = 0;
+    for f in g.frame + 1..n {
+        if drift[f] - level > cfg.release_distance_m {
+            run_len += 1;
+            if run_len >= need {
+                let mut start = f + 1 - run_len;
+                while start > g.frame + 1 && drift[start - 1].is_finite() && drift[start - 1] - level > 0.3 * cfg.release_distance_m {
+                    start -= 1;
+                }
+                release = start;
+                break;
+            }
+        } else {
+            run_len = 0;
+        }
+    }
+    let release_source = if release < n { "detected" } else { "end" };
+    // After the release the fingers open: the palm alone carries the regression's last window.
+    for f in release..n.min(release + half + 1) {
+        raw[f] = robust_fit(&src, &tracked(f), &palm_only, cfg.robust_scale_m);
+    }
+    // Motion relative to the transition: the regressed fits (missing ones held), anchored at the
+    // regressed fit of the transition frame.
+    let pivot = Point3::from(src.iter().sum::<Vector3<f64>>() / NUM_KEYPOINTS as f64);
+    let fits_only: Vec<Option<Isometry3<f64>>> = raw.iter().map(|r| r.map(|(t, _)| t)).collect();
+    let regressed = regress_motion(&fits_only, g.frame.saturating_sub(half), release, half, &pivot);
+    let anchor = regressed[g.frame].unwrap_or(anchor);
+    let mut motion: Vec<Isometry3<f64>> = vec![Isometry3::identity(); n];
+    let mut last = Isometry3::identity();
+    for f in g.frame..release {
+        if let Some(t) = regressed[f] {
+            last = t * anchor.inverse();
+        }
+        motion[f] = last;
+    }
+
+    // Object poses.
+    let source = ep.object_poses.get(&g.uid).filter(|p| p.get(g.frame).is_some_and(Option::is_some));
+    let use_source = match cfg.object_motion {
+        ObjectMotion::Auto => source.is_some(),
+        ObjectMotion::Hand => false,
+        ObjectMotion::Source => {
+            if source.is_none() {
+                return Err(PropagateError::Object {
+                    uid: g.uid.clone(),
+                    reason: "object_motion is `source` but the episode has no pose of this object at the transition".into(),
+                });
+            }
+            true
+        }
+    };
+    let shift = Isometry3::from_parts(Translation3::from(g.offset), UnitQuaternion::identity());
+    let objects: Vec<Isometry3<f64>> = if let (true, Some(poses)) = (use_source, source) {
+        let mut last = g.world_from_object;
+        (0..n)
+            .map(|f| {
+                if let Some(p) = poses.get(f).copied().flatten() {
+                    last = shift * hoiprior_core::frames::iso_from_pose(&p);
+                }
+                if f == g.frame { g.world_from_object } else { last }
+            })
+            .collect()
+    } else {
+        let mut v = vec![g.world_from_object; n];
+        for f in g.frame..release {
+            v[f] = motion[f] * g.world_from_object;
+        }
+        let put = v[release.saturating_sub(1).max(g.frame)];
+        for p in v.iter_mut().skip(release) {
+            *p = put;
+        }
+        v
+    };
+
+    // Hand poses.
+    let window_start = (g.frame + 1).saturating_sub(cfg.window_frames);
+    let fade_out = ((cfg.fade_out_s * ep.meta.fps).round() as usize).max(1);
+    let aligned_wrist = g.pose.world_from_wrist();
+    let riding = |f: usize| -> HandPose {
+        let mut p = correction.apply(&ik[f], 1.0);
+        if !use_source {
+            let w = motion[f] * aligned_wrist;
+            p.global = w.rotation.scaled_axis();
+            p.translation = w.translation.vector;
+        }
+        p
+    };
+    // At the release the riding wrist hands over to the tracked one: the difference fades out.
+    let last_ride = release.saturating_sub(1).max(g.frame);
+    let handover = {
+        let r = riding(last_ride).world_from_wrist();
+        let c = correction.apply(&ik[last_ride], 1.0).world_from_wrist();
+        r * c.inverse()
+    };
+    let mut poses = Vec::with_capacity(n);
+    let mut phases = Vec::with_capacity(n);
+    for f in 0..n {
+        let (pose, phase) = if f == g.frame {
+            (g.pose.clone(), Phase::Manipulation)
+        } else if f < window_start {
+            (ik[f].clone(), Phase::Before)
+        } else if f < g.frame {
+            let w = smoothstep((f - window_start + 1) as f64 / (g.frame - window_start + 1) as f64);
+            (correction.apply(&ik[f], w), Phase::Approach)
+        } else if f < release {
+            (riding(f), Phase::Manipulation)
+        } else {
+            let s = smoothstep((f - release + 1) as f64 / fade_out as f64);
+            let mut p = correction.apply(&ik[f], 1.0 - s);
+            let h = Isometry3::from_parts(
+                Translation3::from(handover.translation.vector * (1.0 - s)),
+                UnitQuaternion::identity().slerp(&handover.rotation, 1.0 - s),
+            );
+            let w = h * p.world_from_wrist();
+            p.global = w.rotation.scaled_axis();
+            p.translation = w.translation.vector;
+            (p, Phase::After)
+        };
+        poses.push(pose);
+        phases.push(phase);
+    }
+
+    // Metrics on every frame (the hand moved into the object's frame: one solid for all), and the
+    // repair of frames that penetrate.
+    let solid =
+        Solid::new(&g.mesh, Isometry3::identity()).map_err(|e| PropagateError::Object { uid: g.uid.clone(), reason: e.to_string() })?;
+    let metrics_at = |pose: &HandPose, object: &Isometry3<f64>| -> Result<HandObjectMetrics, PropagateError> {
+        let inv = object.inverse();
+        let verts: Vec<Vector3<f64>> = model.vertices(pose).iter().map(|v| (inv * Point3::from(*v)).coords).collect();
+        hand_object(&verts, model.faces(), model.fingerpads(), &solid, &cfg.metrics)
+            .map_err(|e| PropagateError::Object { uid: g.uid.clone(), reason: e.to_string() })
+    };
+    let mut frames = Vec::with_capacity(n);
+    for f in 0..n {
+        let mut pose = poses[f].clone();
+        let mut m = metrics_at(&pose, &objects[f])?;
+        let mut repaired = false;
+        if f != g.frame && m.penetration_depth_m > cfg.repair_threshold_m {
+            // The solver in the object's frame (the offset frozen at 0), hand moved there too.
+            let inv = objects[f].inverse();
+            let local = HandPose {
+                global: (inv.rotation * UnitQuaternion::from_scaled_axis(pose.global)).scaled_axis(),
+                translation: (inv * Point3::from(pose.translation)).coords,
+                articulation: pose.articulation.clone(),
+            };
+            let mut problem = Problem::new(&cfg.repair, model, &local, &solid, Some(Vector3::zeros()));
+            problem.translation_only = false;
+            if phases[f] == Phase::Manipulation {
+                problem.attract(&g.attracted);
+            }
+            let s = problem.solve(problem.start(Vector3::zeros()));
+            let fixed = pose_of(&s.z);
+            let back = HandPose {
+                global: (objects[f].rotation * UnitQuaternion::from_scaled_axis(fixed.global)).scaled_axis(),
+                translation: (objects[f] * Point3::from(fixed.translation)).coords,
+                articulation: fixed.articulation,
+            };
+            let m2 = metrics_at(&back, &objects[f])?;
+            if m2.penetration_depth_m < m.penetration_depth_m {
+                pose = back;
+                m = m2;
+                repaired = true;
+            }
+        }
+        frames.push(Frame { pose, world_from_object: objects[f], phase: phases[f], repaired, metrics: m });
+    }
+    let repaired = frames.iter().filter(|f| f.repaired).count();
+    if repaired > 0 {
+        warnings.push(WARN.make(
+            Severity::Info,
+            "frames_repaired",
+            format!("{repaired} frames penetrated the object deeper than {:.1} mm and were pushed out", 1e3 * cfg.repair_threshold_m),
+            Some(g.hand),
+            None,
+        ));
+    }
+    let deepest = frames
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.phase == Phase::Approach)
+        .max_by(|a, b| a.1.metrics.penetration_depth_m.total_cmp(&b.1.metrics.penetration_depth_m));
+    if let Some((f, fr)) = deepest
+        && fr.metrics.penetration_depth_m > 0.003
+    {
+        warnings.push(WARN.make(
+            Severity::Warning,
+            "approach_penetration",
+            format!("the approach still penetrates the object by {:.1} mm at frame {f} after repair", 1e3 * fr.metrics.penetration_depth_m),
+            Some(g.hand),
+            Some(f),
+        ));
+    }
+    for w in &warnings {
+        reporter.report(w.clone());
+    }
+    Ok(Output {
+        hand: g.hand,
+        uid: g.uid.clone(),
+        frames,
+        transition: g.frame,
+        release,
+        release_source,
+        window_start,
+        object_motion: if use_source { "source" } else { "hand" },
+        warnings,
+    })
+}
+
+impl Output {
+    /// The `summary.json` record.
+    pub fn report(&self, episode: &Episode, cfg: &Config, run_key: String) -> PropagateReport {
+        let max_in = |phase: Phase| {
+            100.0 * self.frames.iter().filter(|f| f.phase == phase).map(|f| f.metrics.penetration_depth_m).fold(0.0, f64::max)
+        };
+        let approach = 100.0
+            * self.frames[..self.transition]
+                .iter()
+                .filter(|f| f.phase == Phase::Approach)
+                .map(|f| f.metrics.penetration_depth_m)
+                .fold(0.0, f64::max);
+        PropagateReport {
+            schema_version: SCHEMA_VERSION.to_string(),
+            episode: episode.meta.id.clone(),
+            stage_version: VERSION.to_string(),
+            run_key,
+            hand: self.hand,
+            object: self.uid.clone(),
+            transition_frame: self.transition,
+            release_frame: self.release,
+            release_source: self.release_source.to_string(),
+            window_start: self.window_start,
+            object_motion: self.object_motion.to_string(),
+            contact_threshold_m: cfg.metrics.contact_threshold_m,
+            repaired_frames: self.frames.iter().filter(|f| f.repaired).count(),
+            max_approach_penetration_cm: approach,
+            max_manipulation_penetration_cm: max_in(Phase::Manipulation),
+            frames: self
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(i, f)| FrameMetrics {
+                    frame: i,
+                    phase: f.phase,
+                    penetration_depth_cm: 100.0 * f.metrics.penetration_depth_m,
+                    contact_ratio: f.metrics.contact_ratio,
+                    fingerpads_in_contact: f.metrics.fingerpads_in_contact.clone(),
+                    repaired: f.repaired,
+                })
+                .collect(),
+            warnings: self.warnings.clone(),
+        }
+    }
+}
+
+pub mod eval;
