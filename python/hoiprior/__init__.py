@@ -59,6 +59,8 @@ __all__ = [
     "align",
     "signed_distance",
     "hand_object_metrics",
+    "export",
+    "PriorDataset",
 ]
 
 
@@ -312,3 +314,6 @@ def hand_object_metrics(
     )
     result: dict[str, Any] = json.loads(text)
     return result
+
+
+from .prior import PriorDataset, export  # noqa: E402  (after the core API it builds on)

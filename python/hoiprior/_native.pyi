@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "signed_distance", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "read_prior_grasp", "signed_distance", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
@@ -83,3 +83,13 @@ def hand_object_metrics(
     contact_threshold_m: float = 0.005,
     voxel_pitch_m: float = 0.005,
 ) -> str: ...
+def export_episode(
+    path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    object: str = "episode",
+    model: str = "open",
+    config_json: str = "{}",
+) -> str: ...
+def read_prior_grasp(
+    path: str | os.PathLike[str], hand: str = "right", part: str = "grasp", fields: list[str] | None = None
+) -> dict[str, Any]: ...

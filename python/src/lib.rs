@@ -354,6 +354,104 @@ fn align_err(e: hoiprior_align::AlignError) -> PyErr {
     }
 }
 
+fn export_err(e: hoiprior_export::ExportError) -> PyErr {
+    use hoiprior_export::ExportError as X;
+    match e {
+        X::Config(_) => InvalidInputError::new_err(e.to_string()),
+        X::File { ref reason, .. } if reason.contains("no such file") => pyo3::exceptions::PyFileNotFoundError::new_err(e.to_string()),
+        X::File { .. } | X::SchemaVersion { .. } => CorruptFileError::new_err(e.to_string()),
+        X::Episode { .. } => HoipriorError::new_err(e.to_string()),
+    }
+}
+
+fn pipeline_err(e: hoiprior_jobs::pipeline::PipelineError) -> PyErr {
+    use hoiprior_jobs::pipeline::PipelineError as P;
+    match e {
+        P::Dataset(d) => to_py_err(d),
+        P::Align { source, .. } => align_err(source),
+        P::Export { source, .. } => export_err(source),
+        P::Input { .. } => NeedsInputError::new_err(e.to_string()),
+        P::Transitions { .. } | P::Propagate { .. } => HoipriorError::new_err(e.to_string()),
+    }
+}
+
+/// Transitions → align → propagate → export on one episode, added to the dataset at `out_dir`.
+/// `object`: `episode` or a `hoi lift` folder. `config_json`: `{transitions, align, propagate,
+/// export}` sections, each optional. Returns `{file, row, propagate}` as JSON.
+#[pyfunction]
+#[pyo3(signature = (path, out_dir, object="episode", model="open", config_json="{}"))]
+fn export_episode(py: Python<'_>, path: PathBuf, out_dir: PathBuf, object: &str, model: &str, config_json: &str) -> PyResult<String> {
+    use hoiprior_jobs::pipeline::{Objects, Settings, prior_episode};
+    let v: serde_json::Value = serde_json::from_str(config_json).map_err(|e| InvalidInputError::new_err(format!("config: {e}")))?;
+    let section = |k: &str| v.get(k).map(|x| x.to_string());
+    let mut s = Settings { model: model.to_string(), ..Settings::default() };
+    if let Some(obj) = v.as_object()
+        && let Some(bad) = obj.keys().find(|k| !["transitions", "align", "propagate", "export"].contains(&k.as_str()))
+    {
+        return Err(InvalidInputError::new_err(format!("config: unknown section {bad:?} (transitions, align, propagate, export)")));
+    }
+    if let Some(t) = section("transitions") {
+        s.transitions = serde_json::from_str(&t).map_err(|e| InvalidInputError::new_err(format!("config transitions: {e}")))?;
+    }
+    if let Some(t) = section("align") {
+        s.align = hoiprior_align::config_from_json(&t).map_err(align_err)?;
+    }
+    if let Some(t) = section("propagate") {
+        s.propagate = hoiprior_propagate::config_from_json(&t).map_err(|e| InvalidInputError::new_err(e.to_string()))?;
+    }
+    if let Some(t) = section("export") {
+        s.export = hoiprior_export::config_from_json(&t).map_err(export_err)?;
+    }
+    let objects = if object == "episode" { Objects::Episode } else { Objects::Lifted(PathBuf::from(object)) };
+    let r = py.detach(|| prior_episode(&path, &objects, &s, &out_dir)).map_err(pipeline_err)?;
+    Ok(serde_json::json!({ "file": r.added.file, "row": r.added.row, "propagate": r.reports, "warnings": r.warnings }).to_string())
+}
+
+fn array_to_py<'py>(py: Python<'py>, a: hoiprior_export::Array) -> PyResult<Bound<'py, PyAny>> {
+    use hoiprior_export::Data;
+    let shape = a.shape.clone();
+    Ok(match a.data {
+        Data::F32(v) => PyArray1::from_vec(py, v).reshape(shape)?.into_any(),
+        Data::U8(v) => PyArray1::from_vec(py, v).reshape(shape)?.into_any(),
+        Data::U32(v) => PyArray1::from_vec(py, v).reshape(shape)?.into_any(),
+        Data::I64(v) => PyArray1::from_vec(py, v).reshape(shape)?.into_any(),
+    })
+}
+
+/// One grasp of a prior file: `{fields: {name: array}, object: {name: array}, id, hand,
+/// object_uid, instruction, transition_frame, window_start}`. `part`: `grasp` (the window) or
+/// `full`; `fields`: names to read (all when `None`).
+#[pyfunction]
+#[pyo3(signature = (path, hand="right", part="grasp", fields=None))]
+fn read_prior_grasp<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    hand: &str,
+    part: &str,
+    fields: Option<Vec<String>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let side = parse_side(hand)?;
+    let g = py.detach(|| hoiprior_export::read_grasp(&path, side, part, fields.as_deref())).map_err(export_err)?;
+    let d = PyDict::new(py);
+    let f = PyDict::new(py);
+    for (k, a) in g.fields {
+        f.set_item(k, array_to_py(py, a)?)?;
+    }
+    let o = PyDict::new(py);
+    for (k, a) in g.object_arrays {
+        o.set_item(k, array_to_py(py, a)?)?;
+    }
+    d.set_item("fields", f)?;
+    d.set_item("object", o)?;
+    d.set_item("id", g.id)?;
+    d.set_item("hand", g.hand.as_str())?;
+    d.set_item("object_uid", g.object)?;
+    d.set_item("instruction", g.instruction)?;
+    d.set_item("transition_frame", g.transition_frame)?;
+    d.set_item("window_start", g.window_start)?;
+    Ok(d)
+}
+
 /// Run the `align` stage on an episode file against a `hoi lift` folder or a mesh file with a
 /// pose (`x,y,z,qw,qx,qy,qz`); returns the report as JSON.
 #[pyfunction]
@@ -489,5 +587,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit_hand, m)?)?;
     m.add_function(wrap_pyfunction!(detect_transitions, m)?)?;
     m.add_function(wrap_pyfunction!(write_synth_fixture, m)?)?;
+    m.add_function(wrap_pyfunction!(export_episode, m)?)?;
+    m.add_function(wrap_pyfunction!(read_prior_grasp, m)?)?;
     Ok(())
 }

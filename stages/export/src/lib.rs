@@ -541,3 +541,40 @@ pub fn run(cfg: &Config, input: &Input<'_>, _reporter: &mut dyn Reporter) -> Res
         grasps,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn basis_is_seeded_and_inside_the_ball() {
+        let a = bps_basis(256, 0.15, 7);
+        assert_eq!(a, bps_basis(256, 0.15, 7));
+        assert_ne!(a, bps_basis(256, 0.15, 8));
+        assert!(a.iter().all(|p| p.norm() <= 0.15));
+    }
+
+    #[test]
+    fn window_pads_before_the_first_frame() {
+        let mut full = BTreeMap::new();
+        full.insert("x".to_string(), Array::f32(vec![4, 2], (0..8).map(|v| v as f32).collect()));
+        full.insert("valid".to_string(), Array { shape: vec![4], data: Data::U8(vec![1; 4]) });
+        let w = window(&full, -2, 5);
+        assert_eq!(w["x"].shape, vec![5, 2]);
+        assert_eq!(w["x"].f32_values().unwrap(), &[0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(w["valid"].data, Data::U8(vec![0, 0, 1, 1, 1]));
+    }
+
+    #[test]
+    fn splits_are_stable_and_proportional() {
+        let cfg = Config::default();
+        let counts = (0..2000).map(|i| dataset::split_of(&format!("task{i}/mug"), &cfg)).fold([0usize; 3], |mut c, s| {
+            c[["train", "val", "test"].iter().position(|x| *x == s).unwrap()] += 1;
+            c
+        });
+        assert!((1500..1700).contains(&counts[0]) && (140..260).contains(&counts[1]), "{counts:?}");
+        assert_eq!(dataset::split_of("pick/mug", &cfg), dataset::split_of("pick/mug", &cfg));
+        assert_eq!(sanitize("a b/c"), "a_b_c");
+        assert!(config_from_json(r#"{"train_fraction": 0.9, "val_fraction": 0.2}"#).is_err());
+    }
+}

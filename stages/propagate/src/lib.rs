@@ -320,7 +320,7 @@ pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     k.f64s(&g.mesh.triangles.iter().flatten().map(|&i| i as f64).collect::<Vec<f64>>());
     let p = pose_from_iso(&g.world_from_object);
     k.f64s(&p.translation).f64s(&p.rotation_wxyz).f64s(g.offset.as_slice());
-    k.f64s(&g.pose.to_vec().as_slice().to_vec());
+    k.f64s(g.pose.to_vec().as_slice());
     for a in &g.attracted {
         k.bytes(a.as_bytes());
     }
@@ -686,3 +686,54 @@ impl Output {
 }
 
 pub mod eval;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quadratic_regression_keeps_accelerations() {
+        // A rotation about a pivot far from the origin plus an accelerating translation, one
+        // fit missing: exact for the regression (a Gaussian would flatten the acceleration; the
+        // cubic term is exact where the window is symmetric).
+        let pivot = Point3::new(0.4, -0.1, 0.8);
+        let motion = |t: f64| {
+            let r = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.01 * t + 0.002 * t * t);
+            let d = Vector3::new(0.002 * t * t, 1e-6 * t * t * t, 0.01 * t);
+            Isometry3::from_parts(Translation3::from(pivot.coords + d - r * pivot.coords), r)
+        };
+        let fits: Vec<Option<Isometry3<f64>>> = (0..40).map(|f| (f != 17).then(|| motion(f as f64))).collect();
+        let out = regress_motion(&fits, 5, 35, 4, &pivot);
+        for f in 5..35 {
+            let (a, b) = (out[f].unwrap(), motion(f as f64));
+            let e = ((a * pivot) - (b * pivot)).norm();
+            // Rotation residual of the small-angle parametrization only.
+            assert!(e < 5e-5 && a.rotation.angle_to(&b.rotation) < 1e-3, "frame {f}: {e}");
+        }
+    }
+
+    #[test]
+    fn correction_fades_between_poses() {
+        let from =
+            HandPose { global: Vector3::new(0.1, 0.2, 0.3), translation: Vector3::new(0.4, 0.0, 0.9), articulation: vec![0.1, -0.2] };
+        let to =
+            HandPose { global: Vector3::new(0.2, 0.1, 0.35), translation: Vector3::new(0.41, 0.01, 0.9), articulation: vec![0.3, -0.1] };
+        let c = Correction::between(&from, &to);
+        let full = c.apply(&from, 1.0);
+        assert!((full.global - to.global).norm() < 1e-12 && (full.translation - to.translation).norm() < 1e-12);
+        assert!(full.articulation.iter().zip(&to.articulation).all(|(a, b)| (a - b).abs() < 1e-12));
+        let none = c.apply(&from, 0.0);
+        assert!((none.global - from.global).norm() < 1e-12);
+        assert_eq!(smoothstep(0.0), 0.0);
+        assert_eq!(smoothstep(1.0), 1.0);
+        assert!((smoothstep(0.5) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_configs_are_refused() {
+        assert!(config_from_json(r#"{"window_frames": 0}"#).unwrap_err().to_string().contains("window_frames"));
+        assert!(config_from_json(r#"{"release_distance_m": -1}"#).is_err());
+        assert!(config_from_json(r#"{"nope": 1}"#).is_err());
+        assert_eq!(config_from_json("{}").unwrap(), Config::default());
+    }
+}
