@@ -662,6 +662,20 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
             }
         }
     }
+    // Stages `propagate` and `export`: the prior dataset of the synthetic episodes (their own
+    // object meshes and poses at each detected transition).
+    let prior = out.join("prior");
+    println!("\nPrior dataset (stages `propagate` and `export`) under {}:", prior.display());
+    let settings = hoiprior_jobs::pipeline::Settings::default();
+    for src in sources.iter().filter(|s| s.extension().is_some_and(|e| e == "mcap")) {
+        match export_cmd::export(src, &hoiprior_jobs::pipeline::Objects::Episode, &settings, &prior) {
+            Ok(r) => export_cmd::print(&r, &prior),
+            Err(e) => {
+                failures += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
     if failures > 0 {
         bail!("{failures} demo episodes failed");
     }
