@@ -77,7 +77,7 @@ fn bad_input_is_a_clear_error_with_exit_code_2() {
 fn version_and_help() {
     let v = hoi(&["--version"]);
     assert!(String::from_utf8_lossy(&v.stdout).starts_with("hoi "));
-    for sub in ["inspect", "convert", "demo"] {
+    for sub in ["inspect", "convert", "demo", "export"] {
         let h = hoi(&[sub, "--help"]);
         assert!(h.status.success());
         assert!(String::from_utf8_lossy(&h.stdout).contains("Usage: hoi"));
@@ -373,4 +373,39 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["grasps"].as_u64(), Some(3));
     assert!(v["after_penetration_cm"].as_f64().unwrap() < v["before_penetration_cm"].as_f64().unwrap() + 0.05);
+}
+
+#[test]
+fn export_builds_a_dataset_and_eval_propagate_scores_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("synth");
+    let ds = tmp.path().join("prior");
+    let out = hoi(&["synth", "--out", d.to_str().unwrap(), "--episodes", "2", "--seed", "8", "--no-render"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ep = d.join("synth-8-0000.mcap");
+    let out = hoi(&["export", ep.to_str().unwrap(), "--out", ds.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["row"]["id"], "synth-8-0000");
+    assert!(std::path::Path::new(v["file"].as_str().unwrap()).exists());
+    assert!(ds.join("manifest.jsonl").exists() && ds.join("meta/info.json").exists());
+    let text =
+        String::from_utf8_lossy(&hoi(&["export", d.join("synth-8-0001.mcap").to_str().unwrap(), "--out", ds.to_str().unwrap()]).stdout)
+            .to_string();
+    assert!(text.contains("exported synth-8-0001") && text.contains("split"), "{text}");
+    assert_eq!(std::fs::read_to_string(ds.join("manifest.jsonl")).unwrap().lines().count(), 2);
+    // Bad inputs: clear errors with exit code 2.
+    let bad = hoi(&["export", ep.to_str().unwrap(), "--out", ds.to_str().unwrap(), "--object", "nowhere.ply"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("nowhere.ply"));
+    let cfg = tmp.path().join("bad.json");
+    std::fs::write(&cfg, r#"{"propagate": {"window_frames": 0}}"#).unwrap();
+    let bad = hoi(&["export", ep.to_str().unwrap(), "--out", ds.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("window_frames"));
+    let out = hoi(&["eval", "propagate", d.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["episodes"], 2);
+    assert!(v["motion_error_max_mm"].as_f64().unwrap() < 5.0, "{v}");
 }
