@@ -360,6 +360,16 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     }
     assert!(g["after"]["penetration_depth_cm"].as_f64().unwrap() < 0.3, "{g}");
 
+    // The lifted object into a prior dataset (export with the lift folder).
+    let ds = tmp.path().join("prior");
+    let out = hoi(&["export", ep.to_str().unwrap(), "--object", lifted.to_str().unwrap(), "--out", ds.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let lift: serde_json::Value = serde_json::from_slice(&std::fs::read(lifted.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v["row"]["grasps"][0]["object"], lift["objects"][0]["uid"]);
+    let prov = hoiprior_export::read(std::path::Path::new(v["file"].as_str().unwrap())).unwrap().provenance;
+    assert!(prov.stages.contains_key("lift") && prov.stages.contains_key("export"), "{prov:?}");
+
     // A mesh file needs its pose; a bad pose is a clear error.
     let mesh = lifted.join("object.ply");
     let out = hoi(&["align", ep.to_str().unwrap(), "--object", mesh.to_str().unwrap(), "--frame", "3"]);

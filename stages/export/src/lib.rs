@@ -230,30 +230,9 @@ pub struct Input<'a> {
     pub provenance: Provenance,
 }
 
-/// EgoDex joint names of our 21 keypoints (`right` + `IndexFingerTip`, ...).
-pub const EGODEX_JOINTS: [&str; NUM_KEYPOINTS] = [
-    "Hand",
-    "ThumbKnuckle",
-    "ThumbIntermediateBase",
-    "ThumbIntermediateTip",
-    "ThumbTip",
-    "IndexFingerKnuckle",
-    "IndexFingerIntermediateBase",
-    "IndexFingerIntermediateTip",
-    "IndexFingerTip",
-    "MiddleFingerKnuckle",
-    "MiddleFingerIntermediateBase",
-    "MiddleFingerIntermediateTip",
-    "MiddleFingerTip",
-    "RingFingerKnuckle",
-    "RingFingerIntermediateBase",
-    "RingFingerIntermediateTip",
-    "RingFingerTip",
-    "LittleFingerKnuckle",
-    "LittleFingerIntermediateBase",
-    "LittleFingerIntermediateTip",
-    "LittleFingerTip",
-];
+/// EgoDex joint names of our 21 keypoints (prefixed by the side: `rightIndexFingerTip`), the
+/// EgoDex adapter's table.
+pub use hoiprior_datasets::egodex::ARKIT_JOINTS as EGODEX_JOINTS;
 
 /// The basis point set: `points` uniform in a ball of `radius` (seeded, the same on every
 /// machine).

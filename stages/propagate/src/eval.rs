@@ -53,14 +53,6 @@ pub fn score(out: &Output, truth: &[Isometry3<f64>], true_release: usize, true_c
         // The true motion applied to the aligned object at the transition.
         let expected = truth[f] * truth[g].inverse() * out.frames[g].world_from_object;
         motion.push(at(p, &expected));
-        if std::env::var_os("HOIPRIOR_DEBUG_PROPAGATE").is_some() {
-            eprintln!(
-                "frame {f}: pos {:.2} mm rot {:.2} deg motion {:.2} mm",
-                1e3 * pos[pos.len() - 1],
-                rot[rot.len() - 1],
-                1e3 * motion[motion.len() - 1]
-            );
-        }
     }
     let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);

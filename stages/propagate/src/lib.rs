@@ -310,6 +310,35 @@ fn regress_motion(fits: &[Option<Isometry3<f64>>], lo: usize, hi: usize, half: u
     out
 }
 
+/// `pose` translated out of the object (at `world_from_object`; `solid` in the object's frame)
+/// until its deepest vertex is within `target`: each step moves the wrist along the
+/// depth-weighted mean outward gradient of the penetrating vertices by the deepest depth. `None`
+/// when nothing penetrates or the gradients cancel.
+fn push_out(model: &dyn HandModel, pose: &HandPose, world_from_object: &Isometry3<f64>, solid: &Solid, target: f64) -> Option<HandPose> {
+    let inv = world_from_object.inverse();
+    let mut p = pose.clone();
+    let mut moved = false;
+    for _ in 0..6 {
+        let (mut dir, mut deepest) = (Vector3::zeros(), 0.0f64);
+        for v in model.vertices(&p) {
+            let local = (inv * Point3::from(v)).coords;
+            if let Some(h) = hoiprior_core::metrics::query_band(solid, &local, 0.0)
+                && h.distance < 0.0
+            {
+                dir += world_from_object.rotation * h.gradient * -h.distance;
+                deepest = deepest.max(-h.distance);
+            }
+        }
+        if deepest <= target {
+            break;
+        }
+        let d = dir.try_normalize(1e-12)?;
+        p.translation += d * (deepest - 0.5 * target);
+        moved = true;
+    }
+    moved.then_some(p)
+}
+
 /// The run key: config, stage version, model, the grasp (frame, mesh, poses) and the track.
 pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     let g = &input.grasp;
@@ -588,10 +617,24 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
                 translation: (objects[f] * Point3::from(fixed.translation)).coords,
                 articulation: fixed.articulation,
             };
+            let (mut best_pose, mut best) = (pose.clone(), m.clone());
             let m2 = metrics_at(&back, &objects[f])?;
-            if m2.penetration_depth_m < m.penetration_depth_m {
-                pose = back;
-                m = m2;
+            if m2.penetration_depth_m < best.penetration_depth_m {
+                (best_pose, best) = (back, m2);
+            }
+            // What the solver leaves (its soft hinge balances the keypoint closeness): the whole
+            // hand pushed out along the penetrating vertices' mean surface normal.
+            if best.penetration_depth_m > cfg.repair_threshold_m
+                && let Some(out) = push_out(model, &best_pose, &objects[f], &solid, 0.5 * cfg.repair_threshold_m)
+            {
+                let m3 = metrics_at(&out, &objects[f])?;
+                if m3.penetration_depth_m < best.penetration_depth_m {
+                    (best_pose, best) = (out, m3);
+                }
+            }
+            if best.penetration_depth_m < m.penetration_depth_m {
+                pose = best_pose;
+                m = best;
                 repaired = true;
             }
         }
