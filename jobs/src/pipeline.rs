@@ -24,6 +24,21 @@ pub enum Objects {
     Lifted(PathBuf),
 }
 
+/// `align`'s `coarse_prior_m` for objects at the source's own poses (mocap, synthetic) when the
+/// config leaves it at 0: those poses are near exact, so the coarse search should not slide the
+/// object along directions the contacts leave open (measured on synthetic episodes with the true
+/// object: 9.4 → 5.8 mm transition error on 8 episodes).
+pub const SOURCE_POSE_PRIOR_M: f64 = 0.01;
+
+/// The align config for `objects`: [`SOURCE_POSE_PRIOR_M`] for the episode's own poses.
+pub fn align_config(s: &Settings, objects: &Objects) -> hoiprior_align::Config {
+    let mut c = s.align.clone();
+    if matches!(objects, Objects::Episode) && c.coarse_prior_m == 0.0 {
+        c.coarse_prior_m = SOURCE_POSE_PRIOR_M;
+    }
+    c
+}
+
 /// Settings of every stage of the pipeline.
 #[derive(Debug, Clone, Default)]
 pub struct Settings {
@@ -147,9 +162,10 @@ pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &S
         });
     }
     let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps };
-    let align_key = hoiprior_align::run_key(&s.align, &input);
-    let aligned = hoiprior_align::run(&s.align, &input, &mut Collect::default())
-        .map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    let acfg = align_config(s, objects);
+    let align_key = hoiprior_align::run_key(&acfg, &input);
+    let aligned =
+        hoiprior_align::run(&acfg, &input, &mut Collect::default()).map_err(|source| PipelineError::Align { path: path.into(), source })?;
     stages.insert(hoiprior_align::NAME.into(), StageProvenance { version: hoiprior_align::VERSION.into(), run_key: align_key });
     let mut warnings: Vec<String> = aligned.warnings.iter().map(|w| format!("align [{}]: {}", w.code, w.message)).collect();
     // One grasp window for both stages: the export's.
@@ -242,7 +258,7 @@ pub fn propagate_truth(
     let spec = ModelSpec::parse(if s.model.is_empty() { "open" } else { &s.model }).map_err(|e| bad(format!("hand model: {e}")))?;
     let (left, right) = (spec.load(Side::Left).map_err(|e| bad(e.to_string()))?, spec.load(Side::Right).map_err(|e| bad(e.to_string()))?);
     let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
-    let aligned = hoiprior_align::run(&s.align, &input, &mut Collect::default())
+    let aligned = hoiprior_align::run(&align_config(s, &Objects::Episode), &input, &mut Collect::default())
         .map_err(|source| PipelineError::Align { path: path.into(), source })?;
     let (g, r) = aligned.grasps.first().ok_or_else(|| bad("the grasp was not aligned (hand not tracked)".into()))?;
     let grasp = AlignedGrasp {

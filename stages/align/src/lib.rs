@@ -103,6 +103,10 @@ pub struct Config {
     /// In that search each penetrating vertex costs its depth over this (a touching
     /// fingerpad scores 1).
     pub grip_penetration_scale_m: f64,
+    /// In that search an offset of this length from the given pose costs one touching
+    /// fingerpad (quadratic; 0: free): the search only moves the object where the grip gains
+    /// from it, not along directions the contacts leave open.
+    pub coarse_prior_m: f64,
 }
 
 impl Default for Config {
@@ -130,6 +134,7 @@ impl Default for Config {
             coarse_step_m: 0.015,
             coarse_levels: 2,
             grip_penetration_scale_m: 0.03,
+            coarse_prior_m: 0.0,
         }
     }
 }
@@ -149,6 +154,9 @@ impl Config {
         pos("candidate_distance_m", self.candidate_distance_m)?;
         pos("contact_frame_distance_m", self.contact_frame_distance_m)?;
         pos("grip_penetration_scale_m", self.grip_penetration_scale_m)?;
+        if !(self.coarse_prior_m >= 0.0 && self.coarse_prior_m.is_finite()) {
+            return Err(AlignError::Config(format!("coarse_prior_m must be zero or positive, got {}", self.coarse_prior_m)));
+        }
         if !(self.coarse_step_m >= 0.0 && self.coarse_step_m.is_finite()) {
             return Err(AlignError::Config(format!("coarse_step_m must be zero or positive, got {}", self.coarse_step_m)));
         }
@@ -263,9 +271,9 @@ fn pad_distances(
 /// How well the hand, fixed at its IK pose, grips the object moved by `t`: the fingerpads'
 /// Geman–McClure weights (1 touching, → 0 far) minus a penetration penalty (every penetrating
 /// solver vertex costs its depth in units of `grip_penetration_scale_m`).
-fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>) -> f64 {
+fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
     let far = 2.0 * cfg.max_contact_distance_m;
-    let mut score = 0.0;
+    let mut score = if cfg.coarse_prior_m > 0.0 { -((t - t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 };
     for ids in problem.pads.values() {
         let d = ids
             .iter()
@@ -287,7 +295,7 @@ fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>) -> f64 {
 /// The best offset of a 3 × 3 × 3 grid (±`coarse_step_m` around `t0`), refined by a second
 /// grid at half the step around the winner.
 fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vector3<f64> {
-    let mut best = (grip_score(cfg, problem, &t0), t0);
+    let mut best = (grip_score(cfg, problem, &t0, &t0), t0);
     let mut center = t0;
     for step in [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m].into_iter().take(cfg.coarse_levels) {
         if step <= 0.0 {
@@ -300,7 +308,7 @@ fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vecto
                         continue;
                     }
                     let t = center + Vector3::new(i as f64, j as f64, k as f64) * step;
-                    let s = grip_score(cfg, problem, &t);
+                    let s = grip_score(cfg, problem, &t, &t0);
                     if s > best.0 + 1e-9 {
                         best = (s, t);
                     }
