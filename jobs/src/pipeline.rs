@@ -233,8 +233,9 @@ pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &S
         .stages
         .insert(hoiprior_export::NAME.into(), StageProvenance { version: hoiprior_export::VERSION.into(), run_key: export_key });
     let xin = hoiprior_export::Input { provenance, ..xin };
-    let prior = hoiprior_export::run(&s.export, &xin, &mut Collect::default())
-        .map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    let mut rep = Collect::default();
+    let prior = hoiprior_export::run(&s.export, &xin, &mut rep).map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    warnings.extend(rep.0.iter().map(|w| format!("export [{}]: {}", w.code, w.message)));
     let info = hoiprior_export::dataset::info(&s.export, &right, s.propagate.metrics.contact_threshold_m);
     Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.1).collect(), warnings })
 }

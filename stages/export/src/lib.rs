@@ -38,9 +38,10 @@ use hoiprior_core::hand::HandModel;
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::metrics::Solid;
 use hoiprior_core::rng::Lcg;
-use hoiprior_core::stage::{Reporter, RunKey};
+use hoiprior_core::stage::{Reporter, RunKey, Warn};
 use hoiprior_propagate::Output as Propagated;
 use hoiprior_schemas::prior::{GraspQuality, Phase, PropagateReport, Provenance};
+use hoiprior_schemas::stage::Severity;
 use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION, Side};
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -53,6 +54,8 @@ pub use hdf::{read, read_grasp, write};
 pub const NAME: &str = "export";
 /// Stage version: bump when the written arrays change for the same config and input.
 pub const VERSION: &str = "1.0.0";
+
+const WARN: Warn = Warn { stage: NAME };
 
 /// Stage settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -440,7 +443,7 @@ pub fn sanitize(s: &str) -> String {
 }
 
 /// Build the prior file of one episode (pure: nothing is written).
-pub fn run(cfg: &Config, input: &Input<'_>, _reporter: &mut dyn Reporter) -> Result<PriorEpisode, ExportError> {
+pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<PriorEpisode, ExportError> {
     cfg.validate()?;
     let ep = input.episode;
     let err = |reason: String| ExportError::Episode { episode: ep.meta.id.clone(), reason };
@@ -464,6 +467,21 @@ pub fn run(cfg: &Config, input: &Input<'_>, _reporter: &mut dyn Reporter) -> Res
         };
         let full = grasp_fields(ep, model, p, g.mesh).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
         let start = p.transition as i64 + 1 - cfg.window_frames as i64;
+        if start < 0 {
+            reporter.report(WARN.make(
+                Severity::Info,
+                "window_padded",
+                format!(
+                    "the {} hand's transition is at frame {}: the {}-frame grasp window starts with {} padded frames (valid = 0)",
+                    p.hand.as_str(),
+                    p.transition,
+                    cfg.window_frames,
+                    -start
+                ),
+                Some(p.hand),
+                Some(0),
+            ));
+        }
         let grasp = window(&full, start, cfg.window_frames);
         let (bps, centre) = bps_encode(g.mesh, &basis).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
         let mut object_arrays = BTreeMap::new();
