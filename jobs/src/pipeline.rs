@@ -26,15 +26,27 @@ pub enum Objects {
 
 /// `align`'s `coarse_prior_m` for objects at the source's own poses (mocap, synthetic) when the
 /// config leaves it at 0: those poses are near exact, so the coarse search should not slide the
-/// object along directions the contacts leave open (measured on synthetic episodes with the true
-/// object: 9.4 → 5.8 mm transition error on 8 episodes).
+/// object along directions the contacts leave open.
 pub const SOURCE_POSE_PRIOR_M: f64 = 0.01;
+/// `align`'s `offset_weight` for those poses when the config leaves the default (0.01): a 1 mm
+/// offset costs as much as a 1 mm contact residual, so the hand correction, not the object,
+/// takes up the tracking error. Measured with the true object as input on 8 synthetic episodes:
+/// `align`'s transition error 9.4 mm (neither) → 5.8 mm (the search prior) → 1.45 mm (both),
+/// true contacts kept on all 8.
+pub const SOURCE_POSE_OFFSET_WEIGHT: f64 = 1.0;
 
-/// The align config for `objects`: [`SOURCE_POSE_PRIOR_M`] for the episode's own poses.
+/// The align config for `objects`: for the episode's own poses, [`SOURCE_POSE_PRIOR_M`] and
+/// [`SOURCE_POSE_OFFSET_WEIGHT`] where the config leaves those fields at their defaults.
 pub fn align_config(s: &Settings, objects: &Objects) -> hoiprior_align::Config {
     let mut c = s.align.clone();
-    if matches!(objects, Objects::Episode) && c.coarse_prior_m == 0.0 {
-        c.coarse_prior_m = SOURCE_POSE_PRIOR_M;
+    if matches!(objects, Objects::Episode) {
+        let d = hoiprior_align::Config::default();
+        if c.coarse_prior_m == d.coarse_prior_m {
+            c.coarse_prior_m = SOURCE_POSE_PRIOR_M;
+        }
+        if c.offset_weight == d.offset_weight {
+            c.offset_weight = SOURCE_POSE_OFFSET_WEIGHT;
+        }
     }
     c
 }
