@@ -113,7 +113,6 @@ pub fn mesh_ref(mesh: &hoiprior_core::mesh::TriMesh, uri: String, format: &str, 
     }
 }
 
-/// SHA-256 of bytes as lowercase hex.
 /// Write `bytes` to `path` through a temporary file beside it (`.<name>.tmp`), renamed into
 /// place: a reader never sees a half-written file, and a failed write leaves the old one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -126,6 +125,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, "rename into place", e))
 }
 
+/// SHA-256 of a file as lowercase hex, streamed (the file is never held in memory whole).
+pub fn sha256_file(path: &Path) -> Result<String> {
+    use sha2::Digest as _;
+    let mut f = std::fs::File::open(path).map_err(|e| DatasetError::io(path, "open", e))?;
+    let mut h = sha2::Sha256::new();
+    std::io::copy(&mut f, &mut h).map_err(|e| DatasetError::io(path, "read", e))?;
+    Ok(hex::encode(h.finalize()))
+}
+
+/// SHA-256 of bytes as lowercase hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest as _;
     hex::encode(sha2::Sha256::digest(bytes))

@@ -5,40 +5,19 @@ use hoiprior_datasets::load_episode;
 use hoiprior_datasets::synth::Truth;
 use hoiprior_jobs::pipeline::{EpisodeResult, Objects, Settings, prior_episode, propagate_truth};
 use hoiprior_propagate::eval::Score;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::Path;
 
-/// The JSON config of `hoi export` / `hoi eval propagate`: one optional section per stage.
-#[derive(Debug, Default, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct ConfigFile {
-    transitions: Option<serde_json::Value>,
-    align: Option<serde_json::Value>,
-    propagate: Option<serde_json::Value>,
-    export: Option<serde_json::Value>,
-}
-
-/// Settings from an optional config file, the model and the window.
+/// Settings from an optional config file (sections `transitions`, `align`, `propagate`,
+/// `export`), the model and the window.
 pub fn settings(config: Option<&Path>, model: &str, window: Option<usize>) -> Result<Settings> {
-    let mut s = Settings { model: model.to_string(), ..Settings::default() };
-    if let Some(p) = config {
-        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-        let f: ConfigFile = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a config (sections transitions, align, propagate, export)", p.display()))?;
-        let ctx = |section: &str| format!("{}: section {section}", p.display());
-        if let Some(v) = f.transitions {
-            s.transitions = serde_json::from_value(v).with_context(|| ctx("transitions"))?;
+    let mut s = match config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            Settings::from_json(&text, model).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
         }
-        if let Some(v) = f.align {
-            s.align = hoiprior_align::config_from_json(&v.to_string()).with_context(|| ctx("align"))?;
-        }
-        if let Some(v) = f.propagate {
-            s.propagate = hoiprior_propagate::config_from_json(&v.to_string()).with_context(|| ctx("propagate"))?;
-        }
-        if let Some(v) = f.export {
-            s.export = hoiprior_export::config_from_json(&v.to_string()).with_context(|| ctx("export"))?;
-        }
-    }
+        None => Settings { model: model.to_string(), ..Settings::default() },
+    };
     if let Some(w) = window {
         if w == 0 {
             bail!("--window must be at least 1 frame");

@@ -2,10 +2,10 @@
 //! or a lift folder), `align`, `propagate` per grasping hand, `export`.
 
 use hoiprior_align::GraspObject;
-use hoiprior_core::hand::{HandModel, ModelSpec};
+use hoiprior_core::hand::{HandModel, ModelSpec, SkinnedHand};
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::stage::Collect;
-use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_hex};
+use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_file};
 use hoiprior_export::dataset::Added;
 use hoiprior_propagate::AlignedGrasp;
 use hoiprior_schemas::prior::{PropagateReport, Provenance, StageProvenance};
@@ -58,8 +58,50 @@ pub struct Settings {
     pub align: hoiprior_align::Config,
     pub propagate: hoiprior_propagate::Config,
     pub export: hoiprior_export::Config,
-    /// Hand model spec: `open`, `mano:PATH.npz[,pca=N]`, `umetrack:PATH.json`.
+    /// Hand model spec: `open` (also when empty), `mano:PATH.npz[,pca=N]`, `umetrack:PATH.json`.
     pub model: String,
+}
+
+/// The JSON config of the pipeline: one optional section per stage, each the stage's own config.
+#[derive(Debug, Default, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct ConfigSections {
+    transitions: Option<serde_json::Value>,
+    align: Option<serde_json::Value>,
+    propagate: Option<serde_json::Value>,
+    export: Option<serde_json::Value>,
+}
+
+impl Settings {
+    /// Settings from a JSON config with optional sections `transitions`, `align`, `propagate` and
+    /// `export` (unknown sections and fields refused), with hand model `model`.
+    pub fn from_json(text: &str, model: &str) -> Result<Self, String> {
+        let f: ConfigSections = serde_json::from_str(text).map_err(|e| {
+            let what = if e.to_string().starts_with("unknown field") { "unknown section" } else { "not a config" };
+            format!("{what} (sections transitions, align, propagate, export): {e}")
+        })?;
+        let mut s = Settings { model: model.to_string(), ..Settings::default() };
+        if let Some(v) = f.transitions {
+            s.transitions = serde_json::from_value(v).map_err(|e| format!("section transitions: {e}"))?;
+        }
+        if let Some(v) = f.align {
+            s.align = hoiprior_align::config_from_json(&v.to_string()).map_err(|e| format!("section align: {e}"))?;
+        }
+        if let Some(v) = f.propagate {
+            s.propagate = hoiprior_propagate::config_from_json(&v.to_string()).map_err(|e| format!("section propagate: {e}"))?;
+        }
+        if let Some(v) = f.export {
+            s.export = hoiprior_export::config_from_json(&v.to_string()).map_err(|e| format!("section export: {e}"))?;
+        }
+        Ok(s)
+    }
+
+    /// The left and right hand models of [`Settings::model`]; `path` names the episode in errors.
+    fn hand_models(&self, path: &Path) -> Result<(SkinnedHand, SkinnedHand), PipelineError> {
+        let bad = |e: String| PipelineError::Input { path: path.into(), reason: format!("hand model: {e}") };
+        let spec = ModelSpec::parse(if self.model.is_empty() { "open" } else { &self.model }).map_err(|e| bad(e.to_string()))?;
+        Ok((spec.load(Side::Left).map_err(|e| bad(e.to_string()))?, spec.load(Side::Right).map_err(|e| bad(e.to_string()))?))
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -90,8 +132,7 @@ pub struct EpisodeResult {
 /// SHA-256 of a source: the file, or a folder's `metadata.json` (HOT3D clips).
 pub fn source_hash(path: &Path) -> Result<String, PipelineError> {
     let p = if path.is_dir() { path.join("metadata.json") } else { path.to_path_buf() };
-    let bytes = std::fs::read(&p).map_err(|e| PipelineError::Input { path: p.clone(), reason: format!("cannot read: {e}") })?;
-    Ok(sha256_hex(&bytes))
+    Ok(sha256_file(&p)?)
 }
 
 /// The grasps to align: per hand its first one (by frame).
@@ -161,10 +202,7 @@ pub fn prior_episode(path: &Path, objects: &Objects, s: &Settings, root: &Path) 
 /// The stages on an episode already loaded from `path`: the prior file's contents.
 pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &Settings) -> Result<Built, PipelineError> {
     let ep = &loaded.episode;
-    let spec = ModelSpec::parse(if s.model.is_empty() { "open" } else { &s.model })
-        .map_err(|e| PipelineError::Input { path: path.into(), reason: format!("hand model: {e}") })?;
-    let load = |side| spec.load(side).map_err(|e| PipelineError::Input { path: path.into(), reason: format!("hand model: {e}") });
-    let (left, right) = (load(Side::Left)?, load(Side::Right)?);
+    let (left, right) = s.hand_models(path)?;
     let mut stages = BTreeMap::new();
     let grasps = grasps(path, loaded, objects, s, &mut stages)?;
     if grasps.is_empty() {
@@ -268,8 +306,7 @@ pub fn propagate_truth(
     let meshes = loaded.parse_meshes(path)?;
     let g = hoiprior_align::episode_grasp(ep, &meshes, Side::Right, frame, s.align.max_contact_distance_m)
         .ok_or_else(|| bad(format!("no object near the right hand at the true transition {frame}")))?;
-    let spec = ModelSpec::parse(if s.model.is_empty() { "open" } else { &s.model }).map_err(|e| bad(format!("hand model: {e}")))?;
-    let (left, right) = (spec.load(Side::Left).map_err(|e| bad(e.to_string()))?, spec.load(Side::Right).map_err(|e| bad(e.to_string()))?);
+    let (left, right) = s.hand_models(path)?;
     let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
     let aligned = hoiprior_align::run(&align_config(s, &Objects::Episode), &input, &mut Collect::default())
         .map_err(|source| PipelineError::Align { path: path.into(), source })?;

@@ -382,26 +382,7 @@ fn pipeline_err(e: hoiprior_jobs::pipeline::PipelineError) -> PyErr {
 #[pyo3(signature = (path, out_dir, object="episode", model="open", config_json="{}"))]
 fn export_episode(py: Python<'_>, path: PathBuf, out_dir: PathBuf, object: &str, model: &str, config_json: &str) -> PyResult<String> {
     use hoiprior_jobs::pipeline::{Objects, Settings, prior_episode};
-    let v: serde_json::Value = serde_json::from_str(config_json).map_err(|e| InvalidInputError::new_err(format!("config: {e}")))?;
-    let section = |k: &str| v.get(k).map(|x| x.to_string());
-    let mut s = Settings { model: model.to_string(), ..Settings::default() };
-    if let Some(obj) = v.as_object()
-        && let Some(bad) = obj.keys().find(|k| !["transitions", "align", "propagate", "export"].contains(&k.as_str()))
-    {
-        return Err(InvalidInputError::new_err(format!("config: unknown section {bad:?} (transitions, align, propagate, export)")));
-    }
-    if let Some(t) = section("transitions") {
-        s.transitions = serde_json::from_str(&t).map_err(|e| InvalidInputError::new_err(format!("config transitions: {e}")))?;
-    }
-    if let Some(t) = section("align") {
-        s.align = hoiprior_align::config_from_json(&t).map_err(align_err)?;
-    }
-    if let Some(t) = section("propagate") {
-        s.propagate = hoiprior_propagate::config_from_json(&t).map_err(|e| InvalidInputError::new_err(e.to_string()))?;
-    }
-    if let Some(t) = section("export") {
-        s.export = hoiprior_export::config_from_json(&t).map_err(export_err)?;
-    }
+    let s = Settings::from_json(config_json, model).map_err(|e| InvalidInputError::new_err(format!("config: {e}")))?;
     let objects = if object == "episode" { Objects::Episode } else { Objects::Lifted(PathBuf::from(object)) };
     let r = py.detach(|| prior_episode(&path, &objects, &s, &out_dir)).map_err(pipeline_err)?;
     Ok(serde_json::json!({ "file": r.added.file, "row": r.added.row, "propagate": r.reports, "warnings": r.warnings }).to_string())

@@ -251,12 +251,12 @@ pub fn bps_basis(points: usize, radius: f64, seed: u64) -> Vec<Vector3<f64>> {
     out
 }
 
-/// BPS encoding of `mesh` (object frame): per basis point (around the bounding-box centre) the
-/// distance to the surface. Returns the encoding and the centre.
-pub fn bps_encode(mesh: &TriMesh, basis: &[Vector3<f64>]) -> Result<(Vec<f64>, Vector3<f64>), String> {
+/// BPS encoding of `mesh` (object frame; `solid` its solid, built once by the caller): per basis
+/// point (around the bounding-box centre) the distance to the surface. Returns the encoding and
+/// the centre.
+pub fn bps_encode(solid: &Solid, mesh: &TriMesh, basis: &[Vector3<f64>]) -> Result<(Vec<f64>, Vector3<f64>), String> {
     let (lo, hi) = mesh.bbox().ok_or("the object mesh is empty")?;
     let centre = (Vector3::from(lo) + Vector3::from(hi)) / 2.0;
-    let solid = Solid::new(mesh, Isometry3::identity()).map_err(|e| e.to_string())?;
     Ok((basis.iter().map(|b| solid.query(&(centre + b)).distance.abs()).collect(), centre))
 }
 
@@ -278,9 +278,8 @@ fn f32s(v: impl IntoIterator<Item = f64>) -> Vec<f32> {
 /// The per-frame fields of one propagated grasp (frames `0..n`), in [`PRIOR_FIELDS`] order.
 ///
 /// [`PRIOR_FIELDS`]: hoiprior_schemas::prior::PRIOR_FIELDS
-fn grasp_fields(ep: &Episode, model: &dyn HandModel, p: &Propagated, mesh: &TriMesh) -> Result<BTreeMap<String, Array>, String> {
+fn grasp_fields(ep: &Episode, model: &dyn HandModel, p: &Propagated, solid: &Solid) -> Result<BTreeMap<String, Array>, String> {
     let n = p.frames.len();
-    let solid = Solid::new(mesh, Isometry3::identity()).map_err(|e| e.to_string())?;
     let pads: Vec<&String> = model.fingerpads().keys().collect();
     let a = model.num_articulation();
     let origin = p.frames[p.transition].world_from_object.translation.vector;
@@ -465,7 +464,9 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             Side::Left => input.left,
             Side::Right => input.right,
         };
-        let full = grasp_fields(ep, model, p, g.mesh).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
+        // One solid of the mesh (object frame) for the joint distances and the encoding.
+        let solid = Solid::new(g.mesh, Isometry3::identity()).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
+        let full = grasp_fields(ep, model, p, &solid).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
         let start = p.transition as i64 + 1 - cfg.window_frames as i64;
         if start < 0 {
             reporter.report(WARN.make(
@@ -483,7 +484,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             ));
         }
         let grasp = window(&full, start, cfg.window_frames);
-        let (bps, centre) = bps_encode(g.mesh, &basis).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
+        let (bps, centre) = bps_encode(&solid, g.mesh, &basis).map_err(|e| err(format!("object {}: {e}", p.uid)))?;
         let mut object_arrays = BTreeMap::new();
         object_arrays
             .insert("vertices".to_string(), Array::f32(vec![g.mesh.vertices.len(), 3], f32s(g.mesh.vertices.iter().flatten().copied())));

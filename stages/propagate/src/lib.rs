@@ -401,7 +401,20 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
     }
     let ik: Vec<HandPose> = (0..n)
         .map(|f| {
-            let nearest = fitted.iter().min_by_key(|&&h| (h as i64 - f as i64).abs()).copied().expect("some fitted frame");
+            // `fitted` is sorted: the nearest is one of the two around `f` (the earlier on a tie).
+            let i = fitted.partition_point(|&h| h < f);
+            let nearest = match (i.checked_sub(1).map(|j| fitted[j]), fitted.get(i).copied()) {
+                (Some(a), Some(b)) => {
+                    if f - a <= b - f {
+                        a
+                    } else {
+                        b
+                    }
+                }
+                (Some(a), None) => a,
+                (None, Some(b)) => b,
+                (None, None) => unreachable!("fitted is not empty"),
+            };
             fits[nearest].as_ref().expect("fitted").pose.clone()
         })
         .collect();
