@@ -117,8 +117,16 @@ pub fn mesh_ref(mesh: &hoiprior_core::mesh::TriMesh, uri: String, format: &str, 
 /// place: a reader never sees a half-written file, and a failed write leaves the old one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    if let Err(e) = std::fs::write(&tmp, bytes) {
+    // Hidden, per-process temporary name; flushed to disk before the rename so a crash leaves
+    // the old file or the new one, never a torn one.
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let written = (|| {
+        use std::io::Write as _;
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    })();
+    if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
         return Err(DatasetError::io(path, "write", e));
     }

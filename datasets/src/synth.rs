@@ -181,12 +181,17 @@ fn instruction(kind: ObjectKind, intent: &str, region: &str) -> String {
     }
 }
 
+/// The id of synthetic episode `index` of `seed` (what [`generate`] names it).
+pub fn episode_id(seed: u64, index: usize) -> String {
+    format!("synth-{seed}-{index:04}")
+}
+
 /// Generate episode `index` of the set with `seed`.
 pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     let mut rng = Lcg::new(seed.wrapping_mul(1_000_003).wrapping_add(index as u64));
     let n = cfg.frames.max(60);
     let dt = 1.0 / cfg.fps;
-    let id = format!("synth-{seed}-{index:04}");
+    let id = episode_id(seed, index);
 
     // Objects on the table, spaced; the first is the target.
     let count = 1 + (rng.next_u64() % 3) as usize;

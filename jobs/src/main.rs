@@ -16,6 +16,7 @@ use std::time::Duration;
 mod align_cmd;
 mod export_cmd;
 mod lift_cmd;
+mod run_cmd;
 mod transitions_cmd;
 
 #[derive(Parser, Debug)]
@@ -176,6 +177,56 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Print the manifest row and the propagate reports as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a job (TOML): every stale (episode, stage) task, bad episodes quarantined, the prior
+    /// dataset published. Exit code 0: all ok; 3: some episodes quarantined; 2: fatal error.
+    Run {
+        #[command(flatten)]
+        args: run_cmd::RunArgs,
+    },
+    /// Re-run only the episodes whose tasks failed last time (`--failed`).
+    Retry {
+        /// Required: retry the failed episodes.
+        #[arg(long, required = true)]
+        failed: bool,
+        #[command(flatten)]
+        args: run_cmd::RunArgs,
+    },
+    /// Show what `hoi run` would do and why (new, input changed, config changed, code version
+    /// changed, previously failed, ...), running nothing.
+    Plan {
+        /// The job file (TOML).
+        job: PathBuf,
+        /// Plan `hoi retry --failed` instead.
+        #[arg(long)]
+        failed: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// A run's status from the catalog (default: the latest run).
+    Status {
+        /// Run id (from `hoi run`).
+        run: Option<String>,
+        /// The job whose store to read.
+        #[arg(long)]
+        job: Option<PathBuf>,
+        /// The artifact store folder.
+        #[arg(long)]
+        store: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Drop artifacts no job's latest results refer to.
+    Gc {
+        #[arg(long)]
+        job: Option<PathBuf>,
+        #[arg(long)]
+        store: Option<PathBuf>,
+        /// Only report what would be removed.
+        #[arg(long)]
+        dry_run: bool,
         #[arg(long)]
         json: bool,
     },
@@ -693,7 +744,29 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| level.into()))
         .try_init();
+    let ran = match &cli.command {
+        Command::Run { args } => Some(run_cmd::run(args, hoiprior_jobs::engine::Mode::All)),
+        Command::Retry { args, .. } => Some(run_cmd::run(args, hoiprior_jobs::engine::Mode::FailedOnly)),
+        _ => None,
+    };
+    if let Some(r) = ran {
+        return match r {
+            Ok(code) => std::process::ExitCode::from(code),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                std::process::ExitCode::from(hoiprior_jobs::engine::EXIT_FATAL)
+            }
+        };
+    }
     let result = match cli.command {
+        Command::Run { .. } | Command::Retry { .. } => unreachable!("handled above"),
+        Command::Plan { job, failed, json } => run_cmd::plan(&job, failed, json),
+        Command::Status { run, job, store, json } => {
+            run_cmd::store_of(job.as_deref(), store.as_deref()).and_then(|s| run_cmd::status(&s, run.as_deref(), json))
+        }
+        Command::Gc { job, store, dry_run, json } => {
+            run_cmd::store_of(job.as_deref(), store.as_deref()).and_then(|s| run_cmd::gc(&s, dry_run, json))
+        }
         Command::Inspect { path, json } => inspect::inspect(&path).map_err(anyhow::Error::from).map(|r| {
             if json {
                 println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
@@ -821,7 +894,7 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::from(2)
+            std::process::ExitCode::from(hoiprior_jobs::engine::EXIT_FATAL)
         }
     }
 }

@@ -3,7 +3,6 @@
 
 use hoiprior_align::GraspObject;
 use hoiprior_core::hand::{HandModel, ModelSpec, SkinnedHand};
-use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::stage::Collect;
 use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_file};
 use hoiprior_export::dataset::Added;
@@ -135,13 +134,22 @@ pub fn source_hash(path: &Path) -> Result<String, PipelineError> {
     Ok(sha256_file(&p)?)
 }
 
-/// The grasps to align: per hand its first one (by frame).
-fn grasps(
+/// The transitions of stage `transitions` on `loaded`.
+pub fn detect_transitions(path: &Path, loaded: &LoadedEpisode, s: &Settings) -> Result<Vec<hoiprior_schemas::transitions::Transition>, PipelineError> {
+    let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
+    let out = hoiprior_transitions::run(&s.transitions, &input, &mut Collect::default())
+        .map_err(|source| PipelineError::Transitions { path: path.into(), source })?;
+    Ok(out.transitions())
+}
+
+/// The grasps to align: per hand its first one (by frame). For [`Objects::Episode`], the object
+/// nearest the fingertips at each of `transitions`; for a lift folder, its lifted objects.
+pub fn select_grasps(
     path: &Path,
     loaded: &LoadedEpisode,
     objects: &Objects,
     s: &Settings,
-    prov: &mut BTreeMap<String, StageProvenance>,
+    transitions: &[hoiprior_schemas::transitions::Transition],
 ) -> Result<Vec<GraspObject>, PipelineError> {
     let ep = &loaded.episode;
     let mut all = match objects {
@@ -153,24 +161,12 @@ fn grasps(
                     reason: "the episode has no object meshes: lift it first (`hoi lift`) and pass the lift folder with --object".into(),
                 });
             }
-            let input = hoiprior_transitions::Input::from_episode(ep);
-            let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
-            let out = hoiprior_transitions::run(&s.transitions, &input, &mut Collect::default())
-                .map_err(|source| PipelineError::Transitions { path: path.into(), source })?;
-            prov.insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
-            out.transitions()
+            transitions
                 .iter()
                 .filter_map(|t| hoiprior_align::episode_grasp(ep, &meshes, t.hand, t.frame, s.align.max_contact_distance_m))
                 .collect::<Vec<_>>()
         }
         Objects::Lifted(dir) => {
-            let text = std::fs::read_to_string(dir.join("summary.json")).map_err(|e| PipelineError::Input {
-                path: dir.join("summary.json"),
-                reason: format!("cannot read (a `hoi lift` folder?): {e}"),
-            })?;
-            if let Ok(r) = serde_json::from_str::<hoiprior_schemas::lift::LiftReport>(&text) {
-                prov.insert("lift".into(), StageProvenance { version: r.stage_version, run_key: r.run_key });
-            }
             hoiprior_align::files::grasps(&hoiprior_align::files::ObjectSource::Lifted(dir.clone()), loaded, path, &s.align)
                 .map_err(|source| PipelineError::Align { path: path.into(), source })?
         }
@@ -178,7 +174,154 @@ fn grasps(
     all.sort_by_key(|g| (g.hand, g.frame));
     let mut seen = std::collections::BTreeSet::new();
     all.retain(|g| seen.insert(g.hand));
+    if all.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: "no grasp found (no transition near an object): nothing to export".into(),
+        });
+    }
     Ok(all)
+}
+
+/// Hand models of both sides.
+#[derive(Debug)]
+pub struct Hands {
+    pub left: SkinnedHand,
+    pub right: SkinnedHand,
+}
+
+impl Hands {
+    pub fn load(s: &Settings, path: &Path) -> Result<Hands, PipelineError> {
+        let (left, right) = s.hand_models(path)?;
+        Ok(Hands { left, right })
+    }
+
+    fn of(&self, side: Side) -> &dyn HandModel {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
+        }
+    }
+}
+
+/// Stage `align` on `grasps`, with its run key.
+pub fn align_grasps(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    grasps: Vec<GraspObject>,
+    objects: &Objects,
+    s: &Settings,
+    hands: &Hands,
+) -> Result<(hoiprior_align::Output, String), PipelineError> {
+    let input = hoiprior_align::Input { episode: &loaded.episode, left: &hands.left, right: &hands.right, grasps };
+    let acfg = align_config(s, objects);
+    let key = hoiprior_align::run_key(&acfg, &input);
+    let aligned =
+        hoiprior_align::run(&acfg, &input, &mut Collect::default()).map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    Ok((aligned, key))
+}
+
+/// One grasp carried through the episode by stage `propagate`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Propagated {
+    pub grasp: AlignedGrasp,
+    pub output: hoiprior_propagate::Output,
+    pub report: PropagateReport,
+    pub run_key: String,
+}
+
+/// The propagate config the pipeline runs: the export's grasp window for both stages.
+pub fn propagate_config(s: &Settings) -> hoiprior_propagate::Config {
+    hoiprior_propagate::Config { window_frames: s.export.window_frames, ..s.propagate.clone() }
+}
+
+/// Stage `propagate` on every aligned grasp of `aligned`.
+pub fn propagate_grasps(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    aligned: &hoiprior_align::Output,
+    s: &Settings,
+    hands: &Hands,
+) -> Result<Vec<Propagated>, PipelineError> {
+    let ep = &loaded.episode;
+    let pcfg = propagate_config(s);
+    let mut propagated = Vec::new();
+    for (g, r) in aligned.grasps.iter().filter(|(_, r)| r.aligned) {
+        let moved = Isometry3::from_parts(Translation3::from(r.offset), UnitQuaternion::identity()) * g.world_from_object;
+        let grasp = AlignedGrasp {
+            hand: g.hand,
+            frame: g.frame,
+            uid: g.uid.clone(),
+            mesh: g.mesh.clone(),
+            world_from_object: moved,
+            offset: r.offset,
+            pose: r.pose.clone(),
+            attracted: r.attracted.clone(),
+        };
+        let pin = hoiprior_propagate::Input { episode: ep, model: hands.of(g.hand), grasp: grasp.clone() };
+        let key = hoiprior_propagate::run_key(&pcfg, &pin);
+        let output = hoiprior_propagate::run(&pcfg, &pin, &mut Collect::default())
+            .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
+        let report = output.report(ep, &pcfg, key.clone());
+        propagated.push(Propagated { grasp, output, report, run_key: key });
+    }
+    if propagated.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: "no grasp could be aligned (no contact possible): nothing to export".into(),
+        });
+    }
+    Ok(propagated)
+}
+
+/// The warnings of the align and propagate outputs, prefixed by their stage.
+pub fn stage_warnings(aligned: &hoiprior_align::Output, propagated: &[Propagated]) -> Vec<String> {
+    let mut w: Vec<String> = aligned.warnings.iter().map(|w| format!("align [{}]: {}", w.code, w.message)).collect();
+    for p in propagated {
+        w.extend(p.output.warnings.iter().map(|w| format!("propagate [{}]: {}", w.code, w.message)));
+    }
+    w
+}
+
+/// Stage `export`: the prior file's contents from the propagated grasps. `stages` holds the
+/// provenance of the stages before it; export adds its own.
+pub fn export_prior(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    propagated: &[Propagated],
+    s: &Settings,
+    hands: &Hands,
+    mut stages: BTreeMap<String, StageProvenance>,
+) -> Result<(hoiprior_export::PriorEpisode, hoiprior_schemas::prior::PriorInfo, Vec<String>), PipelineError> {
+    let ep = &loaded.episode;
+    let name_of = |uid: &str| ep.meta.objects.iter().find(|o| o.uid == uid).map(|o| o.name.clone()).unwrap_or_else(|| uid.to_string());
+    let grasp_inputs: Vec<hoiprior_export::GraspInput<'_>> = propagated
+        .iter()
+        .map(|p| hoiprior_export::GraspInput {
+            propagated: &p.output,
+            report: p.report.clone(),
+            mesh: &p.grasp.mesh,
+            object_name: name_of(&p.grasp.uid),
+            align_offset_m: p.grasp.offset,
+        })
+        .collect();
+    let mut provenance = Provenance {
+        source_path: path.display().to_string(),
+        source_sha256: source_hash(path)?,
+        schema_version: SCHEMA_VERSION.to_string(),
+        hoiprior_version: env!("CARGO_PKG_VERSION").to_string(),
+        stages: BTreeMap::new(),
+    };
+    let xin = hoiprior_export::Input { episode: ep, left: &hands.left, right: &hands.right, grasps: grasp_inputs, provenance: provenance.clone() };
+    let export_key = hoiprior_export::run_key(&s.export, &xin);
+    stages.insert(hoiprior_export::NAME.into(), StageProvenance { version: hoiprior_export::VERSION.into(), run_key: export_key });
+    provenance.stages = stages;
+    let xin = hoiprior_export::Input { provenance, ..xin };
+    let mut rep = Collect::default();
+    let prior = hoiprior_export::run(&s.export, &xin, &mut rep).map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    let warnings = rep.0.iter().map(|w| format!("export [{}]: {}", w.code, w.message)).collect();
+    let info = hoiprior_export::dataset::info(&s.export, &hands.right, s.propagate.metrics.contact_threshold_m);
+    Ok((prior, info, warnings))
 }
 
 /// A built prior (nothing written yet).
@@ -201,93 +344,38 @@ pub fn prior_episode(path: &Path, objects: &Objects, s: &Settings, root: &Path) 
 
 /// The stages on an episode already loaded from `path`: the prior file's contents.
 pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &Settings) -> Result<Built, PipelineError> {
-    let ep = &loaded.episode;
-    let (left, right) = s.hand_models(path)?;
+    let hands = Hands::load(s, path)?;
     let mut stages = BTreeMap::new();
-    let grasps = grasps(path, loaded, objects, s, &mut stages)?;
-    if grasps.is_empty() {
-        return Err(PipelineError::Input {
-            path: path.into(),
-            reason: "no grasp found (no transition near an object): nothing to export".into(),
-        });
-    }
-    let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps };
-    let acfg = align_config(s, objects);
-    let align_key = hoiprior_align::run_key(&acfg, &input);
-    let aligned =
-        hoiprior_align::run(&acfg, &input, &mut Collect::default()).map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    let transitions = match objects {
+        Objects::Episode => {
+            let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
+            let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
+            stages.insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
+            detect_transitions(path, loaded, s)?
+        }
+        Objects::Lifted(dir) => {
+            if let Ok(r) = std::fs::read_to_string(dir.join("summary.json"))
+                .map_err(|e| e.to_string())
+                .and_then(|t| serde_json::from_str::<hoiprior_schemas::lift::LiftReport>(&t).map_err(|e| e.to_string()))
+            {
+                stages.insert("lift".into(), StageProvenance { version: r.stage_version, run_key: r.run_key });
+            }
+            Vec::new()
+        }
+    };
+    let grasps = select_grasps(path, loaded, objects, s, &transitions)?;
+    let (aligned, align_key) = align_grasps(path, loaded, grasps, objects, s, &hands)?;
     stages.insert(hoiprior_align::NAME.into(), StageProvenance { version: hoiprior_align::VERSION.into(), run_key: align_key });
-    let mut warnings: Vec<String> = aligned.warnings.iter().map(|w| format!("align [{}]: {}", w.code, w.message)).collect();
-    // One grasp window for both stages: the export's.
-    let pcfg = hoiprior_propagate::Config { window_frames: s.export.window_frames, ..s.propagate.clone() };
-    let mut propagated = Vec::new();
-    let mut keys = Vec::new();
-    for (g, r) in aligned.grasps.iter().filter(|(_, r)| r.aligned) {
-        let model: &dyn HandModel = match g.hand {
-            Side::Left => &left,
-            Side::Right => &right,
-        };
-        let moved = Isometry3::from_parts(Translation3::from(r.offset), UnitQuaternion::identity()) * g.world_from_object;
-        let grasp = AlignedGrasp {
-            hand: g.hand,
-            frame: g.frame,
-            uid: g.uid.clone(),
-            mesh: g.mesh.clone(),
-            world_from_object: moved,
-            offset: r.offset,
-            pose: r.pose.clone(),
-            attracted: r.attracted.clone(),
-        };
-        let pin = hoiprior_propagate::Input { episode: ep, model, grasp };
-        let key = hoiprior_propagate::run_key(&pcfg, &pin);
-        let out = hoiprior_propagate::run(&pcfg, &pin, &mut Collect::default())
-            .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
-        warnings.extend(out.warnings.iter().map(|w| format!("propagate [{}]: {}", w.code, w.message)));
-        let report = out.report(ep, &pcfg, key.clone());
-        keys.push(key);
-        propagated.push((out, report, g.mesh.clone(), g.uid.clone(), r.offset));
-    }
-    if propagated.is_empty() {
-        return Err(PipelineError::Input {
-            path: path.into(),
-            reason: "no grasp could be aligned (no contact possible): nothing to export".into(),
-        });
-    }
+    let propagated = propagate_grasps(path, loaded, &aligned, s, &hands)?;
+    let keys: Vec<String> = propagated.iter().map(|p| p.run_key.clone()).collect();
     stages.insert(
         hoiprior_propagate::NAME.into(),
         StageProvenance { version: hoiprior_propagate::VERSION.into(), run_key: hoiprior_core::stage::RunKey::combine(&keys) },
     );
-    let name_of = |uid: &str| ep.meta.objects.iter().find(|o| o.uid == uid).map(|o| o.name.clone()).unwrap_or_else(|| uid.to_string());
-    let meshes: Vec<&TriMesh> = propagated.iter().map(|p| &p.2).collect();
-    let grasp_inputs: Vec<hoiprior_export::GraspInput<'_>> = propagated
-        .iter()
-        .zip(&meshes)
-        .map(|((out, report, _, uid, offset), mesh)| hoiprior_export::GraspInput {
-            propagated: out,
-            report: report.clone(),
-            mesh,
-            object_name: name_of(uid),
-            align_offset_m: *offset,
-        })
-        .collect();
-    let mut provenance = Provenance {
-        source_path: path.display().to_string(),
-        source_sha256: source_hash(path)?,
-        schema_version: SCHEMA_VERSION.to_string(),
-        hoiprior_version: env!("CARGO_PKG_VERSION").to_string(),
-        stages,
-    };
-    let xin = hoiprior_export::Input { episode: ep, left: &left, right: &right, grasps: grasp_inputs, provenance: provenance.clone() };
-    let export_key = hoiprior_export::run_key(&s.export, &xin);
-    provenance
-        .stages
-        .insert(hoiprior_export::NAME.into(), StageProvenance { version: hoiprior_export::VERSION.into(), run_key: export_key });
-    let xin = hoiprior_export::Input { provenance, ..xin };
-    let mut rep = Collect::default();
-    let prior = hoiprior_export::run(&s.export, &xin, &mut rep).map_err(|source| PipelineError::Export { path: path.into(), source })?;
-    warnings.extend(rep.0.iter().map(|w| format!("export [{}]: {}", w.code, w.message)));
-    let info = hoiprior_export::dataset::info(&s.export, &right, s.propagate.metrics.contact_threshold_m);
-    Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.1).collect(), warnings })
+    let mut warnings = stage_warnings(&aligned, &propagated);
+    let (prior, info, w) = export_prior(path, loaded, &propagated, s, &hands, stages)?;
+    warnings.extend(w);
+    Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.report).collect(), warnings })
 }
 
 /// Propagation of one synthetic episode against its truth: the true grasp (the episode's object

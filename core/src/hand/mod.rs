@@ -24,7 +24,7 @@ use std::collections::BTreeMap;
 pub const FINGERPADS: [&str; 6] = ["thumb", "index", "middle", "ring", "little", "palm"];
 
 /// A hand pose.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HandPose {
     /// Global rotation vector (axis-angle, radians) about the wrist pivot.
     pub global: Vector3<f64>,

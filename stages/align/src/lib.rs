@@ -201,7 +201,7 @@ pub enum AlignError {
 }
 
 /// One grasp to align: the object as lifted (or a catalog mesh with its pose).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct GraspObject {
     pub hand: Side,
     pub frame: usize,
@@ -220,7 +220,7 @@ pub struct Input<'a> {
 }
 
 /// One aligned grasp with the poses as nalgebra values.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct GraspResult {
     pub ik_pose: HandPose,
     pub pose: HandPose,
@@ -241,7 +241,7 @@ pub struct GraspResult {
 }
 
 /// Stage output.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Output {
     pub grasps: Vec<(GraspObject, GraspResult)>,
     pub warnings: Vec<StageWarning>,

@@ -112,10 +112,9 @@ pub struct Added {
     pub row: ManifestRow,
 }
 
-/// Add (or replace) `ep` in the dataset at `root`: writes `task/N.hdf5`, the info and basis on
-/// first use (a dataset made with another hand model, window or basis is refused), and the
-/// manifest row.
-pub fn add(root: &Path, ep: &PriorEpisode, cfg: &Config, info: &PriorInfo) -> Result<Added, ExportError> {
+/// Create the dataset folder with its `meta/info.json` and basis on first use; refuse a dataset
+/// made with another hand model, window, basis, splits or schema major.
+pub fn ensure_meta(root: &Path, cfg: &Config, info: &PriorInfo) -> Result<(), ExportError> {
     std::fs::create_dir_all(root.join("meta")).map_err(|e| ExportError::file(root, format!("cannot create the dataset folder: {e}")))?;
     match read_info(root) {
         Ok(old) => {
@@ -137,42 +136,60 @@ pub fn add(root: &Path, ep: &PriorEpisode, cfg: &Config, info: &PriorInfo) -> Re
                     ),
                 ));
             }
+            Ok(())
         }
         Err(_) if !root.join(INFO).exists() => {
             write_atomic(&root.join(INFO), &serde_json::to_vec_pretty(info).expect("info serializes"))?;
             let basis: Vec<[f64; 3]> =
                 crate::bps_basis(cfg.bps_points, cfg.bps_radius_m, cfg.bps_seed).iter().map(|b| [b.x, b.y, b.z]).collect();
-            write_atomic(&root.join(BASIS), &serde_json::to_vec(&basis).expect("basis serializes"))?;
+            write_atomic(&root.join(BASIS), &serde_json::to_vec(&basis).expect("basis serializes"))
         }
-        Err(e) => return Err(e),
+        Err(e) => Err(e),
     }
+}
+
+/// The manifest row of `ep` (its file at `row.file`, relative to the dataset root).
+pub fn row_of(ep: &PriorEpisode, cfg: &Config) -> ManifestRow {
     let task = ep.task().to_string();
     let stem = sanitize(ep.id.rsplit('/').next().unwrap_or(&ep.id));
-    let rel = format!("{}/{stem}.hdf5", sanitize(&task));
-    let file = root.join(&rel);
-    std::fs::create_dir_all(file.parent().expect("task folder")).map_err(|e| ExportError::file(&file, format!("cannot create: {e}")))?;
-    crate::write(ep, &file)?;
     let first = ep.grasps.first();
     let group = format!("{task}/{}", first.map(|g| g.object_name.as_str()).unwrap_or("none"));
-    let row = ManifestRow {
+    ManifestRow {
         id: ep.id.clone(),
-        file: rel,
-        task,
+        file: format!("{}/{stem}.hdf5", sanitize(&task)),
         instruction: ep.attrs.get("llm_description").cloned(),
         frames: ep.transforms.get("camera").map(|a| a.shape[0]).unwrap_or(0),
         fps: ep.fps,
         grasps: ep.grasps.iter().map(|g| g.quality.clone()).collect(),
         split: split_of(&group, cfg).to_string(),
         split_group: group,
-    };
-    let mut rows: Vec<ManifestRow> = read_manifest(root)?.into_iter().filter(|r| r.id != row.id).collect();
-    rows.push(row.clone());
+        task,
+    }
+}
+
+/// Write `manifest.jsonl` (rows sorted by id) in one rename.
+pub fn write_manifest(root: &Path, rows: &[ManifestRow]) -> Result<(), ExportError> {
+    let mut rows: Vec<&ManifestRow> = rows.iter().collect();
     rows.sort_by(|a, b| a.id.cmp(&b.id));
     let mut text = String::new();
-    for r in &rows {
+    for r in rows {
         text.push_str(&serde_json::to_string(r).expect("row serializes"));
         text.push('\n');
     }
-    write_atomic(&root.join(MANIFEST), text.as_bytes())?;
+    write_atomic(&root.join(MANIFEST), text.as_bytes())
+}
+
+/// Add (or replace) `ep` in the dataset at `root`: writes `task/N.hdf5`, the info and basis on
+/// first use (a dataset made with another hand model, window or basis is refused), and the
+/// manifest row.
+pub fn add(root: &Path, ep: &PriorEpisode, cfg: &Config, info: &PriorInfo) -> Result<Added, ExportError> {
+    ensure_meta(root, cfg, info)?;
+    let row = row_of(ep, cfg);
+    let file = root.join(&row.file);
+    std::fs::create_dir_all(file.parent().expect("task folder")).map_err(|e| ExportError::file(&file, format!("cannot create: {e}")))?;
+    crate::write(ep, &file)?;
+    let mut rows: Vec<ManifestRow> = read_manifest(root)?.into_iter().filter(|r| r.id != row.id).collect();
+    rows.push(row.clone());
+    write_manifest(root, &rows)?;
     Ok(Added { file, row })
 }

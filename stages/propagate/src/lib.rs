@@ -152,7 +152,7 @@ pub enum PropagateError {
 }
 
 /// The aligned grasp to propagate (stage `align`'s result).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AlignedGrasp {
     pub hand: Side,
     /// The transition frame.
@@ -180,7 +180,7 @@ pub struct Input<'a> {
 }
 
 /// One propagated frame.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Frame {
     pub pose: HandPose,
     pub world_from_object: Isometry3<f64>,
@@ -190,7 +190,7 @@ pub struct Frame {
 }
 
 /// Stage output.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Output {
     pub hand: Side,
     pub uid: String,
@@ -198,9 +198,9 @@ pub struct Output {
     pub transition: usize,
     /// First frame after the grip (`frames.len()` when held to the end).
     pub release: usize,
-    pub release_source: &'static str,
+    pub release_source: String,
     pub window_start: usize,
-    pub object_motion: &'static str,
+    pub object_motion: String,
     pub warnings: Vec<StageWarning>,
 }
 
@@ -688,9 +688,9 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
         frames,
         transition: g.frame,
         release,
-        release_source,
+        release_source: release_source.to_string(),
         window_start,
-        object_motion: if use_source { "source" } else { "hand" },
+        object_motion: if use_source { "source" } else { "hand" }.to_string(),
         warnings,
     })
 }
