@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Build everything and run the main job on the embedded demo data.
-# Until the bulk job runner lands, the main job is `hoi demo`: generated EgoDex and GRAB episodes
-# plus the shared HOT3D sample clips, converted to MCAP and inspected, then transitions, lift, align,
-# and the prior dataset (propagate, export) of the synthetic episodes.
+# Build everything and run the main job on the embedded demo data: `hoi run jobs/demo.toml`
+# (synthetic episodes -> every stage -> the prior dataset in demo-out/job/prior; run it again and
+# nothing is redone), then `hoi demo`, the tour of every source and stage (EgoDex- and
+# GRAB-layout episodes, the HOT3D sample clips, lift, align) under demo-out/.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
+"$HOI" run jobs/demo.toml
+"$HOI" run jobs/demo.toml
 "$HOI" demo --out demo-out
 "$HOI" inspect demo-out/mcap/egodex-0.mcap

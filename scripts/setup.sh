@@ -24,17 +24,17 @@ fi
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
 echo "==> cargo target dir: $CARGO_TARGET_DIR"
 
-# 3. Python venv with maturin, numpy, pytest, mypy.
+# 3. Python venv with maturin, numpy, pytest, mypy, and Ray (the job runner's cluster executor).
 if [ ! -x .venv/bin/python ]; then
     echo "==> creating .venv"
     python3 -m venv .venv
 fi
 export VIRTUAL_ENV="$ROOT/.venv"
 export PATH="$VIRTUAL_ENV/bin:$PATH"
-if ! python -c "import maturin, numpy, pytest, mypy, mcap" >/dev/null 2>&1; then
+if ! python -c "import maturin, numpy, pytest, mypy, mcap, ray" >/dev/null 2>&1; then
     echo "==> installing Python build and test tools"
     python -m pip install -q --upgrade pip
-    python -m pip install -q "maturin>=1.16,<2" "numpy>=1.24" "pytest>=8" "mypy>=1.10" "mcap>=1.2"
+    python -m pip install -q "maturin>=1.16,<2" "numpy>=1.24" "pytest>=8" "mypy>=1.10" "mcap>=1.2" "ray>=2.40,<3"
 fi
 
 # 4. Build the CLI and the extension module (dev profile; dependencies at opt-level 2).

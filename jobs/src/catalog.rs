@@ -194,8 +194,11 @@ impl Catalog {
                 for k in r.task.upstream.values() {
                     tx.execute("INSERT OR IGNORE INTO lineage(key, input) VALUES (?1, ?2)", params![r.task.key, k]).map_err(err)?;
                 }
-                tx.execute("INSERT OR IGNORE INTO lineage(key, input) VALUES (?1, ?2)", params![r.task.key, format!("source:{}", r.input_hash)])
-                    .map_err(err)?;
+                tx.execute(
+                    "INSERT OR IGNORE INTO lineage(key, input) VALUES (?1, ?2)",
+                    params![r.task.key, format!("source:{}", r.input_hash)],
+                )
+                .map_err(err)?;
             }
         }
         tx.commit().map_err(err)

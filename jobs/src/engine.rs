@@ -203,8 +203,7 @@ pub fn plan(
     episodes
         .iter()
         .map(|ep| {
-            let failed_before =
-                stages.iter().any(|s| prev(&ep.id, &s.name).is_some_and(|p| p.status != "ok" && p.status != "skipped"));
+            let failed_before = stages.iter().any(|s| prev(&ep.id, &s.name).is_some_and(|p| p.status != "ok" && p.status != "skipped"));
             let mut keys: BTreeMap<String, String> = BTreeMap::new();
             let mut rerun: BTreeSet<String> = BTreeSet::new();
             let mut tasks = Vec::new();
@@ -236,7 +235,15 @@ pub fn plan(
                     rerun.insert(s.name.clone());
                 }
                 keys.insert(s.name.clone(), key.clone());
-                tasks.push(PlannedTask { stage: s.name.clone(), key, version: s.version.clone(), config_hash: s.config_hash.clone(), upstream, run, reason });
+                tasks.push(PlannedTask {
+                    stage: s.name.clone(),
+                    key,
+                    version: s.version.clone(),
+                    config_hash: s.config_hash.clone(),
+                    upstream,
+                    run,
+                    reason,
+                });
             }
             Unit { episode: ep.clone(), tasks }
         })
@@ -323,10 +330,18 @@ pub fn execute_unit(pipeline: &Pipeline, store: &Store, unit: &Unit) -> UnitResu
                 inputs.insert(name.clone(), store.path(key));
             }
             let out = store.staging(&t.key).map_err(|e| e.to_string())?;
-            let mut ctx =
-                TaskCtx { source: &unit.episode.path, inputs, input_keys: t.upstream.clone(), key: &t.key, out: out.clone(), warnings: vec![], loaded: &loaded };
-            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stage.run(&mut ctx)))
-                .unwrap_or_else(|p| Err(format!("{}: stage {} panicked: {}", unit.episode.path.display(), t.stage, panic_message(p.as_ref()))));
+            let mut ctx = TaskCtx {
+                source: &unit.episode.path,
+                inputs,
+                input_keys: t.upstream.clone(),
+                key: &t.key,
+                out: out.clone(),
+                warnings: vec![],
+                loaded: &loaded,
+            };
+            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stage.run(&mut ctx))).unwrap_or_else(|p| {
+                Err(format!("{}: stage {} panicked: {}", unit.episode.path.display(), t.stage, panic_message(p.as_ref())))
+            });
             if let Err(e) = run {
                 store.discard(&out);
                 return Err(e);
@@ -336,10 +351,19 @@ pub fn execute_unit(pipeline: &Pipeline, store: &Store, unit: &Unit) -> UnitResu
         })();
         let seconds = t0.elapsed().as_secs_f64();
         match r {
-            Ok((bytes, warnings)) => results.push(TaskResult { stage: t.stage.clone(), status: Status::Ok, seconds, error: None, warnings, bytes }),
+            Ok((bytes, warnings)) => {
+                results.push(TaskResult { stage: t.stage.clone(), status: Status::Ok, seconds, error: None, warnings, bytes })
+            }
             Err(e) => {
                 failed = Some(t.stage.clone());
-                results.push(TaskResult { stage: t.stage.clone(), status: Status::Failed, seconds, error: Some(e), warnings: vec![], bytes: 0 });
+                results.push(TaskResult {
+                    stage: t.stage.clone(),
+                    status: Status::Failed,
+                    seconds,
+                    error: Some(e),
+                    warnings: vec![],
+                    bytes: 0,
+                });
             }
         }
     }
@@ -384,6 +408,8 @@ pub struct Summary {
     pub tasks_failed: usize,
     pub tasks_blocked: usize,
     pub stages: BTreeMap<String, StageCounts>,
+    /// The stage names in pipeline order.
+    pub stage_order: Vec<String>,
     pub quarantined: Vec<Quarantined>,
     /// Dataset files of episodes this run no longer exports (removed).
     pub removed: Vec<String>,
@@ -418,7 +444,7 @@ pub fn peak_rss_mib() -> f64 {
 }
 
 /// What publishes a finished episode's final artifact (the job's output dataset).
-pub trait Publisher: std::fmt::Debug {
+pub trait Publisher: std::fmt::Debug + Send {
     /// The final stage's artifact of `episode` is at `artifact`: publish it.
     fn publish(&mut self, episode: &EpisodeInput, artifact: &Path) -> Result<(), JobError>;
     /// The run is over; `ok` are the episodes whose final artifact exists (`complete`: every
@@ -474,7 +500,6 @@ pub struct Driver {
     pub store: Store,
     catalog: Catalog,
     units: Vec<Unit>,
-    stages: Vec<StageInfo>,
     publisher: Box<dyn Publisher>,
     summary: Summary,
     ok: BTreeSet<String>,
@@ -530,6 +555,7 @@ impl Driver {
             episodes: episodes.len(),
             tasks_planned: units.iter().map(|u| u.tasks.len()).sum(),
             stages: stages.iter().map(|s| (s.name.clone(), StageCounts::default())).collect(),
+            stage_order: stages.iter().map(|s| s.name.clone()).collect(),
             ..Summary::default()
         };
         let mut d = Driver {
@@ -540,7 +566,6 @@ impl Driver {
             catalog,
             progress: progress.then(|| Progress::new(&stages, episodes.len())),
             units,
-            stages,
             publisher,
             summary,
             ok: BTreeSet::new(),
@@ -555,7 +580,14 @@ impl Driver {
                 tasks: u
                     .tasks
                     .iter()
-                    .map(|t| TaskResult { stage: t.stage.clone(), status: Status::Skipped, seconds: 0.0, error: None, warnings: vec![], bytes: 0 })
+                    .map(|t| TaskResult {
+                        stage: t.stage.clone(),
+                        status: Status::Skipped,
+                        seconds: 0.0,
+                        error: None,
+                        warnings: vec![],
+                        bytes: 0,
+                    })
                     .collect(),
             };
             d.record(&r)?;
@@ -590,8 +622,12 @@ impl Driver {
         if unit.tasks.len() != r.tasks.len() || unit.tasks.iter().zip(&r.tasks).any(|(t, x)| t.stage != x.stage) {
             return Err(JobError::Protocol(format!("result for episode {} does not match its tasks", r.episode)));
         }
-        let rec: Vec<Recorded<'_>> =
-            unit.tasks.iter().zip(&r.tasks).map(|(task, result)| Recorded { episode: &r.episode, input_hash: &unit.episode.hash, task, result }).collect();
+        let rec: Vec<Recorded<'_>> = unit
+            .tasks
+            .iter()
+            .zip(&r.tasks)
+            .map(|(task, result)| Recorded { episode: &r.episode, input_hash: &unit.episode.hash, task, result })
+            .collect();
         self.catalog.record(&self.run_id, &self.job, &rec)?;
         let mut failure = None;
         for (t, x) in unit.tasks.iter().zip(&r.tasks) {
@@ -659,7 +695,6 @@ impl Driver {
         let status = if self.summary.episodes_failed > 0 { "quarantined" } else { "ok" };
         let v = serde_json::to_value(&self.summary).expect("summary serializes");
         self.catalog.finish_run(&self.run_id, status, &v)?;
-        let _ = self.stages.len();
         Ok(self.summary)
     }
 }
@@ -781,7 +816,8 @@ mod tests {
         assert_eq!(reasons(&retry[0]), vec![(false, Reason::UpToDate), (true, Reason::PreviouslyFailed), (true, Reason::PreviouslyFailed)]);
         let other = EpisodeInput { id: "f".into(), ..ep("h1") };
         let retry = plan(&st, &[other], &fprev, &fhas, Mode::FailedOnly);
-        assert!(retry[0].tasks.iter().all(|t| !t.run && t.reason == Reason::NotRequested));
+        // (Its first task's key equals e's: same content, same config. Keys are content addresses.)
+        assert_eq!(reasons(&retry[0]), vec![(false, Reason::Cached), (false, Reason::NotRequested), (false, Reason::NotRequested)]);
         // An artifact deleted from the store reruns its task and, through it, nothing else
         // whose artifact is still there.
         let gone = first[0].tasks[1].key.clone();

@@ -93,7 +93,8 @@ pub fn discover(spec: &JobSpec) -> Result<Vec<(String, PathBuf)>, JobError> {
             } else {
                 p
             };
-            let hidden = p.strip_prefix(root).map(|r| r.components().any(|c| c.as_os_str().to_string_lossy().starts_with('.'))).unwrap_or(false);
+            let hidden =
+                p.strip_prefix(root).map(|r| r.components().any(|c| c.as_os_str().to_string_lossy().starts_with('.'))).unwrap_or(false);
             let ours = p.starts_with(&spec.output.dataset) || p.starts_with(&spec.output.store);
             if !hidden && !ours {
                 found.insert(p);
@@ -182,7 +183,8 @@ pub struct DatasetPublisher {
 
 impl DatasetPublisher {
     pub fn open(root: &Path, export: &hoiprior_export::Config) -> Result<DatasetPublisher, JobError> {
-        std::fs::create_dir_all(root).map_err(|e| JobError::Io { path: root.into(), reason: format!("cannot create the dataset folder: {e}") })?;
+        std::fs::create_dir_all(root)
+            .map_err(|e| JobError::Io { path: root.into(), reason: format!("cannot create the dataset folder: {e}") })?;
         let rows = hoiprior_export::dataset::read_manifest(root)?.into_iter().map(|r| (r.id.clone(), r)).collect();
         // Temporary files a killed run left.
         remove_hidden_tmp(root);
@@ -226,7 +228,8 @@ impl Publisher for DatasetPublisher {
             let p = artifact.join(name);
             std::fs::read(&p).map_err(|e| JobError::Io { path: p.clone(), reason: format!("cannot read: {e}") })
         };
-        let bad = |name: &str, e: serde_json::Error| JobError::Io { path: artifact.join(name), reason: format!("not a valid artifact: {e}") };
+        let bad =
+            |name: &str, e: serde_json::Error| JobError::Io { path: artifact.join(name), reason: format!("not a valid artifact: {e}") };
         let row: ManifestRow = serde_json::from_slice(&read("row.json")?).map_err(|e| bad("row.json", e))?;
         if !self.meta_checked {
             let info: PriorInfo = serde_json::from_slice(&read("info.json")?).map_err(|e| bad("info.json", e))?;
@@ -358,6 +361,8 @@ pub struct PlanReport {
     pub tasks_to_run: usize,
     /// Per stage, per reason, how many tasks.
     pub by_stage: BTreeMap<String, BTreeMap<&'static str, usize>>,
+    /// The stage names in pipeline order.
+    pub stage_order: Vec<String>,
     pub rows: Vec<PlanRow>,
 }
 
@@ -372,14 +377,20 @@ pub fn plan(spec: &JobSpec, mode: Mode) -> Result<PlanReport, JobError> {
         (BTreeMap::new(), hashed(found, None)?)
     };
     let store = Store::at(&spec.output.store);
-    let units =
-        engine::plan(&pipeline(spec).infos(), &episodes, &|e, s| states.get(&(e.to_string(), s.to_string())).cloned(), &|k| store.has(k), mode);
+    let infos = pipeline(spec).infos();
+    let units = engine::plan(&infos, &episodes, &|e, s| states.get(&(e.to_string(), s.to_string())).cloned(), &|k| store.has(k), mode);
     let mut by_stage: BTreeMap<String, BTreeMap<&'static str, usize>> = BTreeMap::new();
     let mut rows = Vec::new();
     for u in &units {
         for t in &u.tasks {
             *by_stage.entry(t.stage.clone()).or_default().entry(t.reason.as_str()).or_default() += 1;
-            rows.push(PlanRow { episode: u.episode.id.clone(), stage: t.stage.clone(), run: t.run, reason: t.reason.as_str(), key: t.key.clone() });
+            rows.push(PlanRow {
+                episode: u.episode.id.clone(),
+                stage: t.stage.clone(),
+                run: t.run,
+                reason: t.reason.as_str(),
+                key: t.key.clone(),
+            });
         }
     }
     Ok(PlanReport {
@@ -388,6 +399,7 @@ pub fn plan(spec: &JobSpec, mode: Mode) -> Result<PlanReport, JobError> {
         tasks: rows.len(),
         tasks_to_run: rows.iter().filter(|r| r.run).count(),
         by_stage,
+        stage_order: infos.iter().map(|s| s.name.clone()).collect(),
         rows,
     })
 }

@@ -135,7 +135,11 @@ pub fn source_hash(path: &Path) -> Result<String, PipelineError> {
 }
 
 /// The transitions of stage `transitions` on `loaded`.
-pub fn detect_transitions(path: &Path, loaded: &LoadedEpisode, s: &Settings) -> Result<Vec<hoiprior_schemas::transitions::Transition>, PipelineError> {
+pub fn detect_transitions(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    s: &Settings,
+) -> Result<Vec<hoiprior_schemas::transitions::Transition>, PipelineError> {
     let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
     let out = hoiprior_transitions::run(&s.transitions, &input, &mut Collect::default())
         .map_err(|source| PipelineError::Transitions { path: path.into(), source })?;
@@ -312,7 +316,13 @@ pub fn export_prior(
         hoiprior_version: env!("CARGO_PKG_VERSION").to_string(),
         stages: BTreeMap::new(),
     };
-    let xin = hoiprior_export::Input { episode: ep, left: &hands.left, right: &hands.right, grasps: grasp_inputs, provenance: provenance.clone() };
+    let xin = hoiprior_export::Input {
+        episode: ep,
+        left: &hands.left,
+        right: &hands.right,
+        grasps: grasp_inputs,
+        provenance: provenance.clone(),
+    };
     let export_key = hoiprior_export::run_key(&s.export, &xin);
     stages.insert(hoiprior_export::NAME.into(), StageProvenance { version: hoiprior_export::VERSION.into(), run_key: export_key });
     provenance.stages = stages;
@@ -350,7 +360,8 @@ pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &S
         Objects::Episode => {
             let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
             let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
-            stages.insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
+            stages
+                .insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
             detect_transitions(path, loaded, s)?
         }
         Objects::Lifted(dir) => {

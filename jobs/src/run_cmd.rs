@@ -59,7 +59,8 @@ fn run_ray(a: &RunArgs, spec: &JobSpec, mode: Mode, workers: usize) -> Result<u8
     if a.json {
         cmd.arg("--json");
     }
-    let status = cmd.status().with_context(|| format!("cannot start {python} for the Ray executor (set HOI_PYTHON to the venv's python)"))?;
+    let status =
+        cmd.status().with_context(|| format!("cannot start {python} for the Ray executor (set HOI_PYTHON to the venv's python)"))?;
     Ok(status.code().map(|c| c as u8).unwrap_or(EXIT_FATAL))
 }
 
@@ -84,7 +85,8 @@ pub fn print_summary(s: &Summary, json: bool) {
         s.seconds
     );
     println!("{:<12} {:>6} {:>8} {:>7} {:>8} {:>9}", "stage", "run", "skipped", "failed", "blocked", "seconds");
-    for (name, c) in &s.stages {
+    for name in &s.stage_order {
+        let c = &s.stages[name];
         println!("{:<12} {:>6} {:>8} {:>7} {:>8} {:>9.1}", name, c.run, c.skipped, c.failed, c.blocked, c.seconds);
     }
     for q in &s.quarantined {
@@ -104,7 +106,8 @@ pub fn plan(job_path: &Path, failed: bool, json: bool) -> Result<()> {
         return Ok(());
     }
     println!("job {}: {} episodes, {} of {} tasks would run", r.job, r.episodes, r.tasks_to_run, r.tasks);
-    for (stage, reasons) in &r.by_stage {
+    for stage in &r.stage_order {
+        let Some(reasons) = r.by_stage.get(stage) else { continue };
         let list: Vec<String> = reasons.iter().map(|(k, v)| format!("{v} {k}")).collect();
         println!("  {stage:<12} {}", list.join(", "));
     }

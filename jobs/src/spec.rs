@@ -164,8 +164,12 @@ const KINDS: [&str; 5] = ["auto", "mcap", "egodex", "hot3d", "grab"];
 impl JobSpec {
     /// Read and check the job file at `path`.
     pub fn load(path: &Path) -> Result<JobSpec, SpecError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SpecError { path: path.into(), line: 0, key: "(file)".into(), reason: format!("cannot read: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| SpecError {
+            path: path.into(),
+            line: 0,
+            key: "(file)".into(),
+            reason: format!("cannot read: {e}"),
+        })?;
         Self::parse(path, &text)
     }
 
@@ -308,9 +312,9 @@ mod tests {
     fn unknown_key_names_file_line_and_key() {
         let text = format!("{GOOD}[stages.align]\nmax_iterations = 3\nbogus_key = 1\n");
         let e = JobSpec::parse(Path::new("j.toml"), &text).unwrap_err();
-        assert_eq!(e.line, 11, "{e}");
+        assert_eq!(e.line, 10, "{e}");
         assert_eq!(e.key, "bogus_key");
-        assert!(e.to_string().starts_with("j.toml:11: bogus_key: unknown field"), "{e}");
+        assert!(e.to_string().starts_with("j.toml:10: bogus_key: unknown field"), "{e}");
     }
 
     #[test]

@@ -61,6 +61,7 @@ __all__ = [
     "hand_object_metrics",
     "export",
     "PriorDataset",
+    "run_job",
 ]
 
 
@@ -317,3 +318,4 @@ def hand_object_metrics(
 
 
 from .prior import PriorDataset, export  # noqa: E402  (after the core API it builds on)
+from .jobs import run_job  # noqa: E402

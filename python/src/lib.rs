@@ -1,6 +1,6 @@
 //! # hoiprior-py (`hoiprior._native`)
 //!
-//! Thin PyO3 bindings over `hoiprior-datasets`: each function converts its arguments, releases
+//! Thin PyO3 bindings over the hoiprior crates (datasets, stages, the job runner): each function converts its arguments, releases
 //! the GIL, calls one Rust function, and maps errors in one place ([`to_py_err`]). The Python
 //! package `hoiprior` (python/hoiprior) wraps the results in typed classes.
 //! Does not: hold state, cache episodes, or duplicate any logic of the Rust crates.
@@ -542,6 +542,82 @@ fn hand_object_metrics<'py>(
     Ok(serde_json::to_string(&m).expect("metrics serialize"))
 }
 
+/// Job-runner errors: a bad job file is invalid input; the rest raise the base class.
+fn job_err(e: hoiprior_jobs::JobError) -> PyErr {
+    match e {
+        hoiprior_jobs::JobError::Spec(_) => InvalidInputError::new_err(e.to_string()),
+        hoiprior_jobs::JobError::Dataset(d) => to_py_err(d),
+        _ => HoipriorError::new_err(e.to_string()),
+    }
+}
+
+/// A job run's driver, for executors written in Python (`hoiprior.ray_executor`): it plans,
+/// hands out units (JSON), records results (the catalog's one writer) and publishes the dataset.
+#[pyclass(unsendable)]
+struct JobDriver {
+    spec: hoiprior_jobs::spec::JobSpec,
+    driver: Option<hoiprior_jobs::engine::Driver>,
+}
+
+#[pymethods]
+impl JobDriver {
+    #[new]
+    #[pyo3(signature = (job, failed=false, executor="ray", workers=0, progress=false))]
+    fn new(py: Python<'_>, job: PathBuf, failed: bool, executor: &str, workers: usize, progress: bool) -> PyResult<Self> {
+        let spec = hoiprior_jobs::spec::JobSpec::load(&job).map_err(|e| job_err(e.into()))?;
+        let mode = if failed { hoiprior_jobs::engine::Mode::FailedOnly } else { hoiprior_jobs::engine::Mode::All };
+        let o = hoiprior_jobs::job::RunOptions { mode, executor: executor.into(), workers, progress };
+        let driver = py.detach(|| hoiprior_jobs::job::start(&spec, &o)).map_err(job_err)?;
+        Ok(JobDriver { spec, driver: Some(driver) })
+    }
+
+    /// The resolved job spec as JSON (what `execute_unit` takes).
+    #[getter]
+    fn spec_json(&self) -> String {
+        serde_json::to_string(&self.spec).expect("spec serializes")
+    }
+
+    /// The units with tasks to run, as JSON strings.
+    fn pending(&self) -> PyResult<Vec<String>> {
+        let d = self.driver.as_ref().ok_or_else(|| HoipriorError::new_err("the run is finished"))?;
+        Ok(d.pending().iter().map(|u| serde_json::to_string(u).expect("unit serializes")).collect())
+    }
+
+    /// Record one unit's result (JSON from `execute_unit`).
+    fn record(&mut self, py: Python<'_>, result_json: &str) -> PyResult<()> {
+        let r: hoiprior_jobs::engine::UnitResult =
+            serde_json::from_str(result_json).map_err(|e| InvalidInputError::new_err(format!("unit result: {e}")))?;
+        let d = self.driver.as_mut().ok_or_else(|| HoipriorError::new_err("the run is finished"))?;
+        py.detach(|| d.record(&r)).map_err(job_err)
+    }
+
+    /// Finish the run; the summary as JSON.
+    fn finish(&mut self, py: Python<'_>) -> PyResult<String> {
+        let d = self.driver.take().ok_or_else(|| HoipriorError::new_err("the run is finished"))?;
+        let spec = &self.spec;
+        let s = py.detach(|| hoiprior_jobs::job::finish(spec, d)).map_err(job_err)?;
+        Ok(serde_json::to_string(&s).expect("summary serializes"))
+    }
+}
+
+/// Execute one unit (JSON) of a job (its spec as JSON) against the job's store: what one Ray
+/// task runs. Returns the unit's result as JSON.
+#[pyfunction]
+fn execute_unit(py: Python<'_>, spec_json: &str, unit_json: &str) -> PyResult<String> {
+    py.detach(|| hoiprior_jobs::job::execute_json(spec_json, unit_json)).map_err(job_err)
+}
+
+/// Run a job on the local executor; the summary as JSON.
+#[pyfunction]
+#[pyo3(signature = (job, failed=false, workers=0))]
+fn run_job(py: Python<'_>, job: PathBuf, failed: bool, workers: usize) -> PyResult<String> {
+    let spec = hoiprior_jobs::spec::JobSpec::load(&job).map_err(|e| job_err(e.into()))?;
+    let mode = if failed { hoiprior_jobs::engine::Mode::FailedOnly } else { hoiprior_jobs::engine::Mode::All };
+    let o = hoiprior_jobs::job::RunOptions { mode, executor: "local".into(), workers, progress: false };
+    let s = py.detach(|| hoiprior_jobs::job::run_local(&spec, &o)).map_err(job_err)?;
+    Ok(serde_json::to_string(&s).expect("summary serializes"))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -570,5 +646,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_synth_fixture, m)?)?;
     m.add_function(wrap_pyfunction!(export_episode, m)?)?;
     m.add_function(wrap_pyfunction!(read_prior_grasp, m)?)?;
+    m.add_function(wrap_pyfunction!(execute_unit, m)?)?;
+    m.add_function(wrap_pyfunction!(run_job, m)?)?;
+    m.add_class::<JobDriver>()?;
     Ok(())
 }

@@ -93,9 +93,8 @@ fn read_group(parent: &hdf5::Group, name: &str, only: Option<&[String]>) -> Resu
 pub fn write(ep: &PriorEpisode, path: &Path) -> Result<(), ExportError> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("prior.hdf5");
     let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    let result = write_at(ep, &tmp).and_then(|()| {
-        std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| format!("cannot flush to disk: {e}"))
-    });
+    let result = write_at(ep, &tmp)
+        .and_then(|()| std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| format!("cannot flush to disk: {e}")));
     match result {
         Ok(()) => std::fs::rename(&tmp, path).map_err(|e| ExportError::file(path, format!("cannot rename into place: {e}"))),
         Err(e) => {

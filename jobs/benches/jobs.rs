@@ -1,0 +1,176 @@
+//! Job-engine benchmark (`cargo bench -p hoiprior-jobs --bench jobs [-- EPISODES]`):
+//!
+//! 1. engine overhead per task: a pipeline of five empty stages over 200 episodes, against the
+//!    same stage calls made directly (the baseline, same run);
+//! 2. end-to-end episodes per minute of the demo pipeline with 1 and 2 workers (scaling
+//!    efficiency = rate(2) / (2 × rate(1)));
+//! 3. peak memory of `hoi run` against the number of episodes (2, 4, 8 by default).
+
+use hoiprior_jobs::JobError;
+use hoiprior_jobs::engine::{self, Driver, EpisodeInput, Mode, Pipeline, Publisher, Stage, TaskCtx};
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::time::Instant;
+
+#[derive(Debug)]
+struct Empty(&'static str, Vec<&'static str>);
+
+impl Stage for Empty {
+    fn name(&self) -> &'static str {
+        self.0
+    }
+    fn version(&self) -> String {
+        "1".into()
+    }
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({})
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        self.1.clone()
+    }
+    fn run(&self, _ctx: &mut TaskCtx<'_>) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+#[derive(Debug)]
+struct Nothing;
+
+impl Publisher for Nothing {
+    fn publish(&mut self, _: &EpisodeInput, _: &Path) -> Result<(), JobError> {
+        Ok(())
+    }
+    fn finish(&mut self, _: &BTreeSet<String>, _: bool) -> Result<Vec<String>, JobError> {
+        Ok(vec![])
+    }
+}
+
+fn empty_pipeline() -> Pipeline {
+    Pipeline {
+        stages: vec![
+            Box::new(Empty("a", vec![])),
+            Box::new(Empty("b", vec!["a"])),
+            Box::new(Empty("c", vec!["b"])),
+            Box::new(Empty("d", vec!["c"])),
+            Box::new(Empty("e", vec!["d"])),
+        ],
+    }
+}
+
+fn overhead() {
+    let n = 200;
+    let tmp = tempfile::tempdir().unwrap();
+    let p = empty_pipeline();
+    let episodes: Vec<EpisodeInput> =
+        (0..n).map(|i| EpisodeInput { id: format!("ep{i:04}"), path: format!("ep{i}.mcap").into(), hash: format!("{i:064x}") }).collect();
+    // Baseline: what an empty task must cost anyway, the artifact store's staging folder and
+    // commit (mkdir, fsync, rename), done directly.
+    let raw = hoiprior_jobs::store::Store::open(&tmp.path().join("raw")).unwrap();
+    let t0 = Instant::now();
+    for i in 0..n * 5 {
+        let key = format!("{i:064x}");
+        let dir = raw.staging(&key).unwrap();
+        raw.commit(&dir, &key).unwrap();
+    }
+    let base = t0.elapsed().as_secs_f64() / (n * 5) as f64;
+    let run = |what: &str| {
+        let t0 = Instant::now();
+        let mut d = Driver::start(
+            "bench",
+            Path::new("bench.toml"),
+            &tmp.path().join("engine"),
+            &p,
+            &|_| Ok(episodes.clone()),
+            Box::new(Nothing),
+            Mode::All,
+            "local",
+            1,
+            false,
+        )
+        .unwrap();
+        engine::run_local(&mut d, &p, 1).unwrap();
+        let s = d.finish().unwrap();
+        let per = t0.elapsed().as_secs_f64() / (n * 5) as f64;
+        println!("  {what:<34} {:>7.3} ms/task  (tasks run {}, skipped {})", per * 1e3, s.tasks_run, s.tasks_skipped);
+        per
+    };
+    println!("engine overhead, 5 empty stages x {n} episodes, 1 worker:");
+    println!("  {:<34} {:>7.3} ms/task", "baseline: store staging + commit", base * 1e3);
+    let full = run("engine, first run (every task)");
+    let again = run("engine, second run (all skipped)");
+    println!(
+        "  engine / baseline: {:.2}x; bookkeeping (plan, catalog, bars) {:.3} ms per task run, {:.3} ms per task skipped",
+        full / base,
+        (full - base) * 1e3,
+        again * 1e3
+    );
+}
+
+fn write_job(dir: &Path, episodes: usize, workers: usize, name: &str) -> std::path::PathBuf {
+    let job = dir.join(format!("{name}.toml"));
+    let text = format!(
+        "[job]\nname = \"{name}\"\n[inputs]\nroot = \"in-{episodes}\"\nkind = \"mcap\"\n[inputs.synthetic]\nepisodes = {episodes}\nseed = 4\n[output]\ndataset = \"{name}-out\"\nstore = \"{name}-store\"\n[execution]\nworkers = {workers}\n"
+    );
+    std::fs::write(&job, text).unwrap();
+    job
+}
+
+fn hoi_run(job: &Path) -> serde_json::Value {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hoi")).arg("run").arg(job).arg("--json").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn end_to_end(episodes: usize) {
+    let tmp = tempfile::tempdir().unwrap();
+    // Inputs generated once, outside the timing.
+    hoi_run(&write_job(tmp.path(), episodes, 1, "warm"));
+    println!("end to end, demo pipeline (ingest → transitions → align → propagate → export), {episodes} synthetic episodes:");
+    let mut rates = Vec::new();
+    for w in [1, 2] {
+        let s = hoi_run(&write_job(tmp.path(), episodes, w, &format!("w{w}")));
+        let rate = s["episodes_per_minute"].as_f64().unwrap();
+        println!(
+            "  {w} worker(s): {:>6.1} episodes/min  ({:.1} s, peak RSS {:.0} MiB)",
+            rate,
+            s["seconds"].as_f64().unwrap(),
+            s["peak_rss_mib"].as_f64().unwrap()
+        );
+        rates.push(rate);
+    }
+    println!("  scaling efficiency 1 → 2 workers: {:.0} %", 100.0 * rates[1] / (2.0 * rates[0]));
+}
+
+fn memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    println!("peak memory of `hoi run` (1 worker) against the number of episodes:");
+    // Each episode alone first: its own peak.
+    hoi_run(&write_job(tmp.path(), 8, 1, "gen"));
+    let mut alone = Vec::new();
+    for i in 0..8 {
+        let dir = tmp.path().join(format!("alone{i}"));
+        std::fs::create_dir_all(dir.join("in")).unwrap();
+        let id = hoiprior_datasets::synth::episode_id(4, i);
+        std::fs::copy(tmp.path().join(format!("in-8/{id}.mcap")), dir.join(format!("in/{id}.mcap"))).unwrap();
+        let job = dir.join("job.toml");
+        std::fs::write(
+            &job,
+            "[job]\nname = \"a\"\n[inputs]\nroot = \"in\"\n[output]\ndataset = \"out\"\nstore = \"store\"\n[execution]\nworkers = 1\n",
+        )
+        .unwrap();
+        alone.push(hoi_run(&job)["peak_rss_mib"].as_f64().unwrap());
+    }
+    for n in [2, 4, 8] {
+        let s = hoi_run(&write_job(tmp.path(), n, 1, &format!("m{n}")));
+        let rss = s["peak_rss_mib"].as_f64().unwrap();
+        let largest = alone[..n].iter().cloned().fold(0.0, f64::max);
+        println!("  {n} episodes: peak RSS {rss:>6.1} MiB; its largest episode alone {largest:>6.1} MiB ({:.2}x)", rss / largest);
+    }
+}
+
+fn main() {
+    let episodes = std::env::args().skip(1).find_map(|a| a.parse::<usize>().ok()).unwrap_or(8);
+    overhead();
+    end_to_end(episodes);
+    memory();
+}

@@ -1,0 +1,35 @@
+"""Run a job (a TOML job file, see ``jobs/*.toml``) from Python.
+
+``run_job(job)`` is ``hoi run JOB --json``: the stale (episode, stage) tasks run, bad episodes
+are quarantined, the prior dataset is published, and the run summary comes back as a dict with
+the keys ``run_id``, ``tasks_run``, ``tasks_skipped``, ``tasks_failed``, ``episodes_ok``,
+``episodes_failed``, ``quarantined``, ``stages`` and more.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+from . import _native
+
+
+def run_job(
+    job: str | os.PathLike[str],
+    *,
+    executor: str = "local",
+    address: str | None = None,
+    workers: int = 0,
+    failed: bool = False,
+) -> dict[str, Any]:
+    """Run ``job`` on the ``local`` executor (threads of this process, the GIL released) or on
+    ``ray`` (see :mod:`hoiprior.ray_executor`; ``address`` names a running cluster).
+    ``failed=True`` is ``hoi retry --failed``."""
+    if executor == "local":
+        return dict(json.loads(_native.run_job(os.fspath(job), failed=failed, workers=workers)))
+    if executor == "ray":
+        from .ray_executor import run
+
+        return run(job, address=address, workers=workers, failed=failed)
+    raise _native.InvalidInputError(f"executor {executor!r}: expected 'local' or 'ray'")
