@@ -1,4 +1,4 @@
-//! Job-engine benchmark (`cargo bench -p hoiprior-jobs --bench jobs [-- EPISODES]`):
+//! Job-engine benchmark (`cargo bench -p hoiprior-jobs --bench jobs [-- EPISODES] [overhead|scaling|memory]`):
 //!
 //! 1. engine overhead per task: a pipeline of five empty stages over 200 episodes, against the
 //!    same stage calls made directly (the baseline, same run);
@@ -57,52 +57,60 @@ fn empty_pipeline() -> Pipeline {
     }
 }
 
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 fn overhead() {
     let n = 200;
-    let tmp = tempfile::tempdir().unwrap();
     let p = empty_pipeline();
-    let episodes: Vec<EpisodeInput> =
-        (0..n).map(|i| EpisodeInput { id: format!("ep{i:04}"), path: format!("ep{i}.mcap").into(), hash: format!("{i:064x}") }).collect();
-    // Baseline: what an empty task must cost anyway, the artifact store's staging folder and
-    // commit (mkdir, fsync, rename), done directly.
-    let raw = hoiprior_jobs::store::Store::open(&tmp.path().join("raw")).unwrap();
-    let t0 = Instant::now();
-    for i in 0..n * 5 {
-        let key = format!("{i:064x}");
-        let dir = raw.staging(&key).unwrap();
-        raw.commit(&dir, &key).unwrap();
-    }
-    let base = t0.elapsed().as_secs_f64() / (n * 5) as f64;
-    let run = |what: &str| {
+    let episodes: Vec<EpisodeInput> = (0..n)
+        .map(|i| EpisodeInput { id: format!("ep{i:04}"), path: format!("ep{i}.mcap").into(), hash: format!("{i:064x}"), bytes: 0 })
+        .collect();
+    let (mut base, mut full, mut again) = (vec![], vec![], vec![]);
+    // Five rounds, each on fresh folders, interleaved so disk noise (fsync) hits all alike.
+    for round in 0..5 {
+        let tmp = tempfile::tempdir().unwrap();
+        // Baseline: what an empty task costs anyway, the artifact store's staging folder and
+        // commit (mkdir, fsync, rename), done directly.
+        let raw = hoiprior_jobs::store::Store::open(&tmp.path().join("raw")).unwrap();
         let t0 = Instant::now();
-        let mut d = Driver::start(
-            "bench",
-            Path::new("bench.toml"),
-            &tmp.path().join("engine"),
-            &p,
-            &|_| Ok(episodes.clone()),
-            Box::new(Nothing),
-            Mode::All,
-            "local",
-            1,
-            false,
-        )
-        .unwrap();
-        engine::run_local(&mut d, &p, 1).unwrap();
-        let s = d.finish().unwrap();
-        let per = t0.elapsed().as_secs_f64() / (n * 5) as f64;
-        println!("  {what:<34} {:>7.3} ms/task  (tasks run {}, skipped {})", per * 1e3, s.tasks_run, s.tasks_skipped);
-        per
-    };
-    println!("engine overhead, 5 empty stages x {n} episodes, 1 worker:");
-    println!("  {:<34} {:>7.3} ms/task", "baseline: store staging + commit", base * 1e3);
-    let full = run("engine, first run (every task)");
-    let again = run("engine, second run (all skipped)");
+        for i in 0..n * 5 {
+            let key = format!("{round}{i:063x}");
+            let dir = raw.staging(&key).unwrap();
+            raw.commit(&dir, &key).unwrap();
+        }
+        base.push(t0.elapsed().as_secs_f64() / (n * 5) as f64);
+        for out in [&mut full, &mut again] {
+            let t0 = Instant::now();
+            let mut d = Driver::start(
+                "bench",
+                Path::new("bench.toml"),
+                &tmp.path().join("engine"),
+                &p,
+                &|_| Ok(episodes.clone()),
+                Box::new(Nothing),
+                Mode::All,
+                "local",
+                1,
+                false,
+            )
+            .unwrap();
+            engine::run_local(&mut d, &p, 1).unwrap();
+            d.finish().unwrap();
+            out.push(t0.elapsed().as_secs_f64() / (n * 5) as f64);
+        }
+    }
+    let (base, full, again) = (median(base), median(full), median(again));
+    println!("engine overhead, 5 empty stages x {n} episodes, 1 worker (median of 5 rounds):");
+    println!("  {:<38} {:>7.3} ms/task", "baseline: store staging + commit", base * 1e3);
+    println!("  {:<38} {:>7.3} ms/task", "engine, first run (every task runs)", full * 1e3);
+    println!("  {:<38} {:>7.3} ms/task", "engine, second run (every task skipped)", again * 1e3);
     println!(
-        "  engine / baseline: {:.2}x; bookkeeping (plan, catalog, bars) {:.3} ms per task run, {:.3} ms per task skipped",
+        "  engine / baseline: {:.2}x; bookkeeping (plan, catalog, bars) about {:.3} ms per task",
         full / base,
-        (full - base) * 1e3,
-        again * 1e3
+        (full - base).max(again) * 1e3
     );
 }
 
@@ -169,8 +177,17 @@ fn memory() {
 }
 
 fn main() {
-    let episodes = std::env::args().skip(1).find_map(|a| a.parse::<usize>().ok()).unwrap_or(8);
-    overhead();
-    end_to_end(episodes);
-    memory();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let episodes = args.iter().find_map(|a| a.parse::<usize>().ok()).unwrap_or(8);
+    let only: Vec<&str> = args.iter().map(String::as_str).filter(|a| ["overhead", "scaling", "memory"].contains(a)).collect();
+    let want = |s: &str| only.is_empty() || only.contains(&s);
+    if want("overhead") {
+        overhead();
+    }
+    if want("scaling") {
+        end_to_end(episodes);
+    }
+    if want("memory") {
+        memory();
+    }
 }

@@ -110,6 +110,9 @@ pub struct EpisodeInput {
     pub path: PathBuf,
     /// SHA-256 of its content (every file of it).
     pub hash: String,
+    /// Total size of its files (bytes): executors start the largest first.
+    #[serde(default)]
+    pub bytes: u64,
 }
 
 /// Why a task runs, or why not.
@@ -600,9 +603,12 @@ impl Driver {
         self.summary.dataset = dataset.into();
     }
 
-    /// The units that have tasks to run, sorted by episode.
+    /// The units that have tasks to run, largest input first (a longest-first schedule: a big
+    /// episode started last would keep one worker busy after the others finish), then by id.
     pub fn pending(&self) -> Vec<Unit> {
-        self.units.iter().filter(|u| u.runs()).cloned().collect()
+        let mut v: Vec<Unit> = self.units.iter().filter(|u| u.runs()).cloned().collect();
+        v.sort_by(|a, b| b.episode.bytes.cmp(&a.episode.bytes).then_with(|| a.episode.id.cmp(&b.episode.id)));
+        v
     }
 
     /// The full plan.
@@ -750,7 +756,7 @@ mod tests {
     }
 
     fn ep(hash: &str) -> EpisodeInput {
-        EpisodeInput { id: "e".into(), path: "e.mcap".into(), hash: hash.into() }
+        EpisodeInput { id: "e".into(), path: "e.mcap".into(), hash: hash.into(), bytes: 0 }
     }
 
     /// The catalog state after a successful run of `units`.

@@ -163,7 +163,13 @@ pub fn content_hash(catalog: Option<&Catalog>, path: &Path) -> Result<String, Jo
 }
 
 fn hashed(found: Vec<(String, PathBuf)>, catalog: Option<&Catalog>) -> Result<Vec<EpisodeInput>, JobError> {
-    found.into_iter().map(|(id, path)| Ok(EpisodeInput { hash: content_hash(catalog, &path)?, id, path })).collect()
+    found
+        .into_iter()
+        .map(|(id, path)| {
+            let bytes = episode_files(&path).iter().filter_map(|f| std::fs::metadata(f).ok()).map(|m| m.len()).sum();
+            Ok(EpisodeInput { hash: content_hash(catalog, &path)?, id, path, bytes })
+        })
+        .collect()
 }
 
 /// The prior dataset as the engine's publisher: each exported episode's file copied in (one

@@ -122,7 +122,10 @@ pub fn store_of(job: Option<&Path>, store: Option<&Path>) -> Result<PathBuf> {
     match (job, store) {
         (_, Some(s)) => Ok(s.to_path_buf()),
         (Some(j), None) => Ok(JobSpec::load(j)?.output.store),
-        (None, None) => bail!("give the job (--job JOB.toml) or its store (--store DIR)"),
+        (None, None) => match std::env::var_os("HOI_STORE") {
+            Some(s) => Ok(PathBuf::from(s)),
+            None => bail!("give the job (--job JOB.toml) or its store (--store DIR, or HOI_STORE)"),
+        },
     }
 }
 

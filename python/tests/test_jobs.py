@@ -93,3 +93,20 @@ def test_ray_executor_gives_the_local_dataset(tmp_path: Path, ray_cluster: str) 
 
     again = run(demo_job(tmp_path, "ray"), address=ray_cluster, workers=2)
     assert again["tasks_run"] == 0
+
+
+def test_a_dead_ray_task_quarantines_its_episode() -> None:
+    from hoiprior.ray_executor import _failed_result
+
+    unit = {
+        "episode": {"id": "e", "path": "/data/e.mcap", "hash": "h"},
+        "tasks": [
+            {"stage": "ingest", "run": False},
+            {"stage": "transitions", "run": True},
+            {"stage": "align", "run": True},
+        ],
+    }
+    r = json.loads(_failed_result(json.dumps(unit), "WorkerCrashedError: killed"))
+    assert r["episode"] == "e"
+    assert [t["status"] for t in r["tasks"]] == ["skipped", "failed", "blocked"]
+    assert "/data/e.mcap" in r["tasks"][1]["error"] and "WorkerCrashedError" in r["tasks"][1]["error"]
