@@ -5,9 +5,10 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
-# 1. Debian packages: HDF5 for the EgoDex adapter, ffmpeg for the EgoDex-layout MP4s.
+# 1. Debian packages: HDF5 for the EgoDex adapter, ffmpeg for the EgoDex-layout MP4s, Chromium
+#    for the QA report's browser test.
 need=()
-for p in libhdf5-dev pkg-config ffmpeg; do
+for p in libhdf5-dev pkg-config ffmpeg chromium; do
     dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ]; then

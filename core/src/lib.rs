@@ -12,6 +12,8 @@
 //! * [`hand`]: the [`hand::HandModel`] interface and its models (open default hand, MANO from a
 //!   converted npz, UmeTrack), a generic skeleton with linear blend skinning and analytic
 //!   Jacobians, and IK to tracked keypoints.
+//! * [`sim`]: simulation displacement (rapier3d): the object, convex-decomposed, falls under
+//!   gravity against the fixed hand for a fixed number of steps; its centre-of-mass displacement.
 //! * [`stage`]: what every stage shares: the warning [`stage::Reporter`] and the run key
 //!   (hash of stage, version, config and inputs) for incremental reprocessing.
 //! * [`umetrack`]: the UmeTrack hand model (JSON, millimetres) and its forward kinematics to the
@@ -26,6 +28,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod rng;
 pub mod sdf;
+pub mod sim;
 pub mod stage;
 pub mod umetrack;
 
@@ -38,4 +41,7 @@ pub enum CoreError {
     /// A hand-model description is malformed.
     #[error("invalid hand model: field `{field}`: {reason}")]
     HandModel { field: String, reason: String },
+    /// The physics simulation ([`sim`]) got an invalid input or failed.
+    #[error("simulation: {what}: {reason}")]
+    Sim { what: &'static str, reason: String },
 }

@@ -422,6 +422,16 @@ pub struct Summary {
     pub peak_rss_mib: f64,
     /// Warnings of the tasks that ran, `episode: message`.
     pub warnings: Vec<String>,
+    /// The QA report written after the run, when the job has one.
+    pub qa: Option<QaOutcome>,
+}
+
+/// The QA report of a run.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct QaOutcome {
+    pub report: PathBuf,
+    pub flagged: usize,
+    pub gates_failed: Vec<String>,
 }
 
 /// Exit code when every episode went through.
@@ -430,10 +440,18 @@ pub const EXIT_OK: u8 = 0;
 pub const EXIT_FATAL: u8 = 2;
 /// Exit code when the run finished but some episodes were quarantined.
 pub const EXIT_QUARANTINED: u8 = 3;
+/// Exit code when a QA gate (`fail_on`) failed (before the quarantine code).
+pub const EXIT_GATE: u8 = 4;
 
 impl Summary {
     pub fn exit_code(&self) -> u8 {
-        if self.episodes_failed > 0 { EXIT_QUARANTINED } else { EXIT_OK }
+        if self.qa.as_ref().is_some_and(|q| !q.gates_failed.is_empty()) {
+            EXIT_GATE
+        } else if self.episodes_failed > 0 {
+            EXIT_QUARANTINED
+        } else {
+            EXIT_OK
+        }
     }
 }
 

@@ -322,12 +322,22 @@ pub fn start(spec: &JobSpec, o: &RunOptions) -> Result<Driver, JobError> {
 /// Finish a run: the summary, with the quarantined episodes also written to the dataset's
 /// `meta/quarantine.json` (for the QA report).
 pub fn finish(spec: &JobSpec, d: Driver) -> Result<Summary, JobError> {
-    let s = d.finish()?;
+    let mut s = d.finish()?;
     let path = spec.output.dataset.join("meta/quarantine.json");
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| JobError::Io { path: parent.into(), reason: format!("cannot create: {e}") })?;
     }
     hoiprior_datasets::write_atomic(&path, &serde_json::to_vec_pretty(&s.quarantined).expect("serializes"))?;
+    if let Some(q) = &spec.qa {
+        let mut rep = hoiprior_core::stage::Collect::default();
+        let r = hoiprior_qa::run(&spec.output.dataset, &q.out, &q.config, q.against.as_deref(), &q.fail_on, &mut rep)?;
+        s.warnings.extend(rep.0.iter().map(|w| format!("qa [{}]: {}", w.code, w.message)));
+        s.qa = Some(engine::QaOutcome {
+            report: q.out.join("index.html"),
+            flagged: r.summary.flagged,
+            gates_failed: r.gates.iter().filter(|g| g.failed).map(|g| g.gate.clone()).collect(),
+        });
+    }
     Ok(s)
 }
 

@@ -39,6 +39,8 @@ pub enum JobError {
     Dataset(#[from] hoiprior_datasets::DatasetError),
     #[error(transparent)]
     Export(#[from] hoiprior_export::ExportError),
+    #[error("qa report: {0}")]
+    Qa(#[from] hoiprior_qa::QaError),
     /// A result that does not fit the plan (an executor's bug).
     #[error("executor protocol: {0}")]
     Protocol(String),

@@ -16,6 +16,7 @@ use std::time::Duration;
 mod align_cmd;
 mod export_cmd;
 mod lift_cmd;
+mod qa_cmd;
 mod run_cmd;
 mod transitions_cmd;
 
@@ -185,6 +186,12 @@ enum Command {
     Run {
         #[command(flatten)]
         args: run_cmd::RunArgs,
+    },
+    /// The QA report of a prior dataset: index.html (offline), report.json, a page per episode;
+    /// exit code 4 when a `--fail-on` gate fails.
+    Qa {
+        #[command(flatten)]
+        args: qa_cmd::QaArgs,
     },
     /// Re-run only the episodes whose tasks failed last time (`--failed`).
     Retry {
@@ -747,6 +754,7 @@ fn main() -> std::process::ExitCode {
     let ran = match &cli.command {
         Command::Run { args } => Some(run_cmd::run(args, hoiprior_jobs::engine::Mode::All)),
         Command::Retry { args, .. } => Some(run_cmd::run(args, hoiprior_jobs::engine::Mode::FailedOnly)),
+        Command::Qa { args } => Some(qa_cmd::qa(args)),
         _ => None,
     };
     if let Some(r) = ran {
@@ -759,7 +767,7 @@ fn main() -> std::process::ExitCode {
         };
     }
     let result = match cli.command {
-        Command::Run { .. } | Command::Retry { .. } => unreachable!("handled above"),
+        Command::Run { .. } | Command::Retry { .. } | Command::Qa { .. } => unreachable!("handled above"),
         Command::Plan { job, failed, json } => run_cmd::plan(&job, failed, json),
         Command::Status { run, job, store, json } => {
             run_cmd::store_of(job.as_deref(), store.as_deref()).and_then(|s| run_cmd::status(&s, run.as_deref(), json))

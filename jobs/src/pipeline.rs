@@ -232,6 +232,9 @@ pub struct Propagated {
     pub output: hoiprior_propagate::Output,
     pub report: PropagateReport,
     pub run_key: String,
+    /// `align`'s metrics at the transition, before and after alignment.
+    #[serde(default)]
+    pub align_metrics: Option<(hoiprior_core::metrics::HandObjectMetrics, hoiprior_core::metrics::HandObjectMetrics)>,
 }
 
 /// The propagate config the pipeline runs: the export's grasp window for both stages.
@@ -267,7 +270,7 @@ pub fn propagate_grasps(
         let output = hoiprior_propagate::run(&pcfg, &pin, &mut Collect::default())
             .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
         let report = output.report(ep, &pcfg, key.clone());
-        propagated.push(Propagated { grasp, output, report, run_key: key });
+        propagated.push(Propagated { grasp, output, report, run_key: key, align_metrics: Some((r.before.clone(), r.after.clone())) });
     }
     if propagated.is_empty() {
         return Err(PipelineError::Input {
@@ -307,6 +310,7 @@ pub fn export_prior(
             mesh: &p.grasp.mesh,
             object_name: name_of(&p.grasp.uid),
             align_offset_m: p.grasp.offset,
+            align_metrics: p.align_metrics.clone(),
         })
         .collect();
     let mut provenance = Provenance {

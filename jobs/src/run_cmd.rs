@@ -96,6 +96,12 @@ pub fn print_summary(s: &Summary, json: bool) {
         println!("removed {r} (no longer exported)");
     }
     println!("dataset: {}   store: {}", s.dataset.display(), s.store.display());
+    if let Some(q) = &s.qa {
+        println!("qa report: {} ({} flagged episodes)", q.report.display(), q.flagged);
+        for g in &q.gates_failed {
+            println!("qa gate FAILED: {g}");
+        }
+    }
 }
 
 pub fn plan(job_path: &Path, failed: bool, json: bool) -> Result<()> {

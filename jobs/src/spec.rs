@@ -124,6 +124,23 @@ pub struct Stages {
     pub export: hoiprior_export::Config,
 }
 
+/// The QA report a job writes after its run (stage `qa` over the whole dataset).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QaJob {
+    /// The report folder (relative to the job file).
+    pub out: PathBuf,
+    /// Another prior dataset to compare with.
+    #[serde(default)]
+    pub against: Option<PathBuf>,
+    /// Gates (`penetration_depth_cm.p95>0.5`): a run whose report fails one exits with 4.
+    #[serde(default)]
+    pub fail_on: Vec<String>,
+    /// The report's settings (thresholds, views, image size; the hand model is the job's).
+    #[serde(default)]
+    pub config: hoiprior_qa::Config,
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JobInfo {
@@ -144,6 +161,8 @@ struct JobFile {
     hand: Hand,
     #[serde(default)]
     stages: Stages,
+    #[serde(default)]
+    qa: Option<QaJob>,
 }
 
 /// A loaded job: paths resolved against the job file's folder.
@@ -157,6 +176,7 @@ pub struct JobSpec {
     pub execution: Execution,
     pub hand: Hand,
     pub stages: Stages,
+    pub qa: Option<QaJob>,
 }
 
 const KINDS: [&str; 5] = ["auto", "mcap", "egodex", "hot3d", "grab"];
@@ -227,6 +247,19 @@ impl JobSpec {
             hand.model = format!("{kind}:{file}{}", opts.map(|o| format!(",{o}")).unwrap_or_default());
         }
         hoiprior_core::hand::ModelSpec::parse(&hand.model).map_err(|e| bad("hand", "model", e.to_string()))?;
+        let qa = match f.qa {
+            Some(mut q) => {
+                q.config.model = hand.model.clone();
+                q.config.validate().map_err(|e| bad("qa.config", "", e.to_string()))?;
+                for g in &q.fail_on {
+                    hoiprior_qa::gates::Gate::parse(g).map_err(|e| bad("qa", "fail_on", e.to_string()))?;
+                }
+                q.out = resolve(&q.out);
+                q.against = q.against.as_deref().map(resolve);
+                Some(q)
+            }
+            None => None,
+        };
         Ok(JobSpec {
             path: path.into(),
             job: f.job,
@@ -235,6 +268,7 @@ impl JobSpec {
             execution: f.execution,
             hand,
             stages: f.stages,
+            qa,
         })
     }
 

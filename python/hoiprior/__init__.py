@@ -62,6 +62,7 @@ __all__ = [
     "export",
     "PriorDataset",
     "run_job",
+    "qa",
 ]
 
 
@@ -318,4 +319,4 @@ def hand_object_metrics(
 
 
 from .prior import PriorDataset, export  # noqa: E402  (after the core API it builds on)
-from .jobs import run_job  # noqa: E402
+from .jobs import qa, run_job  # noqa: E402

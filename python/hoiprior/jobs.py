@@ -33,3 +33,30 @@ def run_job(
 
         return run(job, address=address, workers=workers, failed=failed)
     raise _native.InvalidInputError(f"executor {executor!r}: expected 'local' or 'ray'")
+
+
+def qa(
+    dataset: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    *,
+    against: str | os.PathLike[str] | None = None,
+    fail_on: list[str] | tuple[str, ...] = (),
+    model: str = "open",
+    **config: Any,
+) -> dict[str, Any]:
+    """``hoi qa DATASET --out OUT``: write the QA report folder (``index.html``, ``report.json``,
+    episode pages, images) and return ``report.json`` as a dict. ``config`` takes the report's
+    settings (``thresholds={"penetration_depth_cm": [">", 0.5]}``, ``views``, ``image_size``,
+    ``metrics``, ``sim``); ``fail_on`` gates are evaluated into ``report["gates"]``."""
+    return dict(
+        json.loads(
+            _native.qa(
+                os.fspath(dataset),
+                os.fspath(out),
+                json.dumps(config),
+                None if against is None else os.fspath(against),
+                list(fail_on),
+                model,
+            )
+        )
+    )

@@ -618,6 +618,33 @@ fn run_job(py: Python<'_>, job: PathBuf, failed: bool, workers: usize) -> PyResu
     Ok(serde_json::to_string(&s).expect("summary serializes"))
 }
 
+/// Stage `qa` on a prior dataset: writes the report folder; returns `report.json` as JSON.
+#[pyfunction]
+#[pyo3(signature = (dataset, out, config_json="{}", against=None, fail_on=vec![], model="open"))]
+fn qa(
+    py: Python<'_>,
+    dataset: PathBuf,
+    out: PathBuf,
+    config_json: &str,
+    against: Option<PathBuf>,
+    fail_on: Vec<String>,
+    model: &str,
+) -> PyResult<String> {
+    let mut cfg: hoiprior_qa::Config =
+        serde_json::from_str(config_json).map_err(|e| InvalidInputError::new_err(format!("qa config: {e}")))?;
+    cfg.model = model.to_string();
+    let r = py
+        .detach(|| {
+            let mut rep = hoiprior_core::stage::Collect::default();
+            hoiprior_qa::run(&dataset, &out, &cfg, against.as_deref(), &fail_on, &mut rep)
+        })
+        .map_err(|e| match e {
+            hoiprior_qa::QaError::Config(_) | hoiprior_qa::QaError::Gate { .. } => InvalidInputError::new_err(e.to_string()),
+            other => HoipriorError::new_err(other.to_string()),
+        })?;
+    Ok(serde_json::to_string(&r).expect("report serializes"))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -648,6 +675,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_prior_grasp, m)?)?;
     m.add_function(wrap_pyfunction!(execute_unit, m)?)?;
     m.add_function(wrap_pyfunction!(run_job, m)?)?;
+    m.add_function(wrap_pyfunction!(qa, m)?)?;
     m.add_class::<JobDriver>()?;
     Ok(())
 }

@@ -21,12 +21,13 @@ pub mod align;
 pub mod foxglove;
 pub mod lift;
 pub mod prior;
+pub mod qa;
 pub mod stage;
 pub mod transitions;
 
 /// Version of every record in this crate. Bump the minor version for additive changes, the
 /// major version when an old reader would misread new data.
-pub const SCHEMA_VERSION: &str = "1.4.0";
+pub const SCHEMA_VERSION: &str = "1.5.0";
 
 /// Number of hand keypoints in the common landmark order.
 pub const NUM_KEYPOINTS: usize = 21;
@@ -394,6 +395,7 @@ fn schema_of<T: JsonSchema>(name: &'static str, file: &'static str) -> ChannelSc
 pub fn channel_schemas() -> Vec<ChannelSchema> {
     let mut v = vec![
         schema_of::<EpisodeMeta>("hoiprior.EpisodeMeta", "hoiprior.EpisodeMeta.json"),
+        schema_of::<qa::QaReport>("hoiprior.QaReport", "hoiprior.QaReport.json"),
         schema_of::<HandFrame>("hoiprior.HandFrame", "hoiprior.HandFrame.json"),
         schema_of::<CameraFrame>("hoiprior.CameraFrame", "hoiprior.CameraFrame.json"),
         schema_of::<foxglove::FrameTransform>("foxglove.FrameTransform", "foxglove.FrameTransform.json"),

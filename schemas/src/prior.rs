@@ -102,6 +102,11 @@ pub struct GraspQuality {
     pub repaired_frames: usize,
     /// Norm of the object offset found by `align`, mm.
     pub align_offset_mm: f64,
+    /// `align`'s metrics at the transition before and after alignment (schema 1.5).
+    #[serde(default)]
+    pub align_before: Option<crate::qa::QaMetrics>,
+    #[serde(default)]
+    pub align_after: Option<crate::qa::QaMetrics>,
 }
 
 /// One row of `manifest.jsonl` (one per episode, sorted by id).

@@ -36,7 +36,7 @@ mod hdf;
 use hoiprior_core::frames::{iso_from_pose, rotation_6d};
 use hoiprior_core::hand::HandModel;
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::metrics::Solid;
+use hoiprior_core::metrics::{HandObjectMetrics, Solid};
 use hoiprior_core::rng::Lcg;
 use hoiprior_core::stage::{Reporter, RunKey, Warn};
 use hoiprior_propagate::Output as Propagated;
@@ -220,6 +220,18 @@ pub struct GraspInput<'a> {
     pub object_name: String,
     /// The align offset (quality figure).
     pub align_offset_m: Vector3<f64>,
+    /// `align`'s metrics at the transition before and after alignment (quality figures).
+    pub align_metrics: Option<(HandObjectMetrics, HandObjectMetrics)>,
+}
+
+/// Metrics in the report units (cm, cm³).
+pub fn qa_metrics(m: &HandObjectMetrics) -> hoiprior_schemas::qa::QaMetrics {
+    hoiprior_schemas::qa::QaMetrics {
+        penetration_depth_cm: 100.0 * m.penetration_depth_m,
+        intersection_volume_cm3: 1e6 * m.intersection_volume_m3,
+        contact_ratio: m.contact_ratio,
+        fingerpads_in_contact: m.fingerpads_in_contact.clone(),
+    }
 }
 
 /// Stage input.
@@ -508,6 +520,8 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             max_manipulation_penetration_cm: g.report.max_manipulation_penetration_cm,
             repaired_frames: g.report.repaired_frames,
             align_offset_mm: 1e3 * g.align_offset_m.norm(),
+            align_before: g.align_metrics.as_ref().map(|m| qa_metrics(&m.0)),
+            align_after: g.align_metrics.as_ref().map(|m| qa_metrics(&m.1)),
         };
         debug_assert!(p.frames.iter().any(|f| f.phase == Phase::Manipulation));
         grasps.push(PriorGrasp {

@@ -1,0 +1,135 @@
+//! A small software rasterizer: triangle meshes, flat Lambert shading, a z-buffer, PNG out.
+//! Hand-written because the report needs two or three 320-pixel views of a few thousand
+//! triangles per grasp, offline and headless: Open3D's offscreen renderer needs a GPU or
+//! Mesa's Vulkan drivers, and a few hundred lines here have no such dependency.
+
+use nalgebra::{Point3, Vector3};
+
+/// A mesh to draw in world coordinates with its colour.
+#[derive(Debug, Clone, Copy)]
+pub struct Item<'a> {
+    pub vertices: &'a [Vector3<f64>],
+    pub triangles: &'a [[u32; 3]],
+    pub color: [u8; 3],
+}
+
+/// A perspective camera looking from `eye` at `target`, z up.
+#[derive(Debug, Clone, Copy)]
+pub struct View {
+    pub eye: Point3<f64>,
+    pub target: Point3<f64>,
+    pub fov_deg: f64,
+}
+
+/// Views of a scene bounded by the sphere (`centre`, `radius`): from the front-right, the
+/// front-left and above, each far enough to see the whole sphere.
+pub fn views_around(centre: Point3<f64>, radius: f64, n: usize) -> Vec<View> {
+    let fov_deg = 40.0f64;
+    let dist = radius.max(1e-3) / (fov_deg.to_radians() / 2.0).sin() * 1.05;
+    let dirs = [Vector3::new(1.0, -1.0, 0.7), Vector3::new(-1.0, -1.0, 0.5), Vector3::new(0.15, -0.35, 1.0), Vector3::new(0.0, 1.0, 0.3)];
+    dirs.iter().take(n.max(1)).map(|d| View { eye: centre + d.normalize() * dist, target: centre, fov_deg }).collect()
+}
+
+/// Render `items` from `view` into a `w`×`h` RGB image (row-major).
+pub fn render(items: &[Item<'_>], view: &View, w: usize, h: usize) -> Vec<u8> {
+    let fwd = (view.target - view.eye).normalize();
+    let up0 = if fwd.z.abs() > 0.99 { Vector3::y() } else { Vector3::z() };
+    let right = fwd.cross(&up0).normalize();
+    let up = right.cross(&fwd);
+    let f = 1.0 / (view.fov_deg.to_radians() / 2.0).tan();
+    let aspect = w as f64 / h as f64;
+    let mut img = vec![0u8; w * h * 3];
+    for px in img.chunks_mut(3) {
+        px.copy_from_slice(&[238, 240, 244]);
+    }
+    let mut depth = vec![f64::INFINITY; w * h];
+    // Camera-space point → (pixel x, pixel y, depth).
+    let project = |p: &Vector3<f64>| {
+        let d = p - view.eye.coords;
+        let (x, y, z) = (d.dot(&right), d.dot(&up), d.dot(&fwd));
+        if z <= 1e-4 {
+            return None;
+        }
+        let sx = (x * f / (z * aspect) + 1.0) * 0.5 * w as f64;
+        let sy = (1.0 - y * f / z) * 0.5 * h as f64;
+        Some((sx, sy, z))
+    };
+    for item in items {
+        for t in item.triangles {
+            let [a, b, c] = t.map(|i| item.vertices.get(i as usize).copied());
+            let (Some(a), Some(b), Some(c)) = (a, b, c) else { continue };
+            let n = (b - a).cross(&(c - a));
+            if n.norm() < 1e-18 {
+                continue;
+            }
+            // Two-sided Lambert with the light at the eye, plus ambient.
+            let shade = 0.35 + 0.65 * n.normalize().dot(&-fwd).abs();
+            let col = item.color.map(|v| (v as f64 * shade).min(255.0) as u8);
+            let (Some(pa), Some(pb), Some(pc)) = (project(&a), project(&b), project(&c)) else { continue };
+            let (x0, x1) = (pa.0.min(pb.0).min(pc.0).floor().max(0.0), pa.0.max(pb.0).max(pc.0).ceil().min(w as f64 - 1.0));
+            let (y0, y1) = (pa.1.min(pb.1).min(pc.1).floor().max(0.0), pa.1.max(pb.1).max(pc.1).ceil().min(h as f64 - 1.0));
+            if x0 > x1 || y0 > y1 {
+                continue;
+            }
+            let area = (pb.0 - pa.0) * (pc.1 - pa.1) - (pc.0 - pa.0) * (pb.1 - pa.1);
+            if area.abs() < 1e-12 {
+                continue;
+            }
+            for y in y0 as usize..=y1 as usize {
+                for x in x0 as usize..=x1 as usize {
+                    let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
+                    let w0 = ((pb.0 - px) * (pc.1 - py) - (pc.0 - px) * (pb.1 - py)) / area;
+                    let w1 = ((pc.0 - px) * (pa.1 - py) - (pa.0 - px) * (pc.1 - py)) / area;
+                    let w2 = 1.0 - w0 - w1;
+                    if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                        continue;
+                    }
+                    // Perspective-correct depth.
+                    let z = 1.0 / (w0 / pa.2 + w1 / pb.2 + w2 / pc.2);
+                    let i = y * w + x;
+                    if z < depth[i] {
+                        depth[i] = z;
+                        img[i * 3..i * 3 + 3].copy_from_slice(&col);
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// An RGB image as PNG bytes.
+pub fn png(rgb: &[u8], w: usize, h: usize) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(|e| e.to_string())?;
+        wr.write_image_data(rgb).map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_triangle_in_front_is_drawn_and_one_behind_is_hidden() {
+        let near = [Vector3::new(-0.1, 0.0, -0.1), Vector3::new(0.1, 0.0, -0.1), Vector3::new(0.0, 0.0, 0.1)];
+        let far: Vec<Vector3<f64>> = near.iter().map(|v| v + Vector3::new(0.0, 0.1, 0.0)).collect();
+        let tri = [[0u32, 1, 2]];
+        let view = View { eye: Point3::new(0.0, -1.0, 0.0), target: Point3::origin(), fov_deg: 40.0 };
+        let img = render(
+            &[Item { vertices: &far, triangles: &tri, color: [0, 0, 255] }, Item { vertices: &near, triangles: &tri, color: [255, 0, 0] }],
+            &view,
+            64,
+            64,
+        );
+        let centre = &img[(32 * 64 + 32) * 3..(32 * 64 + 32) * 3 + 3];
+        assert!(centre[0] > 100 && centre[2] == 0, "the near red triangle covers the centre: {centre:?}");
+        assert_eq!(&img[0..3], &[238, 240, 244], "background in the corner");
+        assert!(png(&img, 64, 64).unwrap().starts_with(b"\x89PNG"));
+    }
+}
