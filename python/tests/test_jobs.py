@@ -24,6 +24,7 @@ def demo_job(tmp: Path, name: str) -> Path:
     text = text.replace('"../demo-out/job/episodes"', f'"{tmp / "in"}"')
     text = text.replace('"../demo-out/job/prior"', f'"{tmp / name / "prior"}"')
     text = text.replace('"../demo-out/job/store"', f'"{tmp / name / "store"}"')
+    text = text.replace('"../demo-out/job/qa"', f'"{tmp / name / "qa"}"')
     job = tmp / f"{name}.toml"
     job.write_text(text)
     return job
@@ -67,6 +68,13 @@ def test_local_executor_from_python(tmp_path: Path) -> None:
     assert again["tasks_run"] == 0 and again["tasks_skipped"] == s["tasks_run"]
     ds = hoiprior.PriorDataset(tmp_path / "local" / "prior")
     assert len(ds) >= 4
+    # The job's [qa] table wrote the report; hoiprior.qa writes one with gates.
+    assert (tmp_path / "local" / "qa" / "index.html").exists() and s["qa"]["flagged"] >= 0
+    r = hoiprior.qa(tmp_path / "local" / "prior", tmp_path / "qa2", fail_on=["exported<1"], views=1, image_size=64)
+    assert r["summary"]["exported"] == 4 and r["gates"][0]["failed"] is False
+    assert len(r["episodes"][0]["grasps"][0]["images"]) == 1
+    with pytest.raises(hoiprior.InvalidInputError, match="gate"):
+        hoiprior.qa(tmp_path / "local" / "prior", tmp_path / "qa3", fail_on=["nope>1"])
     with pytest.raises(hoiprior.InvalidInputError, match="executor"):
         hoiprior.run_job(job, executor="slurm")
 
