@@ -545,17 +545,7 @@ impl Driver {
         progress: bool,
     ) -> Result<Driver, JobError> {
         let store = Store::open(store_root)?;
-        let lock_path = store_root.join("lock");
-        let lock = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&lock_path)
-            .map_err(|e| JobError::Io { path: lock_path.clone(), reason: format!("cannot open: {e}") })?;
-        lock.try_lock().map_err(|_| JobError::Io {
-            path: lock_path.clone(),
-            reason: "another run holds this store (one driver per store at a time); wait for it or use another store".into(),
-        })?;
+        let lock = store.lock("another run holds this store (one driver per store at a time); wait for it or use another store")?;
         store.clean_staging();
         let catalog = Catalog::open(&store_root.join("catalog.sqlite"))?;
         catalog.close_interrupted()?;

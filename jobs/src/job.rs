@@ -457,14 +457,7 @@ pub fn gc(store_root: &Path, dry_run: bool) -> Result<GcReport, JobError> {
         return Err(JobError::Input { path, reason: "no run catalog here (not an artifact store)".into() });
     }
     let store = Store::open(store_root)?;
-    let lock_path = store_root.join("lock");
-    let lock = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&lock_path)
-        .map_err(|e| JobError::Io { path: lock_path.clone(), reason: format!("cannot open: {e}") })?;
-    lock.try_lock().map_err(|_| JobError::Io { path: lock_path.clone(), reason: "a run is using this store: gc after it".into() })?;
+    let _lock = store.lock("a run is using this store: gc after it")?;
     let catalog = Catalog::open(&path)?;
     let keep = catalog.referenced()?;
     let (mut kept, mut removed, mut bytes) = (0, 0, 0);

@@ -52,6 +52,20 @@ impl Store {
         &self.root
     }
 
+    /// Take the store's exclusive lock (`lock` beside the catalog; released when the file is
+    /// dropped or the process dies); `busy` is the error's reason when another process holds it.
+    pub fn lock(&self, busy: &str) -> Result<std::fs::File, JobError> {
+        let path = self.root.join("lock");
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|e| io(&path, "cannot open", e))?;
+        f.try_lock().map_err(|_| JobError::Io { path: path.clone(), reason: busy.into() })?;
+        Ok(f)
+    }
+
     /// The folder of artifact `key` (present only when complete).
     pub fn path(&self, key: &str) -> PathBuf {
         self.root.join("objects").join(&key[..2.min(key.len())]).join(key)

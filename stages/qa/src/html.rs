@@ -30,15 +30,7 @@ fn page(title: &str, body: &str) -> String {
 }
 
 fn num(v: f64) -> String {
-    if !v.is_finite() {
-        "–".into()
-    } else if v.abs() >= 100.0 {
-        format!("{v:.0}")
-    } else if v.abs() >= 1.0 {
-        format!("{v:.2}")
-    } else {
-        format!("{v:.3}")
-    }
+    crate::plots::fmt_num(v)
 }
 
 fn write_file(path: &Path, text: &str) -> Result<(), QaError> {

@@ -8,8 +8,11 @@ pub fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
-fn fmt_num(v: f64) -> String {
-    if v == 0.0 {
+/// A number with a few significant digits (`–` when not finite).
+pub fn fmt_num(v: f64) -> String {
+    if !v.is_finite() {
+        "–".into()
+    } else if v == 0.0 {
         "0".into()
     } else if v.abs() >= 100.0 {
         format!("{v:.0}")
