@@ -118,7 +118,11 @@ fn the_report_uses_the_metrics_library_and_renders_in_chromium() {
             let stored = hoiprior_qa::series(pg, prior.fps)["penetration (cm)"][pg.transition_frame];
             assert!((stored - qg.metrics.penetration_depth_cm).abs() < 0.02, "{}: {stored} vs {}", e.id, qg.metrics.penetration_depth_cm);
             let hand = TriMesh { vertices: verts.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: model.faces().to_vec() };
-            let sim = hoiprior_core::sim::simulate(&hand, &mesh, &world_from_object, &hoiprior_core::sim::SimConfig::default()).unwrap();
+            let parts = hoiprior_core::sim::skinned_parts(&model);
+            let obj = hoiprior_core::sim::SimObject::new(&mesh, 16).unwrap();
+            let sim_hand = hoiprior_core::sim::SimHand::convex_pieces(&hand, Some(&parts), hoiprior_core::sim::HAND_CELL_M).unwrap();
+            let sim =
+                hoiprior_core::sim::simulate_with(&obj, &sim_hand, &world_from_object, &hoiprior_core::sim::SimConfig::default()).unwrap();
             assert_eq!(qg.sim.displacement_cm, 100.0 * sim.displacement_m, "{}", e.id);
             assert_eq!(qg.images.len(), 2);
             for img in &qg.images {

@@ -12,22 +12,28 @@
 //!   through the default gravity `[0, 0, −9.81]` m/s².
 //! * Output: [`SimResult`]: displacement (m), success, the object's final pose, and how many
 //!   convex pieces its collider had.
-//! * Engine: rapier3d (f32 build, on the workspace's parry3d; see the workspace manifest).
-//!   The object's collider is a convex decomposition (parry's V-HACD, at most
-//!   [`SimConfig::max_convex_hulls`] pieces; the convex hull of the whole mesh when the
-//!   decomposition yields nothing usable). Its mass properties (centre of mass, inertia) come from
-//!   the closed mesh itself (exact for a watertight mesh, independent of the decomposition),
-//!   scaled to [`SimConfig::object_mass_kg`]; an open mesh falls back to the pieces' volume.
-//!   The hand is one fixed triangle-mesh collider (two-sided triangles, so an object that starts
-//!   slightly inside a finger is pushed out of the nearest face; convex pieces of a posed hand
-//!   would need a decomposition per grasp, which is what we are avoiding).
+//! * Engine: rapier3d (f32 build, on the workspace's parry3d; see the workspace manifest), its
+//!   default solver (4 substeps a step). The object's collider is its convex hull when the object
+//!   is convex (hull volume within 1 % of the mesh's), otherwise a convex decomposition (parry's
+//!   V-HACD, at most [`SimConfig::max_convex_hulls`] pieces, see [`SimObject::new`]; the convex
+//!   hull again if the decomposition yields nothing usable). Its mass properties (centre of mass,
+//!   inertia) come from the closed mesh itself (exact for a watertight mesh, independent of the
+//!   decomposition), scaled to [`SimConfig::object_mass_kg`]; an open mesh falls back to the
+//!   pieces' volume.
+//! * Hand ([`SimHand`]), fixed, two ways. [`SimHand::mesh`] (what [`simulate`] uses): the
+//!   triangle mesh itself, one-sided with internal-edge correction; exact, but every triangle
+//!   near the object is a contact test each step: 0.4–0.9 s a grasp for the open default hand
+//!   (21 688 triangles) in the `sim` benchmark. [`SimHand::convex_pieces`]: convex hulls of
+//!   cell-sized patches of the mesh, split by bone ([`skinned_parts`]); 25–40 ms a grasp
+//!   (17–20 ms of it building the pieces), the same verdicts on the benchmark's grasps and
+//!   displacements within about a millimetre of the mesh's. Pieces rather than a V-HACD of the posed hand,
+//!   which would cost what an object's does (0.3 s for the benchmark's mug) for every pose.
 //! * Contact: friction [`SimConfig::friction`] on both colliders with the `Max` combine rule, so
 //!   the contact coefficient is exactly the configured value (Bullet's default multiplies the
 //!   two coefficients, so setting both there gives μ²; compare protocols with that in mind).
-//!   No restitution. Friction is also solved in rapier's position-correction pass
-//!   (`friction_in_bias_pass`), so a grasp that squeezes (the hand slightly inside the object,
-//!   as reconstructed grasps are) holds by friction, as it does under Bullet's Baumgarte
-//!   correction; without it a penetrating pinch slides out at any friction.
+//!   No restitution. A grasp that squeezes (the hand slightly inside the object, as
+//!   reconstructed grasps are) holds by friction: rapier's penetration recovery gives the normal
+//!   force, as Bullet's does. Contact points are recomputed every step (no recycling).
 //! * Units and scale: SI inside. rapier's tolerances are set for hand-sized scenes
 //!   ([`LENGTH_UNIT_M`]). The scene is simulated in a frame centred on the object's start
 //!   position (f32 keeps sub-micrometre precision there) and mapped back.
@@ -36,9 +42,18 @@
 //! * Cost: the decomposition is the expensive part; build a [`SimObject`] once per object and
 //!   call [`simulate_with`] for each grasp ([`simulate`] does both).
 //!
+//! Known limit: where a decomposed object slides past a finger, the edge of one of its pieces
+//! (a seam on its surface) meeting an edge of the hand can catch (rapier's speculative contacts
+//! see the edges approach; Bullet has the same artefact with compound shapes). A frictionless
+//! 4 cm cube forced into 9 pieces, between two 1 cm fingertips touching its sides, moved 8.2 cm
+//! with the mesh hand and 1.9 cm with the convex-piece hand instead of falling 10.5 cm. It
+//! makes a slipping grasp of a concave object look steadier, most with [`SimHand::convex_pieces`]
+//! (whose pieces have many edges); prefer [`SimHand::mesh`] where that matters. Convex objects
+//! have one piece and do not catch: a box falls past touching fingers of either kind as if free.
+//!
 //! What this does not do: move the hand (it does not close or follow), soft contact or hand
-//! compliance, continuous collision detection (at 1/240 s a falling object moves well under a
-//! millimetre per step, far less than a finger is thick), restitution, or any statistics over
+//! compliance, continuous collision detection (after 35 steps of 1/240 s a falling object moves
+//! 6 mm a step, less than half a finger's thickness), restitution, or any statistics over
 //! grasps.
 
 use crate::CoreError;
@@ -51,10 +66,16 @@ use rapier3d::prelude::{
     Vector,
 };
 
-/// Typical object size (m) that rapier's length-scaled tolerances are set for: allowed
-/// penetration 0.5 mm (`0.005 ×` this), contact prediction distance 2 mm, maximum push-out
-/// speed 0.3 m/s. rapier's default (1 m) would let a 5 cm object sink 5 mm into a finger.
+/// Typical object size (m) that rapier's length-scaled tolerances are set for: slop 0.5 mm
+/// (`0.005 ×` this), contact prediction distance 2 mm, largest push-out speed 0.3 m/s.
+/// rapier's default (1 m, for human-sized bodies) would predict contacts 2 cm away, a finger's
+/// width, and push penetrations out at 3 m/s.
 pub const LENGTH_UNIT_M: f64 = 0.1;
+
+/// Cell size (m) for [`SimHand::convex_pieces`] on a human hand: pieces a finger's width
+/// across, each filling at most a fraction of a millimetre of concavity; about 330 pieces for the
+/// open default hand, built in about 20 ms.
+pub const HAND_CELL_M: f64 = 0.015;
 
 /// Parameters of the simulation (SI units).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -175,11 +196,9 @@ const CONVEX_VOLUME_TOLERANCE: f32 = 0.01;
 /// V-HACD pieces of a closed mesh, each the convex hull of
 /// * the part's share of the surface (the mesh's triangles clipped to the part's voxels), and
 /// * the part's interior voxels as full cubes (they lie inside the mesh). Taking the cubes, not
-///   their centres, makes neighbouring pieces meet flush at the cutting planes: with centres,
-///   each seam is a V-shaped notch half a voxel deep in which a finger sliding along the surface
-///   catches (rapier's speculative contacts brake it even without friction). The cubes' hull is
-///   the hull of the centres grown by one cube, so only the corners of the centres' hull
-///   vertices are needed.
+///   their centres, makes neighbouring pieces meet flush at the cutting planes (with centres,
+///   each seam is a V-shaped notch half a voxel deep). The cubes' hull is the hull of the
+///   centres grown by one cube, so only the corners of the centres' hull vertices are needed.
 ///
 /// A part whose points are all on one plane also gets its surface voxels' centres (at most half
 /// a voxel outside the surface); a part with no hull at all is dropped.
@@ -204,10 +223,10 @@ fn decompose(points: &[Vector], indices: &[[u32; 3]], max_convex_hulls: usize) -
             Ok((vertices, _)) => pts.extend(vertices.into_iter().flat_map(corners)),
             Err(_) => pts.extend(centres.into_iter().flat_map(corners)),
         }
-        let mut hull = SharedShape::convex_hull(&pts);
+        let mut hull = checked_hull(&pts);
         if hull.is_none() {
             pts.extend(part.voxels().iter().map(|v| part.get_voxel_point(v)));
-            hull = SharedShape::convex_hull(&pts);
+            hull = checked_hull(&pts);
         }
         if let Some(h) = hull {
             parts.push((Pose::IDENTITY, h));
@@ -220,13 +239,46 @@ fn vec32(v: [f64; 3]) -> Vector {
     Vector::new(v[0] as f32, v[1] as f32, v[2] as f32)
 }
 
+/// The convex hull of `points`, checked: parry's quickhull (f32) can return a malformed hull
+/// when many points are nearly coplanar or nearly coincident (as clipped triangles and voxel
+/// corners are), with faces that fold over each other: a piece of a 2 × 2 × 3.9 cm block came
+/// out with 29 % more volume than its bounding box. So the points are first merged on a grid (1 µm, then
+/// 10 µm and 100 µm if the hull is still malformed) and the hull is accepted only when every
+/// point lies behind every face plane. `None` for fewer than four points, flat sets, or a hull
+/// that stays malformed.
+fn checked_hull(points: &[Vector]) -> Option<SharedShape> {
+    for grid in [1e-6f32, 1e-5, 1e-4] {
+        let mut seen = std::collections::HashSet::new();
+        let pts: Vec<Vector> =
+            points.iter().filter(|p| p.is_finite() && seen.insert([p.x, p.y, p.z].map(|c| (c / grid).round() as i64))).copied().collect();
+        let Ok((v, faces)) = try_convex_hull(&pts) else {
+            return None;
+        };
+        let scale = v.iter().fold(0.0f32, |m, p| m.max(p.abs().max_element())).max(grid);
+        let eps = 1e-5 * scale;
+        let convex = faces.len() >= 4
+            && faces.iter().all(|f| {
+                let [a, b, c] = f.map(|i| v[i as usize]);
+                let n = (b - a).cross(c - a);
+                let len = n.length();
+                // A sliver face has no reliable plane; its neighbours carry the check.
+                len <= 1e-12 || v.iter().all(|p| n.dot(*p - a) / len <= eps)
+            });
+        if convex {
+            return SharedShape::convex_mesh(v, &faces);
+        }
+    }
+    None
+}
+
 impl SimObject {
     /// Prepare `object` (its own frame, metres): a convex object (hull volume within 1 % of the
     /// mesh's) is its own convex hull; otherwise it is decomposed into at most
     /// `max_convex_hulls` convex pieces (V-HACD at its default resolution, 64 voxels along the
     /// longest side, concavity 0.01), falling back to the convex hull when no piece is usable
-    /// (`max_convex_hulls == 1` asks for the hull). Mass properties come from the closed mesh.
-    /// Fails on an empty mesh, a bad index, a non-finite vertex, or a mesh with no volume.
+    /// (`max_convex_hulls == 1` asks for the hull). Mass properties come from the mesh when it
+    /// is closed (watertight as given or after merging coincident vertices, or enclosing a volume
+    /// within 10 % of the collider's), otherwise from the collider's pieces. Fails on an empty mesh, a bad index, a non-finite vertex, or a mesh with no volume.
     pub fn new(object: &TriMesh, max_convex_hulls: usize) -> Result<Self, CoreError> {
         check_mesh(object, "object mesh")?;
         if max_convex_hulls == 0 {
@@ -234,14 +286,15 @@ impl SimObject {
         }
         let points: Vec<Vector> = object.vertices.iter().map(|v| vec32(*v)).collect();
         let indices = &object.triangles;
-        let hull = try_convex_hull(&points).ok().and_then(|(v, i)| SharedShape::convex_mesh(v, &i));
+        let hull = checked_hull(&points);
         let hull_volume = hull.as_ref().map_or(0.0, |h| h.mass_properties(1.0).mass());
-        // Mass properties of the closed mesh (signed-volume integration; orientation-independent).
+        // The mesh's own mass properties (signed-volume integration, orientation-independent),
+        // meaningful when it is closed.
         let mesh_mass = MassProperties::from_trimesh(1.0, &points, indices);
         let volume = mesh_mass.mass();
-        let closed = volume.is_finite() && volume > 0.0 && volume > 1e-3 * hull_volume;
-        // A convex object (its hull no more than 1 % larger) is its own hull: no decomposition.
-        let convex = closed && hull.is_some() && hull_volume <= volume * (1.0 + CONVEX_VOLUME_TOLERANCE);
+        let near = |a: f32, b: f32, tol: f32| a.is_finite() && b > 0.0 && (a - b).abs() <= tol * b;
+        // A convex object (its hull within 1 % of its volume) is its own hull: no decomposition.
+        let convex = hull.is_some() && near(volume, hull_volume, CONVEX_VOLUME_TOLERANCE);
         let mut parts = if convex || max_convex_hulls == 1 { Vec::new() } else { decompose(&points, indices, max_convex_hulls) };
         let decomposed = !parts.is_empty();
         let (shape, hulls) = match parts.len() {
@@ -249,8 +302,13 @@ impl SimObject {
             1 => (parts.remove(0).1, 1),
             n => (SharedShape::compound(parts), n),
         };
-        // An open or flat mesh has no volume of its own: the collider's pieces give the mass.
-        let mut unit_mass = if closed { mesh_mass } else { shape.mass_properties(1.0) };
+        // Closed: watertight (as given, or once coincident vertices are merged), or (a mesh with a
+        // few stray edges) a volume within 10 % of the collider's. Otherwise the collider gives
+        // the mass.
+        let collider_mass = shape.mass_properties(1.0);
+        let watertight = object.is_watertight() || object.merged(1e-9).is_watertight();
+        let closed = volume > 0.0 && (watertight || near(volume, collider_mass.mass(), 0.1));
+        let mut unit_mass = if closed { mesh_mass } else { collider_mass };
         if !(unit_mass.mass().is_finite() && unit_mass.mass() > 0.0) {
             return Err(sim_err("object mesh", "zero volume"));
         }
@@ -276,48 +334,188 @@ impl SimObject {
     }
 }
 
-/// Decompose `object` and simulate one grasp: [`SimObject::new`] then [`simulate_with`].
+/// The fixed hand, prepared for simulation.
+///
+/// * [`SimHand::mesh`]: the hand's triangle mesh itself (exact surface; cost grows with the
+///   triangles near the object: 0.4–0.9 s a grasp for the 21 688-triangle open default hand,
+///   see the `sim` benchmark).
+/// * [`SimHand::convex_pieces`]: convex pieces of cell-sized patches of the mesh (split by bone
+///   when labels are given: [`skinned_parts`]); some 20 times cheaper, at the price of filling
+///   each patch's own concavity (a fraction of a millimetre).
+///
+/// The two agreed on the benchmark's grasps (the hand at most 1.5 mm inside the object).
+/// Deeper, they can part: with a thumb left 14 mm inside a can (an earlier version of that
+/// grasp), the pieces held the can and the mesh let it fall, its one-sided triangles, seen from
+/// inside the object, giving little push. Check penetration ([`crate::metrics`]) before
+/// trusting either.
+#[derive(Clone)]
+pub struct SimHand {
+    shape: SharedShape,
+    /// Where the shape's frame sits in the world (its vertices' centre), so that f32 coordinates
+    /// stay small.
+    origin: Vector3<f64>,
+    pieces: usize,
+}
+
+impl std::fmt::Debug for SimHand {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimHand").field("pieces", &self.pieces).field("origin", &self.origin).finish()
+    }
+}
+
+impl SimHand {
+    /// The posed hand mesh (world coordinates, metres) as one fixed triangle-mesh collider:
+    /// one-sided (outward triangles; a closed mesh with negative signed volume is flipped) with
+    /// internal-edge correction. Without that correction an object sliding past the edge of a
+    /// finger's triangle got bogus edge contacts (a box falling past two fingertips 1 mm away,
+    /// frictionless, was spun at 15 rad/s); one-sided, a finger that starts slightly inside the
+    /// object pushes it outward, never deeper.
+    pub fn mesh(hand: &TriMesh) -> Result<Self, CoreError> {
+        check_mesh(hand, "hand mesh")?;
+        let origin = centre(hand);
+        let points: Vec<Vector> = hand.vertices.iter().map(|v| vec32(sub(*v, &origin))).collect();
+        let triangles =
+            if hand.signed_volume() < 0.0 { hand.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect() } else { hand.triangles.clone() };
+        let shape = SharedShape::trimesh_with_flags(points, triangles, TriMeshFlags::FIX_INTERNAL_EDGES)
+            .map_err(|e| sim_err("hand mesh", format!("{e:?}")))?;
+        Ok(SimHand { shape, origin, pieces: 1 })
+    }
+
+    /// The posed hand mesh (world coordinates) as convex pieces: its triangles grouped by the
+    /// cell of a grid of pitch `cell_m` (metres) their centroid falls in, and by part label
+    /// when `labels` is given (`labels[v]` for vertex `v`, e.g. [`skinned_parts`], so that a
+    /// piece never spans two bones or two fingers); each piece is the convex hull of its
+    /// triangles' vertices. Neighbouring pieces share the vertices of the triangles between
+    /// them, so there are no cracks; a piece fills the concavity of its own patch only (the
+    /// sagitta of a cell-sized patch: a fraction of a millimetre for a palm at 1.5 cm). A flat
+    /// patch is given 1 mm of thickness behind its surface (against its outward normal).
+    /// Fails on a bad mesh, labels that do not match the vertices, or a non-positive pitch.
+    pub fn convex_pieces(hand: &TriMesh, labels: Option<&[u32]>, cell_m: f64) -> Result<Self, CoreError> {
+        check_mesh(hand, "hand mesh")?;
+        if let Some(l) = labels
+            && l.len() != hand.vertices.len()
+        {
+            return Err(sim_err("hand parts", format!("{} labels for {} vertices", l.len(), hand.vertices.len())));
+        }
+        if !(cell_m.is_finite() && cell_m > 0.0) {
+            return Err(sim_err("hand parts", format!("cell size must be finite and > 0, got {cell_m}")));
+        }
+        let origin = centre(hand);
+        let points: Vec<Vector> = hand.vertices.iter().map(|v| vec32(sub(*v, &origin))).collect();
+        let flip = hand.signed_volume() < 0.0;
+        // Group triangles; BTreeMap so that pieces come in a fixed order.
+        let mut groups: std::collections::BTreeMap<(u32, [i64; 3]), Vec<usize>> = std::collections::BTreeMap::new();
+        for (k, t) in hand.triangles.iter().enumerate() {
+            let c = t.iter().fold(Vector3::zeros(), |acc, &i| acc + Vector3::from(sub(hand.vertices[i as usize], &origin))) / 3.0;
+            let cell = [0, 1, 2].map(|a| (c[a] / cell_m).floor() as i64);
+            let label = labels.map_or(0, |l| l[t[0] as usize]);
+            groups.entry((label, cell)).or_default().push(k);
+        }
+        let mut parts: Vec<(Pose, SharedShape)> = Vec::with_capacity(groups.len());
+        let mut seen = vec![usize::MAX; points.len()];
+        for (g, tris) in groups.values().enumerate() {
+            let mut pts = Vec::new();
+            let mut normal = Vector::ZERO;
+            for &k in tris {
+                let t = hand.triangles[k];
+                let [a, b, c] = t.map(|i| points[i as usize]);
+                normal += (b - a).cross(c - a);
+                for i in t {
+                    if seen[i as usize] != g {
+                        seen[i as usize] = g;
+                        pts.push(points[i as usize]);
+                    }
+                }
+            }
+            let hull = checked_hull(&pts).or_else(|| {
+                // Flat patch: thicken it inward.
+                let n = if flip { -normal } else { normal };
+                let inward = -n.normalize_or_zero() * 0.001;
+                let mut thick = pts.clone();
+                thick.extend(pts.iter().map(|p| *p + inward));
+                checked_hull(&thick)
+            });
+            if let Some(h) = hull {
+                parts.push((Pose::IDENTITY, h));
+            }
+        }
+        let pieces = parts.len();
+        let shape = match pieces {
+            0 => return Err(sim_err("hand parts", "no piece has a convex hull (degenerate mesh)")),
+            1 => parts.remove(0).1,
+            _ => SharedShape::compound(parts),
+        };
+        Ok(SimHand { shape, origin, pieces })
+    }
+
+    /// Collider pieces: 1 for [`SimHand::mesh`], the convex pieces for [`SimHand::convex_pieces`].
+    pub fn pieces(&self) -> usize {
+        self.pieces
+    }
+}
+
+/// Part labels for [`SimHand::convex_pieces`] from a skinned hand: each vertex's joint of largest
+/// skinning weight (ties: the lower joint), so each part is one bone's stretch of skin.
+pub fn skinned_parts(hand: &crate::hand::SkinnedHand) -> Vec<u32> {
+    hand.vertex_weights
+        .iter()
+        .map(|w| {
+            w.iter()
+                .fold((0usize, f64::NEG_INFINITY), |best, &(j, x)| if x > best.1 || (x == best.1 && j < best.0) { (j, x) } else { best })
+                .0 as u32
+        })
+        .collect()
+}
+
+fn centre(mesh: &TriMesh) -> Vector3<f64> {
+    mesh.bbox().map_or(Vector3::zeros(), |(lo, hi)| (Vector3::from(lo) + Vector3::from(hi)) / 2.0)
+}
+
+fn sub(v: [f64; 3], o: &Vector3<f64>) -> [f64; 3] {
+    [v[0] - o.x, v[1] - o.y, v[2] - o.z]
+}
+
+/// Prepare both sides and simulate one grasp: [`SimObject::new`], [`SimHand::mesh`], then
+/// [`simulate_with`].
 ///
 /// `hand`: the posed hand mesh in world coordinates (fixed); `object`: its mesh in the object
 /// frame; `world_from_object`: the object's pose. Metres throughout.
 pub fn simulate(hand: &TriMesh, object: &TriMesh, world_from_object: &Isometry3<f64>, cfg: &SimConfig) -> Result<SimResult, CoreError> {
     cfg.validate()?;
     let obj = SimObject::new(object, cfg.max_convex_hulls)?;
-    simulate_with(&obj, hand, world_from_object, cfg)
+    simulate_with(&obj, &SimHand::mesh(hand)?, world_from_object, cfg)
 }
 
-/// Simulate one grasp of a prepared object: `hand` posed in world coordinates (fixed),
-/// the object at `world_from_object`, dynamic, for `cfg.steps` steps. `cfg.max_convex_hulls` is
-/// not used here (the object was decomposed when `object` was built).
+/// Simulate one grasp of a prepared object and hand: the hand fixed, the object at
+/// `world_from_object`, dynamic, for `cfg.steps` steps. `cfg.max_convex_hulls` is not used
+/// here (the object was decomposed when `object` was built).
 pub fn simulate_with(
     object: &SimObject,
-    hand: &TriMesh,
+    hand: &SimHand,
     world_from_object: &Isometry3<f64>,
     cfg: &SimConfig,
 ) -> Result<SimResult, CoreError> {
     cfg.validate()?;
-    check_mesh(hand, "hand mesh")?;
     let t0 = world_from_object.translation.vector;
     let q0 = world_from_object.rotation.quaternion().coords;
     if t0.iter().chain(q0.iter()).any(|c| !c.is_finite()) {
         return Err(sim_err("object pose", format!("non-finite world_from_object {world_from_object:?}")));
     }
-    // Simulation frame: the world translated so the object starts at the origin.
-    let hand_points: Vec<Vector> = hand.vertices.iter().map(|v| vec32([v[0] - t0.x, v[1] - t0.y, v[2] - t0.z])).collect();
-    let hand_shape = SharedShape::trimesh_with_flags(hand_points, hand.triangles.clone(), TriMeshFlags::empty())
-        .map_err(|e| sim_err("hand mesh", format!("{e:?}")))?;
     let friction = cfg.friction as f32;
-
     let mut world = PhysicsWorld::new();
     world.gravity = vec32(cfg.gravity_m_s2);
     let ip = &mut world.integration_parameters;
     ip.dt = cfg.timestep_s as f32;
     ip.length_unit = LENGTH_UNIT_M as f32;
-    ip.friction_in_bias_pass = std::env::var("FIB").is_ok();
+    // Contact recycling keeps a pair's contact points until the bodies moved 5 % of the length
+    // unit (5 mm here): too coarse for fingers; recompute them every step.
+    ip.contact_recycling = false;
 
+    // Simulation frame: the world translated so the object starts at the origin.
+    let hand_at = vec32(sub(hand.origin.into(), &t0));
     let hand_collider =
-        ColliderBuilder::new(hand_shape).friction(friction).friction_combine_rule(CoefficientCombineRule::Max).restitution(0.0);
-    world.insert(RigidBodyBuilder::fixed(), hand_collider);
+        ColliderBuilder::new(hand.shape.clone()).friction(friction).friction_combine_rule(CoefficientCombineRule::Max).restitution(0.0);
+    world.insert(RigidBodyBuilder::fixed().pose(Pose::from_translation(hand_at)), hand_collider);
 
     let r = world_from_object.rotation;
     let start = Pose::from_parts(Vector::ZERO, Rotation::from_xyzw(r.i as f32, r.j as f32, r.k as f32, r.w as f32).normalize());
@@ -353,32 +551,40 @@ pub fn simulate_with(
     })
 }
 
+/// The benchmark's realistic grasp, shared with the tests.
+#[cfg(test)]
+#[path = "../benches/sim/grasp.rs"]
+mod grasp_fixture;
+
+#[cfg(test)]
+use crate::hand::{HandModel, HandPose, SkinnedHand};
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     /// Closed, outward-oriented box `[lo, hi]`.
     fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> TriMesh {
-        let vertices = (0..8)
-            .map(|i| {
-                [if i & 1 == 0 { lo[0] } else { hi[0] }, if i & 2 == 0 { lo[1] } else { hi[1] }, if i & 4 == 0 { lo[2] } else { hi[2] }]
-            })
-            .collect();
+        let corner = |i: usize| [[lo[0], hi[0]][i & 1], [lo[1], hi[1]][(i >> 1) & 1], [lo[2], hi[2]][(i >> 2) & 1]];
         let triangles = vec![
             [0, 2, 1],
-            [1, 2, 3], // z = lo
+            [1, 2, 3],
             [4, 5, 6],
-            [5, 7, 6], // z = hi
+            [5, 7, 6],
             [0, 1, 4],
-            [1, 5, 4], // y = lo
+            [1, 5, 4],
             [2, 6, 3],
-            [3, 6, 7], // y = hi
+            [3, 6, 7],
             [0, 4, 2],
-            [2, 4, 6], // x = lo
+            [2, 4, 6],
             [1, 3, 5],
-            [3, 7, 5], // x = hi
+            [3, 7, 5],
         ];
-        TriMesh { vertices, triangles }
+        TriMesh { vertices: (0..8).map(corner).collect(), triangles }
+    }
+
+    fn transformed(m: &TriMesh, iso: &Isometry3<f64>) -> TriMesh {
+        TriMesh { vertices: m.vertices.iter().map(|v| (iso * Point3::from(*v)).coords.into()).collect(), triangles: m.triangles.clone() }
     }
 
     fn merge(meshes: &[TriMesh]) -> TriMesh {
@@ -391,85 +597,255 @@ mod tests {
         out
     }
 
-    /// UV sphere of radius `r` at the origin (closed, outward).
-    fn sphere(r: f64, rings: u32, segments: u32) -> TriMesh {
-        let mut vertices = vec![[0.0, 0.0, r]];
-        for i in 1..rings {
-            let th = std::f64::consts::PI * i as f64 / rings as f64;
-            for j in 0..segments {
-                let ph = std::f64::consts::TAU * j as f64 / segments as f64;
-                vertices.push([r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos()]);
-            }
-        }
-        vertices.push([0.0, 0.0, -r]);
-        let bottom = vertices.len() as u32 - 1;
-        let at = |i: u32, j: u32| 1 + (i - 1) * segments + j % segments;
-        let mut triangles = Vec::new();
-        for j in 0..segments {
-            triangles.push([0, at(1, j), at(1, j + 1)]);
-            triangles.push([bottom, at(rings - 1, j + 1), at(rings - 1, j)]);
-        }
-        for i in 1..rings - 1 {
-            for j in 0..segments {
-                triangles.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
-                triangles.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
-            }
-        }
-        TriMesh { vertices, triangles }
+    /// A closed mesh of the zero set of `f` (marching tetrahedra, pitch `h`).
+    fn sdf_mesh(f: impl Fn(&Vector3<f64>) -> f64, lo: [f64; 3], hi: [f64; 3], h: f64) -> TriMesh {
+        let (v, triangles) = crate::mesh::marching_tetrahedra(f, Vector3::from(lo), Vector3::from(hi), h);
+        TriMesh { vertices: v.iter().map(|p| [p.x, p.y, p.z]).collect(), triangles }
     }
 
-    fn at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
-        Isometry3::translation(x, y, z)
+    /// An L-shaped block (two boxes, 6 × 2 × 2 cm and 2 × 2 × 4 cm more): not convex.
+    fn l_block() -> TriMesh {
+        let f = |p: &Vector3<f64>| {
+            let a = crate::sdf::rounded_box(p, &Vector3::new(0.0, 0.0, -0.02), &Vector3::new(0.03, 0.01, 0.01), 0.0);
+            let b = crate::sdf::rounded_box(p, &Vector3::new(-0.02, 0.0, 0.01), &Vector3::new(0.01, 0.01, 0.02), 0.0);
+            a.min(b)
+        };
+        sdf_mesh(f, [-0.04, -0.02, -0.04], [0.04, 0.02, 0.04], 0.0025)
+    }
+
+    fn free_fall(cfg: &SimConfig) -> f64 {
+        // rapier integrates with 4 substeps (semi-implicit Euler each): g h² N (N + 1) / 2.
+        let n = (4 * cfg.steps) as f64;
+        let h = cfg.timestep_s / 4.0;
+        9.81 * h * h * n * (n + 1.0) / 2.0
     }
 
     #[test]
-    fn sim_explore() {
+    fn sim_object_resting_in_a_closed_cup_stays() {
+        // 4 cm cube in a cup of 5 mm plates: bottom 0.2 mm below it, walls 1 mm away.
         let cfg = SimConfig::default();
-        let obj = cuboid([-0.02; 3], [0.02; 3]);
-        let mut o = SimObject::new(&obj, cfg.max_convex_hulls).unwrap();
-        if std::env::var("DEC").is_ok() {
-            let pts: Vec<Vector> = obj.vertices.iter().map(|v| vec32(*v)).collect();
-            let parts = decompose(&pts, &obj.triangles, 16);
-            o.hulls = parts.len();
-            o.shape = SharedShape::compound(parts);
-        }
-        println!("{o:?}");
-        // cup
+        let cube = cuboid([-0.02; 3], [0.02; 3]);
+        let (g, t) = (0.0202, 0.005);
+        let cup = merge(&[
+            cuboid([-0.03, -0.03, -g - t], [0.03, 0.03, -g]),
+            cuboid([-0.021 - t, -0.03, -g], [-0.021, 0.03, 0.03]),
+            cuboid([0.021, -0.03, -g], [0.021 + t, 0.03, 0.03]),
+            cuboid([-0.021, -0.021 - t, -g], [0.021, -0.021, 0.03]),
+            cuboid([-0.021, 0.021, -g], [0.021, 0.021 + t, 0.03]),
+        ]);
+        let pose = Isometry3::translation(0.3, -0.2, 1.0);
+        let r = simulate(&transformed(&cup, &pose), &cube, &pose, &cfg).unwrap();
+        assert!(r.displacement_m < 0.001, "{r:?}");
+        assert!(r.success);
+        assert_eq!((r.steps, r.hulls), (35, 1));
+    }
+
+    #[test]
+    fn sim_squeezing_pinch_holds_and_frictionless_one_does_not() {
+        // Two 1 cm fingertips press 1 mm into the sides of a 4 cm cube.
+        let cube = cuboid([-0.02; 3], [0.02; 3]);
+        let w = 0.019;
+        let pads = merge(&[cuboid([-w - 0.01, -0.005, -0.005], [-w, 0.005, 0.005]), cuboid([w, -0.005, -0.005], [w + 0.01, 0.005, 0.005])]);
+        let obj = SimObject::new(&cube, 16).unwrap();
+        let held = simulate_with(&obj, &SimHand::mesh(&pads).unwrap(), &Isometry3::identity(), &SimConfig::default()).unwrap();
+        assert!(held.displacement_m < 0.001 && held.success, "{held:?}");
+        let cfg = SimConfig { friction: 0.0, ..Default::default() };
+        let slips = simulate_with(&obj, &SimHand::mesh(&pads).unwrap(), &Isometry3::identity(), &cfg).unwrap();
+        assert!(slips.displacement_m > 0.05 && !slips.success, "{slips:?}");
+    }
+
+    #[test]
+    fn sim_without_contact_the_object_falls_freely() {
+        let cfg = SimConfig::default();
         let far = cuboid([1.0; 3], [1.1; 3]);
-        let r = simulate_with(&o, &far, &at(0.0, 0.0, 0.5), &cfg).unwrap();
-        println!("free fall {r:?}");
-        for pen in [-0.005, -0.002, -0.001, -0.0005, 0.0, 0.001] {
-            for mu in [0.0, 0.1, 3.0] {
-                let w = 0.02 - pen;
-                let pads = merge(&[
-                    cuboid([-w - 0.01, -0.005, -0.005], [-w, 0.005, 0.005]),
-                    cuboid([w, -0.005, -0.005], [w + 0.01, 0.005, 0.005]),
-                ]);
-                let c = SimConfig { friction: mu, ..cfg.clone() };
-                let r = simulate_with(&o, &pads, &at(0.0, 0.0, 0.0), &c).unwrap();
-                println!(
-                    "pinch pen {pen} mu {mu}: {:.4} rot {:.4} t {:?}",
-                    r.displacement_m,
-                    r.final_world_from_object.rotation.angle(),
-                    r.final_world_from_object.translation.vector.as_slice()
-                );
-            }
+        let r = simulate(&far, &l_block(), &Isometry3::translation(0.0, 0.0, 0.5), &cfg).unwrap();
+        // 0.10506 m: rapier's 4 substeps a step; 0.5 g t² = 0.10432 m; one Euler step a step
+        // (pybullet) 0.10729 m.
+        let expected = free_fall(&cfg);
+        assert!((r.displacement_m - expected).abs() < 1e-4, "{} vs {expected}", r.displacement_m);
+        let t = cfg.steps as f64 * cfg.timestep_s;
+        assert!((r.displacement_m - 0.5 * 9.81 * t * t).abs() < 1e-3);
+        assert!(!r.success);
+        let (lo, hi) = (r.final_world_from_object.translation.vector, Vector3::new(0.0, 0.0, 0.5 - expected));
+        assert!((lo - hi).norm() < 1e-4 && r.final_world_from_object.rotation.angle() < 1e-6, "{r:?}");
+    }
+
+    #[test]
+    fn sim_object_on_tilted_fingers_slides_when_friction_is_below_the_slope() {
+        // A 4 × 4 × 2 cm block lies across two straight fingers (1.5 cm wide, 16 cm long, 3 cm
+        // apart) tilted 40° about y. It slides iff μ < tan 40° = 0.84: with μ = 0.2 it accelerates
+        // at g (sin θ − μ cos θ) = 0.49 g along the slope, half the free-fall distance (5.1 cm;
+        // rapier gives it within 0.1 %, the test allows 3 %):
+        // clearly above the 3 cm threshold, clearly below free fall (the fingers carry it).
+        // With the default μ = 3 it stays. A stable-looking two-finger support that is not.
+        let theta = 40f64.to_radians();
+        let tilt = Isometry3::rotation(Vector3::y() * -theta);
+        let finger = |y: f64| cuboid([-0.12, y - 0.0075, -0.015], [0.04, y + 0.0075, 0.0]);
+        let fingers = transformed(&merge(&[finger(-0.015), finger(0.015)]), &tilt);
+        let block = cuboid([-0.02, -0.02, 0.0], [0.02, 0.02, 0.02]);
+        let pose = tilt * Isometry3::translation(0.0, 0.0, 0.0001);
+        let obj = SimObject::new(&block, 16).unwrap();
+        let cfg = SimConfig { friction: 0.2, ..Default::default() };
+        let r = simulate_with(&obj, &SimHand::mesh(&fingers).unwrap(), &pose, &cfg).unwrap();
+        let expected = free_fall(&cfg) * (theta.sin() - 0.2 * theta.cos());
+        assert!((r.displacement_m - expected).abs() < 0.03 * expected, "{} vs {expected}", r.displacement_m);
+        assert!(r.displacement_m > cfg.success_threshold_m + 0.01 && !r.success);
+        // It moved down the slope (−x of the tilted frame), not straight down.
+        let moved = r.final_world_from_object.translation.vector - pose.translation.vector;
+        let slope = tilt.rotation * -Vector3::x();
+        assert!(moved.normalize().dot(&slope) > 0.99, "{moved:?}");
+        let stays = simulate_with(&obj, &SimHand::mesh(&fingers).unwrap(), &pose, &SimConfig::default()).unwrap();
+        assert!(stays.displacement_m < 0.002 && stays.success, "{stays:?}");
+    }
+
+    #[test]
+    fn sim_decomposes_a_concave_object_into_pieces_that_fill_it() {
+        let l = l_block();
+        let obj = SimObject::new(&l, 16).unwrap();
+        assert!(obj.decomposed() && obj.hulls() > 1 && obj.hulls() <= 16, "{obj:?}");
+        // Centre of mass of the two boxes (volumes 2.4e-5 and 1.6e-5 m³).
+        let com = (Vector3::new(0.0, 0.0, -0.02) * 2.4 + Vector3::new(-0.02, 0.0, 0.01) * 1.6) / 4.0;
+        assert!((obj.local_center_of_mass() - com).norm() < 5e-4, "{:?}", obj.local_center_of_mass());
+        // The pieces' volume is the mesh's (malformed hulls once gave one piece 29 % more).
+        let (pieces, mesh) = (obj.shape.mass_properties(1.0).mass() as f64, l.signed_volume());
+        assert!((pieces - mesh).abs() < 0.02 * mesh, "{pieces} vs {mesh}");
+        // The pieces fill the L, not its hull: the empty corner stays empty.
+        let inside = |p: [f32; 3]| obj.shape.as_composite_shape().is_some() && obj.shape.contains_point(&Pose::IDENTITY, Vector::from(p));
+        assert!(inside([-0.02, 0.0, 0.01]) && inside([0.02, 0.0, -0.02]) && !inside([0.015, 0.0, 0.015]));
+        // Frictionless fingertips 1 mm off the flat sides of the upright: it falls past them as
+        // if free (the pieces do not stick out of the surface).
+        let w = 0.011;
+        let pads = merge(&[cuboid([-0.03, -w - 0.01, -0.005], [-0.01, -w, 0.005]), cuboid([-0.03, w, -0.005], [-0.01, w + 0.01, 0.005])]);
+        let cfg = SimConfig { friction: 0.0, ..Default::default() };
+        let r = simulate_with(&obj, &SimHand::mesh(&pads).unwrap(), &Isometry3::identity(), &cfg).unwrap();
+        assert!((r.displacement_m - free_fall(&cfg)).abs() < 1e-3, "{r:?}");
+    }
+
+    #[test]
+    fn sim_is_deterministic() {
+        let cube = cuboid([-0.02; 3], [0.02; 3]);
+        let w = 0.0195;
+        let pads = merge(&[cuboid([-w - 0.01, -0.005, -0.012], [-w, 0.005, -0.002]), cuboid([w, -0.004, -0.011], [w + 0.01, 0.006, 0.0])]);
+        let pose = Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), UnitQuaternion::from_euler_angles(0.05, -0.03, 0.4));
+        let hand = transformed(&pads, &pose);
+        let a = simulate(&hand, &cube, &pose, &SimConfig::default()).unwrap();
+        let b = simulate(&hand, &cube, &pose, &SimConfig::default()).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn sim_inverted_hand_mesh_is_flipped() {
+        // A cube resting on a plate whose triangles face inward: flipped, it still holds the cube.
+        let cube = cuboid([-0.02; 3], [0.02; 3]);
+        let mut plate = cuboid([-0.05, -0.05, -0.03], [0.05, 0.05, -0.02]);
+        for t in &mut plate.triangles {
+            t.swap(1, 2);
         }
-        let s = sphere(0.03, 24, 48);
-        let so = SimObject::new(&s, cfg.max_convex_hulls).unwrap();
-        println!("{so:?}");
-        for ang in [-30.0f64, -10.0, 10.0, 30.0] {
-            for pen in [0.0, 0.001] {
-                let a = ang.to_radians();
-                let d = 0.03 - pen + 0.005;
-                let pads = merge(&[
-                    cuboid([-d * a.cos() - 0.005, -0.005, d * a.sin() - 0.005], [-d * a.cos() + 0.005, 0.005, d * a.sin() + 0.005]),
-                    cuboid([d * a.cos() - 0.005, -0.005, d * a.sin() - 0.005], [d * a.cos() + 0.005, 0.005, d * a.sin() + 0.005]),
-                ]);
-                let r = simulate_with(&so, &pads, &at(0.0, 0.0, 0.0), &cfg).unwrap();
-                let (ax, an) =
-                    r.final_world_from_object.rotation.axis_angle().map(|(a, b)| (a.into_inner(), b)).unwrap_or((Vector3::z(), 0.0));
-                println!("sphere ang {ang} pen {pen}: {:.4} rot {an:.3} about {ax:?}", r.displacement_m);
+        assert!(plate.signed_volume() < 0.0);
+        let r = simulate(&plate, &cube, &Isometry3::identity(), &SimConfig::default()).unwrap();
+        assert!(r.displacement_m < 1e-3, "{r:?}");
+    }
+
+    #[test]
+    fn sim_convex_piece_hands_match_the_mesh_on_the_simple_scenes() {
+        // Boxes only: at a 4 mm cell most patches are flat and get their 1 mm of thickness.
+        let cube = cuboid([-0.02; 3], [0.02; 3]);
+        let obj = SimObject::new(&cube, 16).unwrap();
+        let w = 0.019;
+        let pads = merge(&[cuboid([-w - 0.01, -0.005, -0.005], [-w, 0.005, 0.005]), cuboid([w, -0.005, -0.005], [w + 0.01, 0.005, 0.005])]);
+        for cell in [0.004, HAND_CELL_M] {
+            let hand = SimHand::convex_pieces(&pads, None, cell).unwrap();
+            let held = simulate_with(&obj, &hand, &Isometry3::identity(), &SimConfig::default()).unwrap();
+            assert!(held.displacement_m < 0.001, "cell {cell}: {held:?}");
+        }
+        let theta = 40f64.to_radians();
+        let tilt = Isometry3::rotation(Vector3::y() * -theta);
+        let finger = |y: f64| cuboid([-0.12, y - 0.0075, -0.015], [0.04, y + 0.0075, 0.0]);
+        let fingers = transformed(&merge(&[finger(-0.015), finger(0.015)]), &tilt);
+        let labels: Vec<u32> = (0..fingers.vertices.len() as u32).map(|v| v / 8).collect();
+        let hand = SimHand::convex_pieces(&fingers, Some(&labels), 0.01).unwrap();
+        assert!(hand.pieces() > 2);
+        let block = SimObject::new(&cuboid([-0.02, -0.02, 0.0], [0.02, 0.02, 0.02]), 16).unwrap();
+        let pose = tilt * Isometry3::translation(0.0, 0.0, 0.0001);
+        let cfg = SimConfig { friction: 0.2, ..Default::default() };
+        let r = simulate_with(&block, &hand, &pose, &cfg).unwrap();
+        let expected = free_fall(&cfg) * (theta.sin() - 0.2 * theta.cos());
+        assert!((r.displacement_m - expected).abs() < 0.03 * expected, "{} vs {expected}", r.displacement_m);
+    }
+
+    #[test]
+    fn sim_rejects_bad_inputs() {
+        let cube = cuboid([-0.02; 3], [0.02; 3]);
+        let hand = cuboid([0.1; 3], [0.2; 3]);
+        let id = Isometry3::identity();
+        let cfg = SimConfig::default();
+        let err = |r: Result<SimResult, CoreError>| match r {
+            Err(CoreError::Sim { what, reason }) => format!("{what}: {reason}"),
+            other => panic!("expected an error, got {other:?}"),
+        };
+        assert!(err(simulate(&TriMesh::default(), &cube, &id, &cfg)).starts_with("hand mesh: empty"));
+        assert!(err(simulate(&hand, &TriMesh::default(), &id, &cfg)).starts_with("object mesh: empty"));
+        let mut nan = cube.clone();
+        nan.vertices[3][1] = f64::NAN;
+        assert!(err(simulate(&hand, &nan, &id, &cfg)).contains("NaN"));
+        assert!(err(simulate(&nan, &cube, &id, &cfg)).starts_with("hand mesh"));
+        let mut bad_index = cube.clone();
+        bad_index.triangles[0][0] = 99;
+        assert!(err(simulate(&hand, &bad_index, &id, &cfg)).contains("indexes past"));
+        let flat = TriMesh { vertices: vec![[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], triangles: vec![[0, 1, 2]] };
+        assert!(err(simulate(&hand, &flat, &id, &cfg)).starts_with("object mesh"));
+        let pose = Isometry3::translation(f64::INFINITY, 0.0, 0.0);
+        assert!(err(simulate(&hand, &cube, &pose, &cfg)).starts_with("object pose"));
+        let hand_err = |r: Result<SimHand, CoreError>| match r {
+            Err(CoreError::Sim { what, reason }) => format!("{what}: {reason}"),
+            other => panic!("expected an error, got {other:?}"),
+        };
+        assert!(hand_err(SimHand::convex_pieces(&hand, Some(&[0, 1]), 0.01)).contains("2 labels for 8 vertices"));
+        assert!(hand_err(SimHand::convex_pieces(&hand, None, 0.0)).contains("cell size"));
+        assert!(hand_err(SimHand::mesh(&TriMesh::default())).starts_with("hand mesh: empty"));
+        for bad in [
+            SimConfig { timestep_s: 0.0, ..cfg.clone() },
+            SimConfig { steps: 0, ..cfg.clone() },
+            SimConfig { friction: f64::NAN, ..cfg.clone() },
+            SimConfig { object_mass_kg: -1.0, ..cfg.clone() },
+            SimConfig { gravity_m_s2: [0.0, 0.0, f64::INFINITY], ..cfg.clone() },
+            SimConfig { success_threshold_m: -0.1, ..cfg.clone() },
+            SimConfig { max_convex_hulls: 0, ..cfg.clone() },
+        ] {
+            assert!(err(simulate(&hand, &cube, &id, &bad)).starts_with("config"), "{bad:?}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod realistic {
+    use super::*;
+    use crate::hand::open::open_hand_cached;
+    use hoiprior_schemas::Side;
+
+    /// The benchmark's grasp: the open default hand round a standing can (r 3 cm, h 12 cm).
+    /// Pressing 1 mm in, it holds the can against gravity along the can's axis (friction only);
+    /// stopped 4 mm short, the can slides out. Both hand colliders agree.
+    #[test]
+    fn sim_open_hand_power_grasp_holds_a_can_and_a_loose_one_does_not() {
+        let hand = open_hand_cached(Side::Right);
+        let labels = skinned_parts(hand);
+        let cfg = SimConfig::default();
+        for (squeeze, holds) in [(0.001, true), (-0.004, false)] {
+            let g = grasp_fixture::can_grasp(hand, 0.03, 0.12, squeeze);
+            assert!(g.touching >= 4, "{}", g.touching);
+            let obj = SimObject::new(&g.can, cfg.max_convex_hulls).unwrap();
+            let mesh = simulate_with(&obj, &SimHand::mesh(&g.hand).unwrap(), &g.world_from_can, &cfg).unwrap();
+            let pieces = SimHand::convex_pieces(&g.hand, Some(&labels), HAND_CELL_M).unwrap();
+            assert!(pieces.pieces() > 100, "{pieces:?}");
+            let fast = simulate_with(&obj, &pieces, &g.world_from_can, &cfg).unwrap();
+            for r in [&mesh, &fast] {
+                assert_eq!(r.success, holds, "squeeze {squeeze}: {r:?}");
+                if holds {
+                    assert!(r.displacement_m < 0.01, "{r:?}");
+                } else {
+                    assert!(r.displacement_m > 0.08, "{r:?}");
+                }
             }
         }
     }

@@ -56,12 +56,8 @@ impl Store {
     /// dropped or the process dies); `busy` is the error's reason when another process holds it.
     pub fn lock(&self, busy: &str) -> Result<std::fs::File, JobError> {
         let path = self.root.join("lock");
-        let f = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-            .map_err(|e| io(&path, "cannot open", e))?;
+        let f =
+            std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(|e| io(&path, "cannot open", e))?;
         f.try_lock().map_err(|_| JobError::Io { path: path.clone(), reason: busy.into() })?;
         Ok(f)
     }
