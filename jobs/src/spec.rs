@@ -334,6 +334,16 @@ mod tests {
     const GOOD: &str = "[job]\nname = \"t\"\n[inputs]\nroot = \"in\"\n[output]\ndataset = \"out\"\nstore = \"store\"\n";
 
     #[test]
+    fn the_ready_made_jobs_parse() {
+        let dir = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR").expect("cargo test sets CARGO_MANIFEST_DIR"));
+        for name in ["demo", "egodex", "hot3d", "qa"] {
+            let s = JobSpec::load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(s.stages.lift.is_some(), name == "egodex", "{name}");
+            assert_eq!(s.qa.is_some(), name == "demo" || name == "qa", "{name}");
+        }
+    }
+
+    #[test]
     fn paths_resolve_against_the_job_file() {
         let s = JobSpec::parse(Path::new("/jobs/x.toml"), GOOD).unwrap();
         assert_eq!(s.inputs.root, Path::new("/jobs/in"));

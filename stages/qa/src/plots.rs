@@ -151,7 +151,7 @@ pub fn timeline(title: &str, series: &[Series<'_>], markers: &[(usize, String)])
         let _ = write!(
             s,
             "<text x=\"{:.1}\" y=\"32\" font-size=\"11\" fill=\"{}\" font-family=\"sans-serif\">{} (max {})</text>",
-            ml + k as f64 * 240.0,
+            ml + k as f64 * 175.0,
             se.color,
             esc(se.name),
             fmt_num(hi)
