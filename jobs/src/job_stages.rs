@@ -247,7 +247,9 @@ impl Stage for Export {
                 (name.clone(), StageProvenance { version: versions.get(name.as_str()).copied().unwrap_or("").into(), run_key: key.clone() })
             })
             .collect();
-        let (prior, info, warnings) = pipeline::export_prior(ctx.source, ctx.episode()?, &p, &self.settings, &hands, stages).map_err(e)?;
+        let detected: Vec<Transition> = read_json(&ctx.input("transitions")?.join("transitions.json"))?;
+        let (prior, info, warnings) =
+            pipeline::export_prior(ctx.source, ctx.episode()?, &p, &self.settings, &hands, stages, Some(&detected)).map_err(e)?;
         ctx.warnings.extend(warnings);
         hoiprior_export::write(&prior, &ctx.out.join("prior.hdf5")).map_err(|e| e.to_string())?;
         write_json(&ctx.out.join("row.json"), &hoiprior_export::dataset::row_of(&prior, &self.settings.export))?;

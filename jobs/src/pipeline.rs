@@ -290,8 +290,13 @@ pub fn stage_warnings(aligned: &hoiprior_align::Output, propagated: &[Propagated
     w
 }
 
+/// Root attribute of a prior file listing every transition `transitions` detected
+/// (`[{"hand", "frame", ...}]`, JSON), also those not exported (only each hand's first is).
+pub const TRANSITIONS_ATTR: &str = "hoi_transitions";
+
 /// Stage `export`: the prior file's contents from the propagated grasps. `stages` holds the
-/// provenance of the stages before it; export adds its own.
+/// provenance of the stages before it; export adds its own. `transitions` (the detected ones,
+/// when known) are kept in the [`TRANSITIONS_ATTR`] attribute.
 pub fn export_prior(
     path: &Path,
     loaded: &LoadedEpisode,
@@ -299,6 +304,7 @@ pub fn export_prior(
     s: &Settings,
     hands: &Hands,
     mut stages: BTreeMap<String, StageProvenance>,
+    transitions: Option<&[hoiprior_schemas::transitions::Transition]>,
 ) -> Result<(hoiprior_export::PriorEpisode, hoiprior_schemas::prior::PriorInfo, Vec<String>), PipelineError> {
     let ep = &loaded.episode;
     let name_of = |uid: &str| ep.meta.objects.iter().find(|o| o.uid == uid).map(|o| o.name.clone()).unwrap_or_else(|| uid.to_string());
@@ -332,7 +338,11 @@ pub fn export_prior(
     provenance.stages = stages;
     let xin = hoiprior_export::Input { provenance, ..xin };
     let mut rep = Collect::default();
-    let prior = hoiprior_export::run(&s.export, &xin, &mut rep).map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    let mut prior =
+        hoiprior_export::run(&s.export, &xin, &mut rep).map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    if let Some(t) = transitions {
+        prior.attrs.insert(TRANSITIONS_ATTR.into(), serde_json::to_string(t).expect("transitions serialize"));
+    }
     let warnings = rep.0.iter().map(|w| format!("export [{}]: {}", w.code, w.message)).collect();
     let info = hoiprior_export::dataset::info(&s.export, &hands.right, s.propagate.metrics.contact_threshold_m);
     Ok((prior, info, warnings))
@@ -388,7 +398,8 @@ pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &S
         StageProvenance { version: hoiprior_propagate::VERSION.into(), run_key: hoiprior_core::stage::RunKey::combine(&keys) },
     );
     let mut warnings = stage_warnings(&aligned, &propagated);
-    let (prior, info, w) = export_prior(path, loaded, &propagated, s, &hands, stages)?;
+    let detected = matches!(objects, Objects::Episode).then_some(transitions.as_slice());
+    let (prior, info, w) = export_prior(path, loaded, &propagated, s, &hands, stages, detected)?;
     warnings.extend(w);
     Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.report).collect(), warnings })
 }

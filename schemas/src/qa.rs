@@ -90,6 +90,10 @@ pub struct QaEpisode {
     pub sha256: String,
     /// Mean tracking confidence of the grasping hands' joints (0..1).
     pub tracking_confidence: f64,
+    /// Transitions stage `transitions` detected in the episode (all hands; the export keeps
+    /// each hand's first); `None` when the prior does not record them.
+    #[serde(default)]
+    pub transitions: Option<usize>,
     pub grasps: Vec<QaGrasp>,
     pub flags: Vec<QaFlag>,
     /// Page of the episode, relative to the report folder.

@@ -197,10 +197,10 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
     }
     b.push_str("</table><div class=grid>");
     for (name, unit, _) in FIGURES {
-        let vals: Vec<f64> = match name {
-            "tracking_confidence" => r.episodes.iter().map(|e| e.tracking_confidence).collect(),
-            "grasps_per_episode" => r.episodes.iter().map(|e| e.grasps.len() as f64).collect(),
-            _ => r.episodes.iter().flat_map(|e| e.grasps.iter().filter_map(move |g| crate::figure(e, g, name))).collect(),
+        let vals: Vec<f64> = if crate::per_episode(name) {
+            r.episodes.iter().filter_map(|e| crate::episode_figure(e, name)).collect()
+        } else {
+            r.episodes.iter().flat_map(|e| e.grasps.iter().filter_map(move |g| crate::figure(e, g, name))).collect()
         };
         let t = r.settings.thresholds.get(name).map(|t| t.1);
         let _ = write!(b, "<div class=card>{}</div>", histogram(name, unit, &vals, t));

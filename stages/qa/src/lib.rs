@@ -107,7 +107,7 @@ impl Config {
 }
 
 /// The report's figures: (name, unit, lower is better).
-pub const FIGURES: [(&str, &str, bool); 13] = [
+pub const FIGURES: [(&str, &str, bool); 14] = [
     ("penetration_depth_cm", "cm", true),
     ("intersection_volume_cm3", "cm³", true),
     ("contact_ratio", "share of hand vertices", false),
@@ -121,6 +121,7 @@ pub const FIGURES: [(&str, &str, bool); 13] = [
     ("repaired_frames", "frames", true),
     ("tracking_confidence", "0–1", false),
     ("grasps_per_episode", "grasps", false),
+    ("transitions_per_episode", "transitions", false),
 ];
 
 pub fn figure_names() -> String {
@@ -143,6 +144,7 @@ pub fn figure(ep: &QaEpisode, g: &QaGrasp, figure: &str) -> Option<f64> {
         "repaired_frames" => g.repaired_frames as f64,
         "tracking_confidence" => ep.tracking_confidence,
         "grasps_per_episode" => ep.grasps.len() as f64,
+        "transitions_per_episode" => ep.transitions? as f64,
         _ => return None,
     })
 }
@@ -170,9 +172,8 @@ pub fn figure_stats(episodes: &[QaEpisode]) -> BTreeMap<String, FigureStats> {
     FIGURES
         .iter()
         .map(|(name, _, _)| {
-            let per_episode = matches!(*name, "tracking_confidence" | "grasps_per_episode");
-            let vals: Vec<f64> = if per_episode {
-                episodes.iter().filter_map(|e| e.grasps.first().and_then(|g| figure(e, g, name)).or(Some(e.grasps.len() as f64))).collect()
+            let vals: Vec<f64> = if per_episode(name) {
+                episodes.iter().filter_map(|e| episode_figure(e, name)).collect()
             } else {
                 episodes.iter().flat_map(|e| e.grasps.iter().filter_map(move |g| figure(e, g, name))).collect()
             };
@@ -335,8 +336,8 @@ pub fn simulate(
 pub fn flags(ep: &QaEpisode, thresholds: &BTreeMap<String, (String, f64)>) -> Vec<QaFlag> {
     let mut out = Vec::new();
     for (fig, (op, t)) in thresholds {
-        let vals: Vec<f64> = if ep.grasps.is_empty() {
-            figure_episode_only(ep, fig).into_iter().collect()
+        let vals: Vec<f64> = if per_episode(fig) {
+            episode_figure(ep, fig).into_iter().collect()
         } else {
             ep.grasps.iter().filter_map(|g| figure(ep, g, fig)).collect()
         };
@@ -353,10 +354,17 @@ pub fn flags(ep: &QaEpisode, thresholds: &BTreeMap<String, (String, f64)>) -> Ve
     out
 }
 
-fn figure_episode_only(ep: &QaEpisode, fig: &str) -> Option<f64> {
-    match fig {
+/// Whether `figure` is one value per episode (not per grasp).
+pub fn per_episode(figure: &str) -> bool {
+    matches!(figure, "tracking_confidence" | "grasps_per_episode" | "transitions_per_episode")
+}
+
+/// A per-episode figure of `ep`.
+pub fn episode_figure(ep: &QaEpisode, figure: &str) -> Option<f64> {
+    match figure {
         "tracking_confidence" => Some(ep.tracking_confidence),
-        "grasps_per_episode" => Some(0.0),
+        "grasps_per_episode" => Some(ep.grasps.len() as f64),
+        "transitions_per_episode" => ep.transitions.map(|t| t as f64),
         _ => None,
     }
 }
@@ -473,6 +481,11 @@ pub fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &m
             fps: row.fps,
             sha256: sha,
             tracking_confidence: tracking_confidence(&ep.confidences, &sides),
+            transitions: ep
+                .attrs
+                .get("hoi_transitions")
+                .and_then(|t| serde_json::from_str::<Vec<serde_json::Value>>(t).ok())
+                .map(|v| v.len()),
             grasps,
             flags: vec![],
             page: format!("episodes/{}.html", page_name(&row.id)),
