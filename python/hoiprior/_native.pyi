@@ -1,12 +1,14 @@
 # Type stubs of the Rust extension module (python/src/lib.rs); checked by mypy.stubtest in CI.
 import os
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, final
+
+from typing_extensions import Self
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "read_prior_grasp", "signed_distance", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "signed_distance", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
@@ -96,10 +98,11 @@ def read_prior_grasp(
 def execute_unit(spec_json: str, unit_json: str) -> str: ...
 def run_job(job: str | os.PathLike[str], failed: bool = False, workers: int = 0) -> str: ...
 
+@final
 class JobDriver:
-    def __init__(
-        self, job: str | os.PathLike[str], failed: bool = False, executor: str = "ray", workers: int = 0, progress: bool = False
-    ) -> None: ...
+    def __new__(
+        cls, job: str | os.PathLike[str], failed: bool = False, executor: str = "ray", workers: int = 0, progress: bool = False
+    ) -> Self: ...
     @property
     def spec_json(self) -> str: ...
     def pending(self) -> list[str]: ...

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 from . import _native
@@ -50,7 +50,7 @@ def _failed_result(unit_json: str, error: str) -> str:
 
 
 def run(
-    job: str | Path,
+    job: str | os.PathLike[str],
     *,
     address: str | None = None,
     workers: int = 0,
@@ -65,7 +65,7 @@ def run(
     """
     import ray
 
-    driver = _native.JobDriver(str(job), failed=failed, executor="ray", workers=workers, progress=progress)
+    driver = _native.JobDriver(os.fspath(job), failed=failed, executor="ray", workers=workers, progress=progress)
     units: list[str] = driver.pending()
     started_here = False
     if not ray.is_initialized():
