@@ -21,6 +21,26 @@ fn mesh_err(format: &'static str, reason: impl Into<String>) -> CoreError {
 }
 
 impl TriMesh {
+    /// The closed, outward-oriented box `[lo, hi]` (8 vertices, 12 triangles).
+    pub fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> TriMesh {
+        let corner = |i: usize| [[lo[0], hi[0]][i & 1], [lo[1], hi[1]][(i >> 1) & 1], [lo[2], hi[2]][(i >> 2) & 1]];
+        let triangles = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriMesh { vertices: (0..8).map(corner).collect(), triangles }
+    }
+
     /// Axis-aligned bounding box `(min, max)`; `None` for an empty mesh.
     pub fn bbox(&self) -> Option<([f64; 3], [f64; 3])> {
         let first = *self.vertices.first()?;
@@ -378,22 +398,7 @@ mod tests {
     use super::*;
 
     fn cube() -> TriMesh {
-        let v = (0..8).map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64]).collect();
-        let t = vec![
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-            [2, 6, 3],
-            [3, 6, 7],
-            [0, 4, 2],
-            [2, 4, 6],
-            [1, 3, 5],
-            [3, 7, 5],
-        ];
-        TriMesh { vertices: v, triangles: t }
+        TriMesh::cuboid([0.0; 3], [1.0; 3])
     }
 
     #[test]

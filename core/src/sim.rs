@@ -563,24 +563,8 @@ use crate::hand::{HandModel, HandPose, SkinnedHand};
 mod tests {
     use super::*;
 
-    /// Closed, outward-oriented box `[lo, hi]`.
     fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> TriMesh {
-        let corner = |i: usize| [[lo[0], hi[0]][i & 1], [lo[1], hi[1]][(i >> 1) & 1], [lo[2], hi[2]][(i >> 2) & 1]];
-        let triangles = vec![
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-            [2, 6, 3],
-            [3, 6, 7],
-            [0, 4, 2],
-            [2, 4, 6],
-            [1, 3, 5],
-            [3, 7, 5],
-        ];
-        TriMesh { vertices: (0..8).map(corner).collect(), triangles }
+        TriMesh::cuboid(lo, hi)
     }
 
     fn transformed(m: &TriMesh, iso: &Isometry3<f64>) -> TriMesh {

@@ -79,7 +79,7 @@ impl Stage for Transitions {
         vec!["ingest"]
     }
     fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
-        let t = pipeline::detect_transitions(ctx.source, ctx.episode()?, &self.settings).map_err(|e| e.to_string())?;
+        let (t, _) = pipeline::detect_transitions(ctx.source, ctx.episode()?, &self.settings).map_err(|e| e.to_string())?;
         write_json(&ctx.out.join("transitions.json"), &t)
     }
 }

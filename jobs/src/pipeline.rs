@@ -134,16 +134,17 @@ pub fn source_hash(path: &Path) -> Result<String, PipelineError> {
     Ok(sha256_file(&p)?)
 }
 
-/// The transitions of stage `transitions` on `loaded`.
+/// The transitions of stage `transitions` on `loaded`, with the stage's run key.
 pub fn detect_transitions(
     path: &Path,
     loaded: &LoadedEpisode,
     s: &Settings,
-) -> Result<Vec<hoiprior_schemas::transitions::Transition>, PipelineError> {
+) -> Result<(Vec<hoiprior_schemas::transitions::Transition>, String), PipelineError> {
     let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
+    let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
     let out = hoiprior_transitions::run(&s.transitions, &input, &mut Collect::default())
         .map_err(|source| PipelineError::Transitions { path: path.into(), source })?;
-    Ok(out.transitions())
+    Ok((out.transitions(), key))
 }
 
 /// The grasps to align: per hand its first one (by frame). For [`Objects::Episode`], the object
@@ -372,11 +373,10 @@ pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &S
     let mut stages = BTreeMap::new();
     let transitions = match objects {
         Objects::Episode => {
-            let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
-            let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
+            let (t, key) = detect_transitions(path, loaded, s)?;
             stages
                 .insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
-            detect_transitions(path, loaded, s)?
+            t
         }
         Objects::Lifted(dir) => {
             if let Ok(r) = std::fs::read_to_string(dir.join("summary.json"))
