@@ -1,0 +1,195 @@
+//! `hoi train`, `hoi validate`, `hoi sample`: the grasp generators (printing around
+//! `hoiprior_generators::run` and `::sample`).
+
+use anyhow::{Context, Result};
+use hoiprior_generators::run::{ValidateOptions, ValidationReport};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// The training config (TOML; see `generators/synthetic.toml`).
+    pub config: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ValidateArgs {
+    /// The checkpoint folder (`train.out`).
+    pub checkpoint: PathBuf,
+    /// The prior dataset to validate on.
+    #[arg(long)]
+    pub data: PathBuf,
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Conditions (grasps of the split, spread evenly; 0 = all).
+    #[arg(long, default_value_t = 48)]
+    pub max_conditions: usize,
+    /// Samples per condition.
+    #[arg(long, default_value_t = 4)]
+    pub samples: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Only these models (repeatable): flow, ddpm, sns.
+    #[arg(long = "model")]
+    pub models: Vec<String>,
+    /// Also write the report here (JSON).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct SampleArgs {
+    /// The checkpoint folder.
+    pub checkpoint: PathBuf,
+    /// The object mesh (object frame, metres; .ply, .obj or .glb).
+    #[arg(long)]
+    pub object: PathBuf,
+    /// The grasp instruction.
+    #[arg(long)]
+    pub text: String,
+    /// Intent (SNS-Grasp); default: the checkpoint's intent rules on the text.
+    #[arg(long)]
+    pub intent: Option<String>,
+    /// flow, ddpm or sns.
+    #[arg(long, default_value = "flow")]
+    pub model: String,
+    #[arg(long, default_value_t = 4)]
+    pub samples: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// The output recording (.mcap).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `hoi train`.
+pub fn train(a: &TrainArgs) -> Result<()> {
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(indicatif::ProgressStyle::with_template("{prefix:>10} {bar:30} {pos}/{len} loss {msg}").expect("template"));
+    let mut progress = |model: &str, step: usize, steps: usize, loss: f32| {
+        if bar.length() != Some(steps as u64) || bar.prefix() != model {
+            bar.set_prefix(model.to_string());
+            bar.set_length(steps as u64);
+        }
+        bar.set_position(step as u64);
+        if step % 10 == 0 {
+            bar.set_message(format!("{loss:.4}"));
+        }
+    };
+    let s = hoiprior_generators::run::train(&a.config, &mut progress)?;
+    bar.finish_and_clear();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!("checkpoint {} ({} training grasps{})", s.checkpoint.display(), s.train_grasps, if s.resumed { ", resumed" } else { "" });
+        for (m, st) in &s.models {
+            println!(
+                "{m:>10}: {}/{} steps, {} parameters, final loss {:.4}, {:.0} s",
+                st.steps_done,
+                st.steps,
+                st.parameters,
+                st.curve.last().copied().unwrap_or(f32::NAN),
+                st.train_seconds
+            );
+        }
+        for w in &s.skipped {
+            eprintln!("warning: skipped {w}");
+        }
+        println!("curves: {}", s.checkpoint.join("curves.svg").display());
+    }
+    Ok(())
+}
+
+fn print_table(r: &ValidationReport) {
+    println!(
+        "{} split: {} conditions × {} samples, objects {:?} ({})",
+        r.split,
+        r.conditions,
+        r.samples_per_condition,
+        r.objects,
+        if r.unseen_objects { "unseen in training" } else { "some seen in training" }
+    );
+    println!(
+        "{:<7} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
+        "model", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok", "div cm", "intent", "s/sample"
+    );
+    for m in r.models.iter().chain(std::iter::once(&r.reference)) {
+        println!(
+            "{:<7} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8} {:>10.4}",
+            m.model,
+            m.penetration_depth_cm,
+            m.intersection_volume_cm3,
+            m.contact_ratio,
+            m.contact_rate,
+            m.sim_displacement_cm,
+            m.sim_success_rate,
+            m.diversity_cm,
+            m.intent_accuracy.map_or("-".into(), |a| format!("{a:.3}")),
+            m.inference_s_per_sample
+        );
+    }
+    if let Some(a) = &r.sns_ablation {
+        println!(
+            "SNS ablation (intent accuracy before refinement): no scaling {:.3}, scaling {:.3} (mean γ {:.3})",
+            a.intent_accuracy_no_scaling, a.intent_accuracy_scaling, a.mean_gamma
+        );
+    }
+}
+
+/// `hoi validate`.
+pub fn validate(a: &ValidateArgs) -> Result<()> {
+    let opts = ValidateOptions {
+        split: a.split.clone(),
+        max_conditions: a.max_conditions,
+        samples_per_condition: a.samples,
+        seed: a.seed,
+        models: a.models.clone(),
+    };
+    let r = hoiprior_generators::run::validate(&a.checkpoint, &a.data, &opts)?;
+    let text = serde_json::to_string_pretty(&r)?;
+    if let Some(out) = &a.out {
+        hoiprior_datasets::write_atomic(out, text.as_bytes()).with_context(|| format!("{}: cannot write", out.display()))?;
+    }
+    if a.json {
+        println!("{text}");
+    } else {
+        print_table(&r);
+    }
+    Ok(())
+}
+
+/// `hoi sample`.
+pub fn sample(a: &SampleArgs) -> Result<()> {
+    let bytes = std::fs::read(&a.object).with_context(|| format!("{}: cannot read", a.object.display()))?;
+    let ext = a.object.extension().and_then(|e| e.to_str()).unwrap_or("").to_lowercase();
+    let mesh = hoiprior_core::mesh::TriMesh::from_format(&ext, &bytes).with_context(|| format!("{}: not a mesh", a.object.display()))?;
+    let g = hoiprior_generators::generate::Generators::load(&a.checkpoint)?;
+    let req = hoiprior_generators::sample::SampleRequest {
+        model: a.model.clone(),
+        text: a.text.clone(),
+        intent: a.intent.clone(),
+        samples: a.samples,
+        seed: a.seed,
+    };
+    let s = hoiprior_generators::sample::sample(&g, &mesh, &a.object, &req)?;
+    let ep = hoiprior_generators::sample::to_episode(&s, &mesh, &a.text, &a.checkpoint);
+    hoiprior_datasets::mcap_io::write_episode_file(&ep, &a.out)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "out": a.out, "model": s.model, "intent": s.intent, "samples": s.poses.len(),
+                "frames_per_sample": s.poses.first().map_or(0, Vec::len), "keypoints": s.keypoints,
+            }))?
+        );
+    } else {
+        println!("{} {} samples ({} intent) → {}", s.poses.len(), s.model, s.intent, a.out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,211 @@
+//! Noise paths and samplers, independent of the network framework: the network is a
+//! [`Network`] (batched `predict(x, t, condition)`), the samplers are plain loops over `f32`
+//! buffers with the seeded generator of `core`, so sampling is deterministic for a seed.
+//!
+//! - **Flow matching** (FlowHOI): linear path `x_t = (1 − t)·ε + t·x₁`, t ∈ [0, 1] (0 noise, 1
+//!   data); the network predicts the clean target `x̂₁` (x-prediction), the velocity is
+//!   `(x̂₁ − x_t)/(1 − t)`; Euler steps at `t_k = k/N`.
+//! - **DDPM** (cosine schedule, Nichol & Dhariwal 2021, s = 0.008): the network predicts ε;
+//!   ancestral sampling through all `T` steps with σ_t² = β̃_t. Per-dimension noise scales
+//!   (SNS-Grasp's semantic-guided scaling) multiply `x_T` and every injected noise draw.
+
+use hoiprior_core::rng::Lcg;
+
+/// The conditioning of a batch (row-major, one row per sample).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Condition {
+    pub batch: usize,
+    /// `batch × BPS` object encodings.
+    pub bps: Vec<f32>,
+    /// `batch × 384` text embeddings (flow, DDPM baseline).
+    pub text: Vec<f32>,
+    /// `batch × FRAME_DIM` initial hand-object states (flow, DDPM baseline).
+    pub init: Vec<f32>,
+    /// Intent index per sample (SNS-Grasp).
+    pub intent: Vec<usize>,
+}
+
+impl Condition {
+    /// Rows `ids` of this condition, in that order.
+    pub fn select(&self, ids: &[usize]) -> Condition {
+        let pick = |v: &[f32]| -> Vec<f32> {
+            if self.batch == 0 || v.is_empty() {
+                return vec![];
+            }
+            let w = v.len() / self.batch;
+            ids.iter().flat_map(|&i| v[i * w..(i + 1) * w].iter().copied()).collect()
+        };
+        Condition {
+            batch: ids.len(),
+            bps: pick(&self.bps),
+            text: pick(&self.text),
+            init: pick(&self.init),
+            intent: if self.intent.is_empty() { vec![] } else { ids.iter().map(|&i| self.intent[i]).collect() },
+        }
+    }
+}
+
+/// A trained network: `x` is `batch × dim`, `t` one value per row (flow: t ∈ [0, 1]; DDPM: the
+/// step index as f32). Returns `batch × dim` (flow: x̂₁; DDPM: ε̂).
+pub trait Network {
+    fn dim(&self) -> usize;
+    fn predict(&self, x: &[f32], t: &[f32], cond: &Condition) -> Vec<f32>;
+}
+
+/// Standard normal draws.
+pub fn gaussian(rng: &mut Lcg, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.gauss(1.0) as f32).collect()
+}
+
+/// Flow matching: Euler integration of the x-prediction velocity from `x0` (noise) at t = 0.
+pub fn flow_sample(net: &dyn Network, cond: &Condition, x0: Vec<f32>, steps: usize) -> Vec<f32> {
+    let b = cond.batch;
+    let mut x = x0;
+    for k in 0..steps {
+        let t = k as f32 / steps as f32;
+        let dt = 1.0 / steps as f32;
+        let x1 = net.predict(&x, &vec![t; b], cond);
+        for (xi, x1i) in x.iter_mut().zip(&x1) {
+            *xi += dt * (*x1i - *xi) / (1.0 - t);
+        }
+    }
+    x
+}
+
+/// A point on the flow path and its training target: `x_t = (1 − t)·ε + t·x₁`.
+pub fn flow_interpolate(x1: &[f32], eps: &[f32], t: f32) -> Vec<f32> {
+    x1.iter().zip(eps).map(|(a, e)| (1.0 - t) * e + t * a).collect()
+}
+
+/// The DDPM cosine schedule over `T` steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule {
+    /// `ᾱ_t` for t = 1..=T at index t − 1.
+    pub alpha_bar: Vec<f64>,
+    pub beta: Vec<f64>,
+}
+
+impl Schedule {
+    pub fn cosine(steps: usize) -> Self {
+        let s = 0.008;
+        let f = |t: f64| ((t / steps as f64 + s) / (1.0 + s) * std::f64::consts::FRAC_PI_2).cos().powi(2);
+        let mut alpha_bar = Vec::with_capacity(steps);
+        let mut beta = Vec::with_capacity(steps);
+        let mut prev = 1.0;
+        for t in 1..=steps {
+            let ab = f(t as f64) / f(0.0);
+            let b = (1.0 - ab / prev).clamp(0.0, 0.999);
+            let ab = prev * (1.0 - b);
+            alpha_bar.push(ab);
+            beta.push(b);
+            prev = ab;
+        }
+        Schedule { alpha_bar, beta }
+    }
+    pub fn steps(&self) -> usize {
+        self.beta.len()
+    }
+    /// `x_t = √ᾱ_t·x₀ + √(1 − ᾱ_t)·ε` for step `t` (1-based).
+    pub fn noisy(&self, x0: &[f32], eps: &[f32], t: usize) -> Vec<f32> {
+        let ab = self.alpha_bar[t - 1];
+        let (a, b) = (ab.sqrt() as f32, (1.0 - ab).sqrt() as f32);
+        x0.iter().zip(eps).map(|(x, e)| a * x + b * e).collect()
+    }
+}
+
+/// DDPM ancestral sampling from `x_T = scale ⊙ ε` through every step; `scale` (per dimension,
+/// `dim` values; `None` = 1) also multiplies every injected noise draw.
+pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &mut Lcg, scale: Option<&[f32]>) -> Vec<f32> {
+    let (b, d) = (cond.batch, net.dim());
+    let scaled = |mut z: Vec<f32>| -> Vec<f32> {
+        if let Some(s) = scale {
+            for (i, v) in z.iter_mut().enumerate() {
+                *v *= s[i % d];
+            }
+        }
+        z
+    };
+    let mut x = scaled(gaussian(rng, b * d));
+    for t in (1..=sched.steps()).rev() {
+        let eps = net.predict(&x, &vec![t as f32; b], cond);
+        let (ab, beta) = (sched.alpha_bar[t - 1], sched.beta[t - 1]);
+        let ab_prev = if t > 1 { sched.alpha_bar[t - 2] } else { 1.0 };
+        let c1 = (1.0 / (1.0 - beta).sqrt()) as f32;
+        let c2 = (beta / (1.0 - ab).sqrt()) as f32;
+        for (xi, e) in x.iter_mut().zip(&eps) {
+            *xi = c1 * (*xi - c2 * e);
+        }
+        if t > 1 {
+            let sigma = (beta * (1.0 - ab_prev) / (1.0 - ab)).sqrt() as f32;
+            let z = scaled(gaussian(rng, b * d));
+            for (xi, zi) in x.iter_mut().zip(&z) {
+                *xi += sigma * zi;
+            }
+        }
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A network that knows the answer: the clean target (flow) or the exact noise (DDPM).
+    struct Oracle {
+        target: Vec<f32>,
+        sched: Option<Schedule>,
+    }
+    impl Network for Oracle {
+        fn dim(&self) -> usize {
+            self.target.len()
+        }
+        fn predict(&self, x: &[f32], t: &[f32], _: &Condition) -> Vec<f32> {
+            match &self.sched {
+                None => self.target.repeat(t.len()),
+                Some(s) => {
+                    let ab = s.alpha_bar[t[0] as usize - 1];
+                    x.iter().zip(self.target.iter().cycle()).map(|(x, x0)| ((*x as f64 - ab.sqrt() * *x0 as f64) / (1.0 - ab).sqrt()) as f32).collect()
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn flow_sampler_reaches_the_predicted_target() {
+        let net = Oracle { target: vec![0.5, -1.0, 2.0], sched: None };
+        let cond = Condition { batch: 2, ..Default::default() };
+        let x = flow_sample(&net, &cond, gaussian(&mut Lcg::new(1), 6), 8);
+        for (a, b) in x.iter().zip(net.target.iter().cycle()) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn cosine_schedule_is_monotone_and_ends_near_noise() {
+        let s = Schedule::cosine(1000);
+        assert!(s.alpha_bar.windows(2).all(|w| w[1] < w[0]));
+        assert!(s.alpha_bar[0] > 0.999 && s.alpha_bar[999] < 1e-3);
+        assert!(s.beta.iter().all(|b| *b > 0.0 && *b <= 0.999));
+    }
+
+    #[test]
+    fn ddpm_with_the_true_noise_recovers_the_data() {
+        let sched = Schedule::cosine(100);
+        let net = Oracle { target: vec![0.3, -0.7], sched: Some(sched.clone()) };
+        let cond = Condition { batch: 3, ..Default::default() };
+        let x = ddpm_sample(&net, &sched, &cond, &mut Lcg::new(5), None);
+        for (a, b) in x.iter().zip(net.target.iter().cycle()) {
+            assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn sampling_is_deterministic_for_a_seed() {
+        let sched = Schedule::cosine(50);
+        let net = Oracle { target: vec![0.1; 4], sched: Some(sched.clone()) };
+        let cond = Condition { batch: 2, ..Default::default() };
+        let a = ddpm_sample(&net, &sched, &cond, &mut Lcg::new(9), Some(&[1.0, 0.5, 0.5, 1.0]));
+        let b = ddpm_sample(&net, &sched, &cond, &mut Lcg::new(9), Some(&[1.0, 0.5, 0.5, 1.0]));
+        assert_eq!(a, b);
+    }
+}

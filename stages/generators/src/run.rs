@@ -1,0 +1,368 @@
+//! The stage's entry points: [`train`], [`validate`] and [`sample`] (what `hoi train`,
+//! `hoi validate` and `hoi sample` and the Python functions call).
+
+use crate::config::TrainConfig;
+use crate::data::{self, Normalizer, Sample};
+use crate::diffusion::Condition;
+use crate::generate::{Generators, points_row};
+use crate::repr::{FRAME_DIM, GRASP_DIM, pose_of_grasp, window_last_pose};
+use crate::score::{self, GraspScore, ModelReport};
+use crate::text::{TextEncoder, locate_model_dir};
+use crate::train::{self, CheckpointMeta, FORMAT, Tables};
+use crate::GenError;
+use hoiprior_core::hand::{HandModel, HandPose};
+use hoiprior_core::metrics::MetricsConfig;
+use hoiprior_core::sim::SimConfig;
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The text encoder of a config (the configured folder, else the Python package's).
+pub fn text_encoder(dir: Option<&Path>) -> Result<TextEncoder, GenError> {
+    let dir = match dir {
+        Some(d) => d.to_path_buf(),
+        None => locate_model_dir().map_err(|e| GenError::Text { path: PathBuf::from("all-MiniLM-L6-v2"), reason: e.to_string() })?,
+    };
+    TextEncoder::load(&dir).map_err(|e| GenError::Text { path: dir.clone(), reason: e.to_string() })
+}
+
+/// Recognizer inputs of samples: the hand at the transition (object frame) and the object
+/// points.
+pub fn recognizer_points(samples: &[Sample], hand: &dyn HandModel, ids: &[u32]) -> Vec<Vec<f32>> {
+    samples
+        .iter()
+        .map(|s| {
+            let pose = pose_of_grasp(&s.grasp, &Isometry3::identity()).expect("exported grasps have valid rotations");
+            points_row(&hand.vertices_of(&pose, ids), &s.object_points)
+        })
+        .collect()
+}
+
+/// What `train` did.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainSummary {
+    pub checkpoint: PathBuf,
+    pub dataset_hash: String,
+    pub train_grasps: usize,
+    pub skipped: Vec<String>,
+    pub models: BTreeMap<String, train::ModelState>,
+    pub resumed: bool,
+}
+
+/// Train (or resume) the models of the config at `config_path`.
+pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainSummary, GenError> {
+    let cfg = TrainConfig::load(config_path)?;
+    let dir = cfg.train.out.clone();
+    std::fs::create_dir_all(&dir).map_err(|e| GenError::checkpoint(&dir, format!("cannot create: {e}")))?;
+    let splits: Vec<&str> = cfg.data.train_splits.iter().map(String::as_str).collect();
+    let (samples, skipped) = data::load(&cfg.data.dataset, &splits, &cfg.intents)?;
+    if samples.is_empty() {
+        return Err(GenError::data(&cfg.data.dataset, format!("no grasps in the splits {splits:?}")));
+    }
+    let hash = data::dataset_hash(&cfg.data.dataset)?;
+    let existing = dir.join(train::META).exists().then(|| CheckpointMeta::load(&dir)).transpose()?;
+    let resumed = existing.is_some();
+    let mut meta = match existing {
+        Some(m) => {
+            if m.dataset_hash != hash {
+                return Err(GenError::checkpoint(&dir, "was trained on a different dataset (hash differs): use another train.out"));
+            }
+            let strip = |c: &TrainConfig| {
+                let mut c = c.clone();
+                c.train.models.clear();
+                (c.flow.steps, c.ddpm.steps, c.sns.steps, c.sns.recognizer_steps) = (0, 0, 0, 0);
+                c
+            };
+            if strip(&m.config) != strip(&cfg) {
+                return Err(GenError::checkpoint(
+                    &dir,
+                    "was trained with a different config (only models and step counts may change on resume): use another train.out",
+                ));
+            }
+            CheckpointMeta { config: cfg.clone(), ..m }
+        }
+        None => {
+            let enc = text_encoder(cfg.data.text_model.as_deref())?;
+            let mut text = BTreeMap::new();
+            for s in &samples {
+                text.entry(s.instruction.clone()).or_insert_with(|| enc.embed(&s.instruction));
+            }
+            let fit = |rows: Vec<&[f32]>, dim: usize| Normalizer::fit(&rows, dim, 1e-2);
+            let mut frames: Vec<&[f32]> = Vec::new();
+            for s in &samples {
+                for (f, v) in s.valid.iter().enumerate() {
+                    if *v > 0.5 {
+                        frames.push(&s.window[f * FRAME_DIM..(f + 1) * FRAME_DIM]);
+                    }
+                }
+            }
+            CheckpointMeta {
+                schema_version: hoiprior_schemas::SCHEMA_VERSION.into(),
+                format: FORMAT.into(),
+                dataset: cfg.data.dataset.clone(),
+                dataset_hash: hash.clone(),
+                window: samples[0].valid.len(),
+                bps: samples[0].bps.len(),
+                bps_basis: hoiprior_export::dataset::read_info(&cfg.data.dataset).map_err(|e| GenError::data(&cfg.data.dataset, e.to_string()))?.bps,
+                intents: cfg.intents.clone(),
+                window_norm: fit(frames, FRAME_DIM),
+                init_norm: fit(samples.iter().map(|s| s.init.as_slice()).collect(), FRAME_DIM),
+                grasp_norm: fit(samples.iter().map(|s| s.grasp.as_slice()).collect(), GRASP_DIM),
+                text_embeddings: text,
+                models: BTreeMap::new(),
+                train_grasps: samples.len(),
+                skipped: skipped.clone(),
+                config: cfg.clone(),
+            }
+        }
+    };
+    if let Some(s) = samples.iter().find(|s| s.valid.len() != meta.window || s.bps.len() != meta.bps) {
+        return Err(GenError::data(&cfg.data.dataset, format!("{}: window or BPS size differs from the first grasp's", s.episode)));
+    }
+    meta.save(&dir)?;
+    let hand = hoiprior_core::hand::ModelSpec::Open
+        .load(hoiprior_schemas::Side::Right)
+        .map_err(|e| GenError::checkpoint(&dir, e.to_string()))?;
+    let ids = data::hand_point_ids(&hand);
+    let tables: Tables = train::tables(&samples, &meta, &recognizer_points(&samples, &hand, &ids));
+    train::train_models(&mut meta, &tables, &dir, progress)?;
+    meta.save(&dir)?;
+    train::write_atomic(&dir.join("curves.svg"), train::curves_svg(&meta).as_bytes())?;
+    Ok(TrainSummary { checkpoint: dir, dataset_hash: hash, train_grasps: samples.len(), skipped, models: meta.models, resumed })
+}
+
+/// Validation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValidateOptions {
+    pub split: String,
+    /// Test grasps used as conditions (the first ones in id order; 0 = all).
+    pub max_conditions: usize,
+    /// Samples drawn per condition (diversity needs ≥ 2).
+    pub samples_per_condition: usize,
+    pub seed: u64,
+    pub models: Vec<String>,
+}
+
+impl Default for ValidateOptions {
+    fn default() -> Self {
+        ValidateOptions { split: "test".into(), max_conditions: 48, samples_per_condition: 4, seed: 0, models: vec![] }
+    }
+}
+
+/// `hoi validate`'s report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ValidationReport {
+    pub checkpoint: PathBuf,
+    pub dataset: PathBuf,
+    pub split: String,
+    /// Whether the dataset is the one the checkpoint was trained on.
+    pub same_dataset: bool,
+    pub conditions: usize,
+    pub samples_per_condition: usize,
+    /// Objects of the split and whether any was seen in training.
+    pub objects: Vec<String>,
+    pub unseen_objects: bool,
+    pub models: Vec<ModelReport>,
+    /// The split's own grasps scored with the same code (what the data achieves).
+    pub reference: ModelReport,
+    /// SNS-Grasp intent accuracy without and with the semantic-guided noise scaling (both
+    /// before refinement), and the mean γ.
+    pub sns_ablation: Option<SnsAblation>,
+    /// Units and parameters of every figure.
+    pub units: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SnsAblation {
+    pub intent_accuracy_no_scaling: f64,
+    pub intent_accuracy_scaling: f64,
+    pub mean_gamma: f64,
+}
+
+struct Scorer<'a> {
+    g: &'a Generators,
+    parts: Vec<u32>,
+    metrics: MetricsConfig,
+    sim: SimConfig,
+}
+
+impl Scorer<'_> {
+    /// Score object-frame poses, one per (condition, draw); returns scores, failures, diversity
+    /// and intent accuracy.
+    fn score(&self, conds: &[&Sample], poses: &[Option<HandPose>], k: usize) -> (Vec<GraspScore>, usize, f64, Option<f64>) {
+        let mut scores = Vec::new();
+        let mut failed = 0;
+        let mut div = Vec::new();
+        let mut rec_items = Vec::new();
+        for (ci, s) in conds.iter().enumerate() {
+            let mut kps = Vec::new();
+            for draw in 0..k {
+                let Some(p) = &poses[ci * k + draw] else {
+                    failed += 1;
+                    continue;
+                };
+                let world = world_pose(p, &s.world_from_object);
+                match score::score_pose(&world, s, &self.g.hand, &self.parts, &self.metrics, &self.sim) {
+                    Ok(sc) => scores.push(sc),
+                    Err(_) => failed += 1,
+                }
+                kps.push(self.g.hand.keypoints(p));
+                rec_items.push((p.clone(), s.object_points.as_slice(), s.intent));
+            }
+            div.push(score::diversity_cm(&kps));
+        }
+        let acc = self.g.recognize(&rec_items.iter().map(|(p, o, _)| (p.clone(), *o)).collect::<Vec<_>>()).map(|probs| {
+            let ok = probs.iter().zip(&rec_items).filter(|(p, (_, _, want))| argmax(p) == *want).count();
+            ok as f64 / rec_items.len().max(1) as f64
+        });
+        (scores, failed, div.iter().sum::<f64>() / div.len().max(1) as f64, acc)
+    }
+}
+
+fn argmax(p: &[f32]) -> usize {
+    p.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(i, _)| i)
+}
+
+/// An object-frame pose placed with the object at `world_from_object`.
+pub fn world_pose(p: &HandPose, world_from_object: &Isometry3<f64>) -> HandPose {
+    let w = world_from_object * p.world_from_wrist();
+    HandPose { global: w.rotation.scaled_axis(), translation: w.translation.vector, articulation: p.articulation.clone() }
+}
+
+/// An exported (world) pose in the object frame.
+pub fn object_pose(p: &HandPose, world_from_object: &Isometry3<f64>) -> HandPose {
+    world_pose(p, &world_from_object.inverse())
+}
+
+/// Refine object-frame poses with the alignment solver (object fixed, hand corrected).
+pub fn refine(poses: &mut [HandPose], conds: &[&Sample], k: usize, g: &Generators) {
+    let cfg = hoiprior_align::Config::default();
+    for (i, p) in poses.iter_mut().enumerate() {
+        let s = conds[i / k];
+        let Ok(solid) = hoiprior_core::metrics::Solid::new(&s.mesh, Isometry3::identity()) else { continue };
+        if let Ok(r) = hoiprior_align::align_grasp(&cfg, &g.hand, p, &solid, Some(nalgebra::Vector3::zeros())) {
+            if r.aligned {
+                *p = r.pose;
+            }
+        }
+    }
+}
+
+/// Validate every model of the checkpoint at `ckpt` on `split` of the dataset at `data_dir`.
+pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<ValidationReport, GenError> {
+    let g = Generators::load(ckpt)?;
+    let (mut samples, _) = data::load(data_dir, &[opts.split.as_str()], &g.meta.intents)?;
+    if samples.is_empty() {
+        return Err(GenError::data(data_dir, format!("no grasps in split {:?}", opts.split)));
+    }
+    if opts.max_conditions > 0 {
+        // An even spread over the split (id order), not its first episodes.
+        let ids = data::even_subsample(samples.len(), opts.max_conditions.min(samples.len()));
+        samples = ids.into_iter().map(|i| samples[i].clone()).collect();
+    }
+    let same_dataset = data::dataset_hash(data_dir).ok().as_deref() == Some(g.meta.dataset_hash.as_str());
+    let (train_samples, _) = data::load(&g.meta.dataset, &g.meta.config.data.train_splits.iter().map(String::as_str).collect::<Vec<_>>(), &g.meta.intents)
+        .unwrap_or_default();
+    let seen: std::collections::BTreeSet<&str> = train_samples.iter().map(|s| s.object.as_str()).collect();
+    let mut objects: Vec<String> = samples.iter().map(|s| s.object.clone()).collect();
+    objects.sort();
+    objects.dedup();
+    let unseen_objects = objects.iter().all(|o| !seen.contains(o.as_str()));
+    let k = opts.samples_per_condition.max(1);
+    let conds: Vec<&Sample> = samples.iter().collect();
+    let scorer = Scorer { g: &g, parts: hoiprior_core::sim::skinned_parts(&g.hand), metrics: MetricsConfig::default(), sim: SimConfig::default() };
+    // Text embeddings: cached in the checkpoint for training instructions, encoded otherwise.
+    let mut enc: Option<TextEncoder> = None;
+    let mut texts = Vec::new();
+    for s in &conds {
+        let e = match g.meta.text(&s.instruction) {
+            Some(e) => e.to_vec(),
+            None => {
+                if enc.is_none() {
+                    enc = Some(text_encoder(g.meta.config.data.text_model.as_deref())?);
+                }
+                enc.as_ref().expect("loaded").embed(&s.instruction)
+            }
+        };
+        texts.push(e);
+    }
+    let rows: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> =
+        conds.iter().zip(&texts).flat_map(|(s, t)| std::iter::repeat_n((s.bps.clone(), t.clone(), s.init.clone()), k)).collect();
+    let wc = g.window_condition(&rows);
+    let want = |m: &str| opts.models.is_empty() || opts.models.iter().any(|x| x == m);
+    let mut models = Vec::new();
+    for (name, has) in [("flow", g.flow.is_some()), ("ddpm", g.ddpm.is_some())] {
+        if !has || !want(name) {
+            continue;
+        }
+        let t0 = std::time::Instant::now();
+        let windows = if name == "flow" { g.sample_flow(&wc, opts.seed) } else { g.sample_ddpm(&wc, opts.seed) }.expect("model loaded");
+        let secs = t0.elapsed().as_secs_f64() / windows.len() as f64;
+        let poses: Vec<Option<HandPose>> = windows.iter().map(|w| window_last_pose(w, &Isometry3::identity())).collect();
+        let (scores, failed, div, acc) = scorer.score(&conds, &poses, k);
+        models.push(score::summarize(name, conds.len(), &scores, div, acc, secs, failed));
+    }
+    let mut sns_ablation = None;
+    if g.sns.is_some() && want("sns") {
+        let mut c = Condition { batch: conds.len() * k, ..Default::default() };
+        let mut pts: Vec<&[f32]> = Vec::new();
+        for s in &conds {
+            for _ in 0..k {
+                c.bps.extend(&s.bps);
+                c.intent.push(s.intent);
+                pts.push(&s.object_points);
+            }
+        }
+        let (plain, _) = g.sample_sns(&c, &pts, opts.seed, false).expect("model loaded");
+        let t0 = std::time::Instant::now();
+        let scaling = g.meta.config.sns.noise_scaling && g.recognizer.is_some();
+        let (mut poses, gammas) = g.sample_sns(&c, &pts, opts.seed, scaling).expect("model loaded");
+        let sampled = t0.elapsed().as_secs_f64();
+        let acc_of = |ps: &[HandPose]| -> Option<f64> {
+            let probs = g.recognize(&ps.iter().zip(&pts).map(|(p, o)| (p.clone(), *o)).collect::<Vec<_>>())?;
+            Some(probs.iter().zip(&c.intent).filter(|(p, w)| argmax(p) == **w).count() as f64 / ps.len().max(1) as f64)
+        };
+        if let (Some(a0), Some(a1)) = (acc_of(&plain), acc_of(&poses)) {
+            let mean_gamma = gammas.iter().map(|v| *v as f64).sum::<f64>() / gammas.len().max(1) as f64;
+            sns_ablation = Some(SnsAblation { intent_accuracy_no_scaling: a0, intent_accuracy_scaling: a1, mean_gamma });
+        }
+        let t1 = std::time::Instant::now();
+        if g.meta.config.sns.refine == "align" {
+            refine(&mut poses, &conds, k, &g);
+        }
+        let secs = (sampled + t1.elapsed().as_secs_f64()) / poses.len() as f64;
+        let opt: Vec<Option<HandPose>> = poses.into_iter().map(Some).collect();
+        let (scores, failed, div, acc) = scorer.score(&conds, &opt, k);
+        models.push(score::summarize("sns", conds.len(), &scores, div, acc, secs, failed));
+    }
+    // The split's own grasps (one per condition).
+    let own: Vec<Option<HandPose>> = conds.iter().map(|s| Some(object_pose(&s.pose, &s.world_from_object))).collect();
+    let (scores, failed, _, acc) = scorer.score(&conds, &own, 1);
+    let reference = score::summarize("prior", conds.len(), &scores, 0.0, acc, 0.0, failed);
+    let units = BTreeMap::from([
+        ("penetration_depth_cm".into(), "deepest hand vertex inside the object (cm), mean over samples".into()),
+        ("intersection_volume_cm3".into(), "voxels inside hand and object at 5 mm pitch (cm³)".into()),
+        ("contact_ratio".into(), "share of hand vertices within 5 mm of the object".into()),
+        ("contact_rate".into(), "share of samples with any hand vertex within 5 mm".into()),
+        ("sim_displacement_cm".into(), "object centre-of-mass displacement, hand fixed, gravity, 35 steps of 1/240 s, friction 3, 1 kg (cm)".into()),
+        ("sim_success_rate".into(), "share of samples with displacement < 3 cm".into()),
+        ("diversity_cm".into(), "mean pairwise mean-keypoint distance between samples of one condition (cm)".into()),
+        ("intent_accuracy".into(), "share of samples the intent recognizer reads as the requested intent".into()),
+        ("inference_s_per_sample".into(), "sampling wall time per sample, batched over all conditions (s)".into()),
+    ]);
+    Ok(ValidationReport {
+        checkpoint: ckpt.into(),
+        dataset: data_dir.into(),
+        split: opts.split.clone(),
+        same_dataset,
+        conditions: conds.len(),
+        samples_per_condition: k,
+        objects,
+        unseen_objects,
+        models,
+        reference,
+        sns_ablation,
+        units,
+    })
+}

@@ -1,0 +1,144 @@
+//! Scoring generated grasps with the metric code QA uses (`core::metrics::hand_object` and the
+//! simulation of `hoiprior_qa::simulate`), and the summary figures of a validation run.
+
+use crate::data::Sample;
+use hoiprior_core::hand::{HandPose, SkinnedHand};
+use hoiprior_core::metrics::{MetricsConfig, Solid, hand_object};
+use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::sim::SimConfig;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// The figures of one generated grasp.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraspScore {
+    pub penetration_depth_cm: f64,
+    pub intersection_volume_cm3: f64,
+    /// Share of hand vertices within 5 mm of the object (inside included).
+    pub contact_ratio: f64,
+    /// Whether any hand vertex is within 5 mm.
+    pub in_contact: bool,
+    pub sim_displacement_cm: f64,
+    pub sim_success: bool,
+}
+
+/// Score `pose` against the sample's object at its pose at the transition.
+pub fn score_pose(
+    pose: &HandPose,
+    sample: &Sample,
+    model: &SkinnedHand,
+    parts: &[u32],
+    metrics: &MetricsConfig,
+    sim: &SimConfig,
+) -> Result<GraspScore, String> {
+    let solid = Solid::new(&sample.mesh, sample.world_from_object).map_err(|e| e.to_string())?;
+    score_with(pose, &solid, &sample.mesh, sample, model, parts, metrics, sim)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn score_with(
+    pose: &HandPose,
+    solid: &Solid,
+    mesh: &TriMesh,
+    sample: &Sample,
+    model: &SkinnedHand,
+    parts: &[u32],
+    metrics: &MetricsConfig,
+    sim: &SimConfig,
+) -> Result<GraspScore, String> {
+    use hoiprior_core::hand::HandModel as _;
+    let verts = model.vertices(pose);
+    let m = hand_object(&verts, model.faces(), model.fingerpads(), solid, metrics).map_err(|e| e.to_string())?;
+    let hand_mesh = TriMesh { vertices: verts.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: model.faces().to_vec() };
+    let s = hoiprior_qa::simulate(&hand_mesh, parts, mesh, &sample.world_from_object, sim).map_err(|e| e.to_string())?;
+    Ok(GraspScore {
+        penetration_depth_cm: 100.0 * m.penetration_depth_m,
+        intersection_volume_cm3: 1e6 * m.intersection_volume_m3,
+        contact_ratio: m.contact_ratio,
+        in_contact: m.in_contact,
+        sim_displacement_cm: 100.0 * s.displacement_m,
+        sim_success: s.success,
+    })
+}
+
+/// Mean pairwise distance (cm) of the 21 keypoints of samples drawn for one condition: the
+/// mean over keypoints of their distance, averaged over pairs.
+pub fn diversity_cm(keypoints: &[[Vector3<f64>; 21]]) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0;
+    for i in 0..keypoints.len() {
+        for j in i + 1..keypoints.len() {
+            sum += keypoints[i].iter().zip(&keypoints[j]).map(|(a, b)| (a - b).norm()).sum::<f64>() / 21.0;
+            n += 1;
+        }
+    }
+    if n == 0 { 0.0 } else { 100.0 * sum / n as f64 }
+}
+
+/// The validation figures of one model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelReport {
+    pub model: String,
+    /// Conditions (test grasps) and samples scored.
+    pub conditions: usize,
+    pub samples: usize,
+    pub penetration_depth_cm: f64,
+    pub intersection_volume_cm3: f64,
+    pub contact_ratio: f64,
+    /// Share of samples with any hand vertex within 5 mm of the object.
+    pub contact_rate: f64,
+    pub sim_displacement_cm: f64,
+    /// Share of samples the object stays in (displacement below the threshold).
+    pub sim_success_rate: f64,
+    /// Mean pairwise keypoint distance between samples of one condition (cm).
+    pub diversity_cm: f64,
+    /// Share of samples whose intent the recognizer reads as the requested one (`null` when
+    /// the checkpoint has no recognizer).
+    pub intent_accuracy: Option<f64>,
+    /// Wall time per sample (s), batched over the test conditions, excluding scoring.
+    pub inference_s_per_sample: f64,
+    /// Samples that gave no valid pose or could not be scored.
+    pub failed: usize,
+}
+
+/// Aggregate per-sample scores.
+pub fn summarize(
+    model: &str,
+    conditions: usize,
+    scores: &[GraspScore],
+    diversity: f64,
+    intent_accuracy: Option<f64>,
+    seconds_per_sample: f64,
+    failed: usize,
+) -> ModelReport {
+    let n = scores.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&GraspScore) -> f64| scores.iter().map(f).sum::<f64>() / n;
+    ModelReport {
+        model: model.into(),
+        conditions,
+        samples: scores.len(),
+        penetration_depth_cm: mean(&|s| s.penetration_depth_cm),
+        intersection_volume_cm3: mean(&|s| s.intersection_volume_cm3),
+        contact_ratio: mean(&|s| s.contact_ratio),
+        contact_rate: mean(&|s| s.in_contact as u8 as f64),
+        sim_displacement_cm: mean(&|s| s.sim_displacement_cm),
+        sim_success_rate: mean(&|s| s.sim_success as u8 as f64),
+        diversity_cm: diversity,
+        intent_accuracy,
+        inference_s_per_sample: seconds_per_sample,
+        failed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diversity_of_identical_samples_is_zero_and_grows_with_spread() {
+        let a = [Vector3::zeros(); 21];
+        assert_eq!(diversity_cm(&[a, a]), 0.0);
+        let b = [Vector3::new(0.01, 0.0, 0.0); 21];
+        assert!((diversity_cm(&[a, b]) - 1.0).abs() < 1e-12);
+    }
+}
