@@ -15,6 +15,7 @@ use std::time::Duration;
 
 mod align_cmd;
 mod export_cmd;
+mod gen_cmd;
 mod lift_cmd;
 mod qa_cmd;
 mod run_cmd;
@@ -192,6 +193,24 @@ enum Command {
     Qa {
         #[command(flatten)]
         args: qa_cmd::QaArgs,
+    },
+    /// Train grasp generators on a prior dataset (FlowHOI flow matching, the DDPM baseline,
+    /// SNS-Grasp with its intent recognizer): checkpoint folder with safetensors, the config, the
+    /// dataset hash and the loss curves; resumes from the last checkpoint.
+    Train {
+        #[command(flatten)]
+        args: gen_cmd::TrainArgs,
+    },
+    /// Validate a checkpoint's models on a split: penetration, intersection volume, contact,
+    /// simulation displacement and success, diversity, intent accuracy, time per sample.
+    Validate {
+        #[command(flatten)]
+        args: gen_cmd::ValidateArgs,
+    },
+    /// Sample grasps for an object mesh and an instruction into an MCAP recording (Foxglove).
+    Sample {
+        #[command(flatten)]
+        args: gen_cmd::SampleArgs,
     },
     /// Re-run only the episodes whose tasks failed last time (`--failed`).
     Retry {
@@ -768,6 +787,9 @@ fn main() -> std::process::ExitCode {
     }
     let result = match cli.command {
         Command::Run { .. } | Command::Retry { .. } | Command::Qa { .. } => unreachable!("handled above"),
+        Command::Train { args } => gen_cmd::train(&args),
+        Command::Validate { args } => gen_cmd::validate(&args),
+        Command::Sample { args } => gen_cmd::sample(&args),
         Command::Plan { job, failed, json } => run_cmd::plan(&job, failed, json),
         Command::Status { run, job, store, json } => {
             run_cmd::store_of(job.as_deref(), store.as_deref()).and_then(|s| run_cmd::status(&s, run.as_deref(), json))

@@ -63,6 +63,9 @@ __all__ = [
     "PriorDataset",
     "run_job",
     "qa",
+    "train",
+    "validate",
+    "sample",
 ]
 
 
@@ -320,3 +323,4 @@ def hand_object_metrics(
 
 from .prior import PriorDataset, export  # noqa: E402  (after the core API it builds on)
 from .jobs import qa, run_job  # noqa: E402
+from .generators import sample, train, validate  # noqa: E402

@@ -116,3 +116,15 @@ def qa(
     fail_on: list[str] = ...,
     model: str = "open",
 ) -> str: ...
+def train(config: str | os.PathLike[str]) -> str: ...
+def validate(checkpoint: str | os.PathLike[str], data: str | os.PathLike[str], options_json: str = "{}") -> str: ...
+def sample(
+    checkpoint: str | os.PathLike[str],
+    object: str | os.PathLike[str],
+    text: str,
+    model: str = "flow",
+    samples: int = 4,
+    seed: int = 0,
+    intent: str | None = None,
+    out: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]: ...

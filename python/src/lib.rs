@@ -645,6 +645,87 @@ fn qa(
     Ok(serde_json::to_string(&r).expect("report serializes"))
 }
 
+fn gen_err(e: hoiprior_generators::GenError) -> PyErr {
+    use hoiprior_generators::GenError as G;
+    match e {
+        G::Config { .. } => InvalidInputError::new_err(e.to_string()),
+        G::Data { .. } => InvalidInputError::new_err(e.to_string()),
+        G::Checkpoint { .. } => CorruptFileError::new_err(e.to_string()),
+        G::Text { .. } => NeedsInputError::new_err(e.to_string()),
+    }
+}
+
+/// Stage `generators`: train the models of a TOML config; returns the summary as JSON.
+#[pyfunction]
+fn train(py: Python<'_>, config: PathBuf) -> PyResult<String> {
+    let s = py.detach(|| hoiprior_generators::run::train(&config, &mut |_, _, _, _| {})).map_err(gen_err)?;
+    Ok(serde_json::to_string(&s).expect("summary serializes"))
+}
+
+/// Stage `generators`: validate a checkpoint on a split; `options_json` is a
+/// `ValidateOptions` object (every field optional). Returns the report as JSON.
+#[pyfunction]
+#[pyo3(signature = (checkpoint, data, options_json="{}"))]
+fn validate(py: Python<'_>, checkpoint: PathBuf, data: PathBuf, options_json: &str) -> PyResult<String> {
+    let mut v: serde_json::Value = serde_json::from_str(options_json).map_err(|e| InvalidInputError::new_err(format!("options: {e}")))?;
+    let defaults = serde_json::to_value(hoiprior_generators::run::ValidateOptions::default()).expect("serializes");
+    if let (Some(o), Some(d)) = (v.as_object_mut(), defaults.as_object()) {
+        for (k, val) in d {
+            o.entry(k.clone()).or_insert(val.clone());
+        }
+    }
+    let opts: hoiprior_generators::run::ValidateOptions =
+        serde_json::from_value(v).map_err(|e| InvalidInputError::new_err(format!("options: {e}")))?;
+    let r = py.detach(|| hoiprior_generators::run::validate(&checkpoint, &data, &opts)).map_err(gen_err)?;
+    Ok(serde_json::to_string(&r).expect("report serializes"))
+}
+
+/// Stage `generators`: sample grasps of an object mesh; arrays per sample and frame
+/// (`keypoints` S×F×21×3, `global_orient` S×F×3, `translation` S×F×3, `articulation` S×F×45,
+/// object frame, metres / radians), plus `model` and `intent`; writes an MCAP when `out` is given.
+#[pyfunction]
+#[pyo3(signature = (checkpoint, object, text, model="flow", samples=4, seed=0, intent=None, out=None))]
+#[allow(clippy::too_many_arguments)]
+fn sample<'py>(
+    py: Python<'py>,
+    checkpoint: PathBuf,
+    object: PathBuf,
+    text: String,
+    model: &str,
+    samples: usize,
+    seed: u64,
+    intent: Option<String>,
+    out: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let req = hoiprior_generators::sample::SampleRequest { model: model.into(), text: text.clone(), intent, samples, seed };
+    let s = py
+        .detach(|| -> Result<_, hoiprior_generators::GenError> {
+            let bytes = std::fs::read(&object).map_err(|e| hoiprior_generators::GenError::data(&object, format!("cannot read: {e}")))?;
+            let ext = object.extension().and_then(|e| e.to_str()).unwrap_or("").to_lowercase();
+            let mesh = hoiprior_core::mesh::TriMesh::from_format(&ext, &bytes)
+                .map_err(|e| hoiprior_generators::GenError::data(&object, e.to_string()))?;
+            let g = hoiprior_generators::generate::Generators::load(&checkpoint)?;
+            let s = hoiprior_generators::sample::sample(&g, &mesh, &object, &req)?;
+            if let Some(o) = &out {
+                let ep = hoiprior_generators::sample::to_episode(&s, &mesh, &text, &checkpoint);
+                mcap_io::write_episode_file(&ep, o).map_err(|e| hoiprior_generators::GenError::data(o, e.to_string()))?;
+            }
+            Ok(s)
+        })
+        .map_err(gen_err)?;
+    let (n, f) = (s.poses.len(), s.poses.first().map_or(0, Vec::len));
+    let flat = |g: &dyn Fn(&HandPose) -> Vec<f64>| -> Vec<f64> { s.poses.iter().flatten().flat_map(g).collect() };
+    let d = PyDict::new(py);
+    d.set_item("model", &s.model)?;
+    d.set_item("intent", &s.intent)?;
+    let kp: Vec<f64> = s.keypoints.iter().flatten().flat_map(|k| k.iter().flatten().copied()).collect();
+    d.set_item("keypoints", PyArray1::from_vec(py, kp).reshape([n, f, 21, 3])?)?;
+    d.set_item("global_orient", PyArray1::from_vec(py, flat(&|p| p.global.iter().copied().collect())).reshape([n, f, 3])?)?;
+    d.set_item("translation", PyArray1::from_vec(py, flat(&|p| p.translation.iter().copied().collect())).reshape([n, f, 3])?)?;
+    d.set_item("articulation", PyArray1::from_vec(py, flat(&|p| p.articulation.clone())).reshape([n, f, 45])?)?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -676,6 +757,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(execute_unit, m)?)?;
     m.add_function(wrap_pyfunction!(run_job, m)?)?;
     m.add_function(wrap_pyfunction!(qa, m)?)?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
+    m.add_function(wrap_pyfunction!(validate, m)?)?;
+    m.add_function(wrap_pyfunction!(sample, m)?)?;
     m.add_class::<JobDriver>()?;
     Ok(())
 }

@@ -17,9 +17,9 @@ use std::path::Path;
 use std::sync::Arc;
 
 /// Hand vertices the recognizer reads (an even subsample of the hand mesh).
-pub const HAND_POINTS: usize = 128;
+pub const HAND_POINTS: usize = 64;
 /// Object surface points the recognizer reads (an even subsample of the mesh vertices).
-pub const OBJECT_POINTS: usize = 128;
+pub const OBJECT_POINTS: usize = 64;
 
 /// One grasp of the prior.
 #[derive(Debug, Clone)]
@@ -85,7 +85,10 @@ pub fn read_file(path: &Path, split: &str, rules: &IntentRules) -> Result<Vec<Sa
         let rows = |name: &str, width: usize| -> Result<&[f32], GenError> {
             let v = f32s(field(part, name, path)?, path, name)?;
             if v.len() != w * width {
-                return Err(GenError::data(path, format!("hoi/{}/grasp/{name}: {} values, expected {}", g.hand.as_str(), v.len(), w * width)));
+                return Err(GenError::data(
+                    path,
+                    format!("hoi/{}/grasp/{name}: {} values, expected {}", g.hand.as_str(), v.len(), w * width),
+                ));
             }
             Ok(v)
         };
@@ -100,7 +103,8 @@ pub fn read_file(path: &Path, split: &str, rules: &IntentRules) -> Result<Vec<Sa
         };
         let last = w - 1;
         let r6: [f64; 6] = std::array::from_fn(|i| or[last * 6 + i] as f64);
-        let rot = hoiprior_core::frames::rotation_from_6d(&r6).ok_or_else(|| GenError::data(path, "object_rot_6d degenerate at the transition"))?;
+        let rot = hoiprior_core::frames::rotation_from_6d(&r6)
+            .ok_or_else(|| GenError::data(path, "object_rot_6d degenerate at the transition"))?;
         let origin = Vector3::new(ot[last * 3] as f64, ot[last * 3 + 1] as f64, ot[last * 3 + 2] as f64);
         let world_from_object = Isometry3::from_parts(Translation3::from(origin), rot);
         let pose_at = |f: usize| HandPose {
@@ -199,10 +203,7 @@ impl Normalizer {
                 *s += (*v as f64 - m).powi(2) / n;
             }
         }
-        Normalizer {
-            mean: mean.iter().map(|m| *m as f32).collect(),
-            std: var.iter().map(|v| (v.sqrt() as f32).max(floor)).collect(),
-        }
+        Normalizer { mean: mean.iter().map(|m| *m as f32).collect(), std: var.iter().map(|v| (v.sqrt() as f32).max(floor)).collect() }
     }
     /// Normalize `x` (whose length is a multiple of the width) in place.
     pub fn apply(&self, x: &mut [f32]) {

@@ -113,14 +113,20 @@ impl Schedule {
     }
 }
 
+/// Range the predicted clean sample is clipped to in the DDPM sampler (data are normalized to
+/// zero mean and unit standard deviation per dimension).
+pub const X0_CLIP: f32 = 6.0;
+
 /// DDPM ancestral sampling from `x_T = scale ⊙ ε` through every step; `scale` (per dimension,
-/// `dim` values; `None` = 1) also multiplies every injected noise draw.
+/// `dim` values for every row or `batch × dim`; `None` = 1) also multiplies every injected
+/// noise draw.
 pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &mut Lcg, scale: Option<&[f32]>) -> Vec<f32> {
     let (b, d) = (cond.batch, net.dim());
     let scaled = |mut z: Vec<f32>| -> Vec<f32> {
         if let Some(s) = scale {
+            // `d` values (every row) or `batch × d` (one scale per row).
             for (i, v) in z.iter_mut().enumerate() {
-                *v *= s[i % d];
+                *v *= s[i % s.len()];
             }
         }
         z
@@ -130,10 +136,15 @@ pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &
         let eps = net.predict(&x, &vec![t as f32; b], cond);
         let (ab, beta) = (sched.alpha_bar[t - 1], sched.beta[t - 1]);
         let ab_prev = if t > 1 { sched.alpha_bar[t - 2] } else { 1.0 };
-        let c1 = (1.0 / (1.0 - beta).sqrt()) as f32;
-        let c2 = (beta / (1.0 - ab).sqrt()) as f32;
+        // Posterior mean from the predicted clean sample, clipped to the data's (normalized)
+        // range: the direct ε form multiplies the network's error by 1/√(1 − β_T) ≈ 32 at the
+        // first step of a cosine schedule.
+        let c0 = (ab_prev.sqrt() * beta / (1.0 - ab)) as f32;
+        let ct = ((1.0 - beta).sqrt() * (1.0 - ab_prev) / (1.0 - ab)) as f32;
+        let (sa, sb) = (ab.sqrt() as f32, (1.0 - ab).sqrt() as f32);
         for (xi, e) in x.iter_mut().zip(&eps) {
-            *xi = c1 * (*xi - c2 * e);
+            let x0 = ((*xi - sb * e) / sa).clamp(-X0_CLIP, X0_CLIP);
+            *xi = c0 * x0 + ct * *xi;
         }
         if t > 1 {
             let sigma = (beta * (1.0 - ab_prev) / (1.0 - ab)).sqrt() as f32;
@@ -164,7 +175,10 @@ mod tests {
                 None => self.target.repeat(t.len()),
                 Some(s) => {
                     let ab = s.alpha_bar[t[0] as usize - 1];
-                    x.iter().zip(self.target.iter().cycle()).map(|(x, x0)| ((*x as f64 - ab.sqrt() * *x0 as f64) / (1.0 - ab).sqrt()) as f32).collect()
+                    x.iter()
+                        .zip(self.target.iter().cycle())
+                        .map(|(x, x0)| ((*x as f64 - ab.sqrt() * *x0 as f64) / (1.0 - ab).sqrt()) as f32)
+                        .collect()
                 }
             }
         }

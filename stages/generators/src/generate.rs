@@ -2,12 +2,12 @@
 //! sampler, and SNS-Grasp (DDPM proposal → semantic-guided noise scaling from the intent
 //! recognizer's gradients → second denoising pass from the same `x_T` → refinement).
 
+use crate::GenError;
 use crate::data::{HAND_POINTS, OBJECT_POINTS, hand_point_ids};
 use crate::diffusion::{Condition, Network, Schedule, ddpm_sample, flow_sample, gaussian};
 use crate::nn::{self, RECOGNIZER_SCALE, Recognizer, SnsNet, WindowNet};
 use crate::repr::{FINGER_JOINTS, FRAME_DIM, GRASP_DIM, joint_columns, pose_of_grasp};
 use crate::train::{CheckpointMeta, load_module};
-use crate::GenError;
 use burn::tensor::{Device, Tensor, TensorData};
 use hoiprior_core::hand::{HandModel, HandPose, SkinnedHand};
 use hoiprior_core::rng::Lcg;
@@ -255,11 +255,7 @@ impl Generators {
 
 /// A pose from a degenerate grasp vector (6D columns parallel): wrist translation only.
 fn fallback_pose(g: &[f32]) -> HandPose {
-    HandPose {
-        global: Vector3::zeros(),
-        translation: Vector3::new(g[96] as f64, g[97] as f64, g[98] as f64),
-        articulation: vec![0.0; 45],
-    }
+    HandPose { global: Vector3::zeros(), translation: Vector3::new(g[96] as f64, g[97] as f64, g[98] as f64), articulation: vec![0.0; 45] }
 }
 
 /// Recognizer rows: hand points (flag 1) then object points (flag 0), decimetres.

@@ -4,7 +4,8 @@
 //! Time enters as a sinusoidal embedding computed here (flow: `1000·t`; DDPM: the step index).
 
 use burn::module::Module;
-use burn::nn::{Linear, LinearConfig, SiLU};
+use burn::nn::activation::SiLU;
+use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// Text embedding width (all-MiniLM-L6-v2).
@@ -23,7 +24,7 @@ pub fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor
 
 /// A tensor's values, row-major.
 pub fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().into_vec::<f32>().expect("f32 tensor")
+    t.into_data().try_into_vec::<f32>().expect("f32 tensor")
 }
 
 /// Sinusoidal embedding (`[sin(a·f_k), cos(a·f_k)]`, `f_k = 10000^(−k/(w/2))`) of each `a`.
@@ -197,7 +198,7 @@ impl Recognizer {
         let h = self.p3.forward(h);
         let [b, _, c] = h.dims();
         let pooled: Tensor<2> = h.max_dim(1).reshape([b, c]);
-        self.h2.forward(a(self.h1.forward(pooled)))
+        self.h2.forward(self.act.forward(self.h1.forward(pooled)))
     }
 }
 

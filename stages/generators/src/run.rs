@@ -1,6 +1,7 @@
 //! The stage's entry points: [`train`], [`validate`] and [`sample`] (what `hoi train`,
 //! `hoi validate` and `hoi sample` and the Python functions call).
 
+use crate::GenError;
 use crate::config::TrainConfig;
 use crate::data::{self, Normalizer, Sample};
 use crate::diffusion::Condition;
@@ -9,7 +10,6 @@ use crate::repr::{FRAME_DIM, GRASP_DIM, pose_of_grasp, window_last_pose};
 use crate::score::{self, GraspScore, ModelReport};
 use crate::text::{TextEncoder, locate_model_dir};
 use crate::train::{self, CheckpointMeta, FORMAT, Tables};
-use crate::GenError;
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::metrics::MetricsConfig;
 use hoiprior_core::sim::SimConfig;
@@ -104,7 +104,9 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
                 dataset_hash: hash.clone(),
                 window: samples[0].valid.len(),
                 bps: samples[0].bps.len(),
-                bps_basis: hoiprior_export::dataset::read_info(&cfg.data.dataset).map_err(|e| GenError::data(&cfg.data.dataset, e.to_string()))?.bps,
+                bps_basis: hoiprior_export::dataset::read_info(&cfg.data.dataset)
+                    .map_err(|e| GenError::data(&cfg.data.dataset, e.to_string()))?
+                    .bps,
                 intents: cfg.intents.clone(),
                 window_norm: fit(frames, FRAME_DIM),
                 init_norm: fit(samples.iter().map(|s| s.init.as_slice()).collect(), FRAME_DIM),
@@ -121,9 +123,8 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
         return Err(GenError::data(&cfg.data.dataset, format!("{}: window or BPS size differs from the first grasp's", s.episode)));
     }
     meta.save(&dir)?;
-    let hand = hoiprior_core::hand::ModelSpec::Open
-        .load(hoiprior_schemas::Side::Right)
-        .map_err(|e| GenError::checkpoint(&dir, e.to_string()))?;
+    let hand =
+        hoiprior_core::hand::ModelSpec::Open.load(hoiprior_schemas::Side::Right).map_err(|e| GenError::checkpoint(&dir, e.to_string()))?;
     let ids = data::hand_point_ids(&hand);
     let tables: Tables = train::tables(&samples, &meta, &recognizer_points(&samples, &hand, &ids));
     train::train_models(&mut meta, &tables, &dir, progress)?;
@@ -262,8 +263,9 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
         samples = ids.into_iter().map(|i| samples[i].clone()).collect();
     }
     let same_dataset = data::dataset_hash(data_dir).ok().as_deref() == Some(g.meta.dataset_hash.as_str());
-    let (train_samples, _) = data::load(&g.meta.dataset, &g.meta.config.data.train_splits.iter().map(String::as_str).collect::<Vec<_>>(), &g.meta.intents)
-        .unwrap_or_default();
+    let (train_samples, _) =
+        data::load(&g.meta.dataset, &g.meta.config.data.train_splits.iter().map(String::as_str).collect::<Vec<_>>(), &g.meta.intents)
+            .unwrap_or_default();
     let seen: std::collections::BTreeSet<&str> = train_samples.iter().map(|s| s.object.as_str()).collect();
     let mut objects: Vec<String> = samples.iter().map(|s| s.object.clone()).collect();
     objects.sort();
@@ -271,7 +273,8 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
     let unseen_objects = objects.iter().all(|o| !seen.contains(o.as_str()));
     let k = opts.samples_per_condition.max(1);
     let conds: Vec<&Sample> = samples.iter().collect();
-    let scorer = Scorer { g: &g, parts: hoiprior_core::sim::skinned_parts(&g.hand), metrics: MetricsConfig::default(), sim: SimConfig::default() };
+    let scorer =
+        Scorer { g: &g, parts: hoiprior_core::sim::skinned_parts(&g.hand), metrics: MetricsConfig::default(), sim: SimConfig::default() };
     // Text embeddings: cached in the checkpoint for training instructions, encoded otherwise.
     let mut enc: Option<TextEncoder> = None;
     let mut texts = Vec::new();
@@ -345,7 +348,10 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
         ("intersection_volume_cm3".into(), "voxels inside hand and object at 5 mm pitch (cm³)".into()),
         ("contact_ratio".into(), "share of hand vertices within 5 mm of the object".into()),
         ("contact_rate".into(), "share of samples with any hand vertex within 5 mm".into()),
-        ("sim_displacement_cm".into(), "object centre-of-mass displacement, hand fixed, gravity, 35 steps of 1/240 s, friction 3, 1 kg (cm)".into()),
+        (
+            "sim_displacement_cm".into(),
+            "object centre-of-mass displacement, hand fixed, gravity, 35 steps of 1/240 s, friction 3, 1 kg (cm)".into(),
+        ),
         ("sim_success_rate".into(), "share of samples with displacement < 3 cm".into()),
         ("diversity_cm".into(), "mean pairwise mean-keypoint distance between samples of one condition (cm)".into()),
         ("intent_accuracy".into(), "share of samples the intent recognizer reads as the requested intent".into()),

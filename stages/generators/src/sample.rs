@@ -2,11 +2,11 @@
 //! MCAP recording (hand keypoints and wrist poses per frame, the object mesh as an attachment at
 //! the world origin) that Foxglove opens.
 
+use crate::GenError;
 use crate::diffusion::Condition;
 use crate::generate::Generators;
 use crate::repr::window_last_pose;
 use crate::run::text_encoder;
-use crate::GenError;
 use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
@@ -48,9 +48,11 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
     let (bps, _) = hoiprior_export::bps_encode(&solid, mesh, &basis).map_err(|e| GenError::data(mesh_path, e))?;
     let bps: Vec<f32> = bps.iter().map(|v| *v as f32).collect();
     let intent = match &req.intent {
-        Some(name) => g.meta.intents.index(name).ok_or_else(|| {
-            GenError::data(mesh_path, format!("intent {name:?} is not one of {:?}", g.meta.intents.names))
-        })?,
+        Some(name) => g
+            .meta
+            .intents
+            .index(name)
+            .ok_or_else(|| GenError::data(mesh_path, format!("intent {name:?} is not one of {:?}", g.meta.intents.names)))?,
         None => g.meta.intents.intent_of(&req.text),
     };
     let n = req.samples.max(1);
@@ -69,11 +71,7 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
             let w = g.meta.window;
             let poses = windows
                 .iter()
-                .map(|x| {
-                    (0..w)
-                        .filter_map(|f| window_last_pose(&x[..(f + 1) * crate::repr::FRAME_DIM], &Isometry3::identity()))
-                        .collect()
-                })
+                .map(|x| (0..w).filter_map(|f| window_last_pose(&x[..(f + 1) * crate::repr::FRAME_DIM], &Isometry3::identity())).collect())
                 .collect();
             (poses, 30.0)
         }
@@ -81,8 +79,7 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
             let pts = crate::data::object_points(mesh);
             let c = Condition { batch: n, bps: bps.repeat(n), intent: vec![intent; n], ..Default::default() };
             let refs: Vec<&[f32]> = vec![pts.as_slice(); n];
-            let (mut poses, _) =
-                g.sample_sns(&c, &refs, req.seed, g.meta.config.sns.noise_scaling).ok_or_else(|| missing("sns"))?;
+            let (mut poses, _) = g.sample_sns(&c, &refs, req.seed, g.meta.config.sns.noise_scaling).ok_or_else(|| missing("sns"))?;
             if g.meta.config.sns.refine == "align" {
                 let cfg = hoiprior_align::Config::default();
                 for p in poses.iter_mut() {
@@ -97,10 +94,8 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
         }
         other => return Err(GenError::data(mesh_path, format!("model {other:?}: expected flow, ddpm or sns"))),
     };
-    let keypoints = poses
-        .iter()
-        .map(|s: &Vec<HandPose>| s.iter().map(|p| g.hand.keypoints(p).map(|k| [k.x, k.y, k.z])).collect())
-        .collect();
+    let keypoints =
+        poses.iter().map(|s: &Vec<HandPose>| s.iter().map(|p| g.hand.keypoints(p).map(|k| [k.x, k.y, k.z])).collect()).collect();
     Ok(Sampled { model: req.model.clone(), intent: g.meta.intents.names[intent].clone(), poses, keypoints, fps })
 }
 

@@ -3,8 +3,8 @@
 
 use crate::data::Sample;
 use hoiprior_core::hand::{HandPose, SkinnedHand};
-use hoiprior_core::metrics::{MetricsConfig, Solid, hand_object};
 use hoiprior_core::mesh::TriMesh;
+use hoiprior_core::metrics::{MetricsConfig, Solid, hand_object};
 use hoiprior_core::sim::SimConfig;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

@@ -70,7 +70,12 @@ pub fn locate_model_dir() -> Result<PathBuf, TextError> {
 }
 
 /// `y = x W + b` with `w` stored transposed, `[n_in][n_out]`, so its rows are contiguous.
-struct Linear { w: Vec<f32>, b: Vec<f32>, n_in: usize, n_out: usize }
+struct Linear {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    n_in: usize,
+    n_out: usize,
+}
 
 impl Linear {
     fn forward(&self, x: &[f32], n: usize) -> Vec<f32> {
@@ -87,7 +92,10 @@ impl Linear {
     }
 }
 
-struct Norm { g: Vec<f32>, b: Vec<f32> }
+struct Norm {
+    g: Vec<f32>,
+    b: Vec<f32>,
+}
 
 impl Norm {
     fn apply(&self, x: &mut [f32]) {
@@ -95,18 +103,33 @@ impl Norm {
             let mean = row.iter().sum::<f32>() / DIM as f32;
             let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / DIM as f32;
             let inv = 1.0 / (var + EPS).sqrt();
-            for ((v, g), b) in row.iter_mut().zip(&self.g).zip(&self.b) { *v = (*v - mean) * inv * g + b; }
+            for ((v, g), b) in row.iter_mut().zip(&self.g).zip(&self.b) {
+                *v = (*v - mean) * inv * g + b;
+            }
         }
     }
 }
 
-struct Layer { q: Linear, k: Linear, v: Linear, o: Linear, ln1: Norm, up: Linear, down: Linear, ln2: Norm }
+struct Layer {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    o: Linear,
+    ln1: Norm,
+    up: Linear,
+    down: Linear,
+    ln2: Norm,
+}
 
 /// all-MiniLM-L6-v2 loaded in memory (about 90 MB of f32 weights).
 pub struct TextEncoder {
     vocab: HashMap<String, u32>,
-    cls: u32, sep: u32, unk: u32,
-    word: Vec<f32>, pos: Vec<f32>, typ: Vec<f32>,
+    cls: u32,
+    sep: u32,
+    unk: u32,
+    word: Vec<f32>,
+    pos: Vec<f32>,
+    typ: Vec<f32>,
     ln_emb: Norm,
     layers: Vec<Layer>,
 }
@@ -118,20 +141,33 @@ impl std::fmt::Debug for TextEncoder {
 }
 
 /// Reads checked f32 tensors out of a safetensors file.
-struct Loader<'a> { st: SafeTensors<'a>, path: &'a Path }
+struct Loader<'a> {
+    st: SafeTensors<'a>,
+    path: &'a Path,
+}
 
 impl Loader<'_> {
-    fn err(&self, msg: String) -> TextError { TextError::Model { path: self.path.to_path_buf(), msg } }
+    fn err(&self, msg: String) -> TextError {
+        TextError::Model { path: self.path.to_path_buf(), msg }
+    }
     fn get(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, TextError> {
         let t = self.st.tensor(name).map_err(|_| self.err(format!("missing tensor `{name}`")))?;
-        if t.dtype() != Dtype::F32 { return Err(self.err(format!("tensor `{name}` has dtype {:?}, expected F32", t.dtype()))); }
-        if t.shape() != shape { return Err(self.err(format!("tensor `{name}` has shape {:?}, expected {shape:?}", t.shape()))); }
+        if t.dtype() != Dtype::F32 {
+            return Err(self.err(format!("tensor `{name}` has dtype {:?}, expected F32", t.dtype())));
+        }
+        if t.shape() != shape {
+            return Err(self.err(format!("tensor `{name}` has shape {:?}, expected {shape:?}", t.shape())));
+        }
         Ok(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
     }
     fn linear(&self, prefix: &str, n_in: usize, n_out: usize) -> Result<Linear, TextError> {
         let w = self.get(&format!("{prefix}.weight"), &[n_out, n_in])?; // torch layout [out][in]
         let mut wt = vec![0.0; w.len()];
-        for o in 0..n_out { for i in 0..n_in { wt[i * n_out + o] = w[o * n_in + i]; } }
+        for o in 0..n_out {
+            for i in 0..n_in {
+                wt[i * n_out + o] = w[o * n_in + i];
+            }
+        }
         Ok(Linear { w: wt, b: self.get(&format!("{prefix}.bias"), &[n_out])?, n_in, n_out })
     }
     fn norm(&self, prefix: &str) -> Result<Norm, TextError> {
@@ -146,7 +182,9 @@ impl TextEncoder {
         let text = std::fs::read_to_string(&vpath).map_err(|source| TextError::Io { path: vpath.clone(), source })?;
         let vocab: HashMap<String, u32> = text.lines().enumerate().map(|(i, t)| (t.to_string(), i as u32)).collect();
         let bad_vocab = |msg: String| TextError::Model { path: vpath.clone(), msg };
-        if text.lines().count() != VOCAB { return Err(bad_vocab(format!("{} lines, expected {VOCAB}", text.lines().count()))); }
+        if text.lines().count() != VOCAB {
+            return Err(bad_vocab(format!("{} lines, expected {VOCAB}", text.lines().count())));
+        }
         let id = |t: &str| vocab.get(t).copied().ok_or_else(|| bad_vocab(format!("no `{t}` token")));
         let (cls, sep, unk) = (id("[CLS]")?, id("[SEP]")?, id("[UNK]")?);
 
@@ -158,19 +196,21 @@ impl TextEncoder {
         let pos = l.get("embeddings.position_embeddings.weight", &[MAX_POS, DIM])?;
         let typ = l.get("embeddings.token_type_embeddings.weight", &[2, DIM])?;
         let ln_emb = l.norm("embeddings.LayerNorm")?;
-        let layers = (0..LAYERS).map(|i| {
-            let p = format!("encoder.layer.{i}");
-            Ok(Layer {
-                q: l.linear(&format!("{p}.attention.self.query"), DIM, DIM)?,
-                k: l.linear(&format!("{p}.attention.self.key"), DIM, DIM)?,
-                v: l.linear(&format!("{p}.attention.self.value"), DIM, DIM)?,
-                o: l.linear(&format!("{p}.attention.output.dense"), DIM, DIM)?,
-                ln1: l.norm(&format!("{p}.attention.output.LayerNorm"))?,
-                up: l.linear(&format!("{p}.intermediate.dense"), DIM, INTER)?,
-                down: l.linear(&format!("{p}.output.dense"), INTER, DIM)?,
-                ln2: l.norm(&format!("{p}.output.LayerNorm"))?,
+        let layers = (0..LAYERS)
+            .map(|i| {
+                let p = format!("encoder.layer.{i}");
+                Ok(Layer {
+                    q: l.linear(&format!("{p}.attention.self.query"), DIM, DIM)?,
+                    k: l.linear(&format!("{p}.attention.self.key"), DIM, DIM)?,
+                    v: l.linear(&format!("{p}.attention.self.value"), DIM, DIM)?,
+                    o: l.linear(&format!("{p}.attention.output.dense"), DIM, DIM)?,
+                    ln1: l.norm(&format!("{p}.attention.output.LayerNorm"))?,
+                    up: l.linear(&format!("{p}.intermediate.dense"), DIM, INTER)?,
+                    down: l.linear(&format!("{p}.output.dense"), INTER, DIM)?,
+                    ln2: l.norm(&format!("{p}.output.LayerNorm"))?,
+                })
             })
-        }).collect::<Result<Vec<_>, TextError>>()?;
+            .collect::<Result<Vec<_>, TextError>>()?;
         Ok(TextEncoder { vocab, cls, sep, unk, word, pos, typ, ln_emb, layers })
     }
 
@@ -179,7 +219,9 @@ impl TextEncoder {
         let mut ids = vec![self.cls];
         for word in basic_tokenize(text) {
             self.wordpiece(&word, &mut ids);
-            if ids.len() >= MAX_TOKENS - 1 { break; }
+            if ids.len() >= MAX_TOKENS - 1 {
+                break;
+            }
         }
         ids.truncate(MAX_TOKENS - 1);
         ids.push(self.sep);
@@ -188,7 +230,9 @@ impl TextEncoder {
 
     /// Greedy longest-match-first WordPiece; the whole word becomes `[UNK]` if any piece fails.
     fn wordpiece(&self, word: &str, ids: &mut Vec<u32>) {
-        if word.chars().count() > MAX_WORD_CHARS { return ids.push(self.unk); }
+        if word.chars().count() > MAX_WORD_CHARS {
+            return ids.push(self.unk);
+        }
         let (mut pieces, mut start) = (Vec::new(), 0);
         while start < word.len() {
             let found = word[start..].char_indices().map(|(i, c)| start + i + c.len_utf8()).rev().find_map(|end| {
@@ -196,7 +240,10 @@ impl TextEncoder {
                 self.vocab.get(&piece).map(|&id| (id, end))
             });
             match found {
-                Some((id, end)) => { pieces.push(id); start = end; }
+                Some((id, end)) => {
+                    pieces.push(id);
+                    start = end;
+                }
                 None => return ids.push(self.unk),
             }
         }
@@ -210,7 +257,9 @@ impl TextEncoder {
         let mut x = vec![0.0f32; n * DIM];
         for (i, (row, &id)) in x.chunks_exact_mut(DIM).zip(&ids).enumerate() {
             let (w, p) = (&self.word[id as usize * DIM..][..DIM], &self.pos[i * DIM..][..DIM]);
-            for d in 0..DIM { row[d] = w[d] + p[d] + self.typ[d]; }
+            for d in 0..DIM {
+                row[d] = w[d] + p[d] + self.typ[d];
+            }
         }
         self.ln_emb.apply(&mut x);
         for layer in &self.layers {
@@ -224,7 +273,9 @@ impl TextEncoder {
             layer.ln2.apply(&mut x);
         }
         let mut e = vec![0.0f32; DIM]; // mean pooling (all tokens are real: no padding)
-        for row in x.chunks_exact(DIM) { e.iter_mut().zip(row).for_each(|(a, b)| *a += b / n as f32); }
+        for row in x.chunks_exact(DIM) {
+            e.iter_mut().zip(row).for_each(|(a, b)| *a += b / n as f32);
+        }
         let norm = e.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
         e.iter_mut().for_each(|v| *v /= norm);
         e
@@ -245,7 +296,9 @@ fn attention(layer: &Layer, x: &[f32], n: usize) -> Vec<f32> {
     for h in (0..DIM).step_by(dh) {
         for i in 0..n {
             let qi = &q[i * DIM + h..][..dh];
-            for j in 0..n { s[j] = qi.iter().zip(&k[j * DIM + h..][..dh]).map(|(a, b)| a * b).sum::<f32>() * scale; }
+            for j in 0..n {
+                s[j] = qi.iter().zip(&k[j * DIM + h..][..dh]).map(|(a, b)| a * b).sum::<f32>() * scale;
+            }
             let max = s.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
             s.iter_mut().for_each(|v| *v = (*v - max).exp());
             let total: f32 = s.iter().sum();
@@ -274,10 +327,20 @@ fn basic_tokenize(text: &str) -> Vec<String> {
     let mut spaced = String::with_capacity(text.len());
     for c in text.chars() {
         let cat = get_general_category(c);
-        if c == '\0' || c == '\u{fffd}' || (!matches!(c, '\t' | '\n' | '\r') && matches!(cat, Gc::Control | Gc::Format | Gc::Unassigned | Gc::PrivateUse | Gc::Surrogate)) {
+        if c == '\0'
+            || c == '\u{fffd}'
+            || (!matches!(c, '\t' | '\n' | '\r')
+                && matches!(cat, Gc::Control | Gc::Format | Gc::Unassigned | Gc::PrivateUse | Gc::Surrogate))
+        {
             continue;
         }
-        if c.is_whitespace() { spaced.push(' ') } else if is_cjk(c) { spaced.extend([' ', c, ' ']) } else { spaced.push(c) }
+        if c.is_whitespace() {
+            spaced.push(' ')
+        } else if is_cjk(c) {
+            spaced.extend([' ', c, ' '])
+        } else {
+            spaced.push(c)
+        }
     }
     let norm: String = spaced.nfd().filter(|&c| get_general_category(c) != Gc::NonspacingMark).flat_map(char::to_lowercase).collect();
     let mut words = Vec::new();
@@ -285,18 +348,33 @@ fn basic_tokenize(text: &str) -> Vec<String> {
         let mut cur = String::new();
         for c in chunk.chars() {
             if is_punct(c) {
-                if !cur.is_empty() { words.push(std::mem::take(&mut cur)); }
+                if !cur.is_empty() {
+                    words.push(std::mem::take(&mut cur));
+                }
                 words.push(c.to_string());
-            } else { cur.push(c) }
+            } else {
+                cur.push(c)
+            }
         }
-        if !cur.is_empty() { words.push(cur); }
+        if !cur.is_empty() {
+            words.push(cur);
+        }
     }
     words
 }
 
 fn is_punct(c: char) -> bool {
-    c.is_ascii_punctuation() || matches!(get_general_category(c), Gc::ConnectorPunctuation | Gc::DashPunctuation
-        | Gc::OpenPunctuation | Gc::ClosePunctuation | Gc::InitialPunctuation | Gc::FinalPunctuation | Gc::OtherPunctuation)
+    c.is_ascii_punctuation()
+        || matches!(
+            get_general_category(c),
+            Gc::ConnectorPunctuation
+                | Gc::DashPunctuation
+                | Gc::OpenPunctuation
+                | Gc::ClosePunctuation
+                | Gc::InitialPunctuation
+                | Gc::FinalPunctuation
+                | Gc::OtherPunctuation
+        )
 }
 
 fn is_cjk(c: char) -> bool {

@@ -19,7 +19,7 @@ use crate::nn::{self, Recognizer, SnsNet, WindowNet};
 use crate::repr::{FRAME_DIM, GRASP_DIM};
 use crate::{GenError, IntentRules};
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, Optimizer};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Tensor};
 use hoiprior_core::rng::Lcg;
@@ -105,13 +105,15 @@ impl CheckpointMeta {
 pub fn save_module<M: Module>(m: &M, path: &Path) -> Result<(), GenError> {
     let tmp = path.with_extension("safetensors.tmp");
     let _ = std::fs::remove_file(&tmp);
-    m.save_into(&mut SafetensorsStore::from_file(&tmp)).map_err(|e| GenError::checkpoint(path, format!("cannot save weights: {e}")))?;
+    m.save_into(&mut SafetensorsStore::from_file(&tmp).overwrite(true))
+        .map_err(|e| GenError::checkpoint(path, format!("cannot save weights: {e}")))?;
     std::fs::rename(&tmp, path).map_err(|e| GenError::checkpoint(path, format!("cannot rename into place: {e}")))
 }
 
 /// Load a module's weights (every tensor must be present).
 pub fn load_module<M: Module>(mut m: M, path: &Path) -> Result<M, GenError> {
-    let res = m.load_from(&mut SafetensorsStore::from_file(path)).map_err(|e| GenError::checkpoint(path, format!("cannot load weights: {e}")))?;
+    let res =
+        m.load_from(&mut SafetensorsStore::from_file(path)).map_err(|e| GenError::checkpoint(path, format!("cannot load weights: {e}")))?;
     if !res.missing.is_empty() {
         return Err(GenError::checkpoint(path, format!("missing tensors: {:?}", res.missing)));
     }
@@ -190,11 +192,28 @@ fn batch_ids(rng: &mut Lcg, n: usize, b: usize) -> Vec<usize> {
     (0..b).map(|_| (rng.next_u64() % n as u64) as usize).collect()
 }
 
-/// A training device seeded for `model`.
-pub fn device_for(seed: u64, model: &str) -> Device {
+/// Build a module on a training device seeded for `model`. burn's initialiser draws from one
+/// process-wide generator, so seeding and construction hold a lock: trainings running at the
+/// same time in one process (tests, Python threads) cannot interleave their draws.
+pub fn seeded<M: Module>(seed: u64, model: &str, build: impl FnOnce(&Device) -> M) -> (M, Device) {
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = INIT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let device = Device::flex().autodiff();
     device.seed(model_seed(seed, model));
-    device
+    let m = build(&device);
+    // Parameters are initialised lazily, at first use: materialise them here, in order, while
+    // the generator is ours.
+    m.visit(&mut Materialize);
+    (m, device)
+}
+
+/// Touches every float parameter (forcing burn's lazy initialisation).
+struct Materialize;
+
+impl burn::module::ModuleVisitor for Materialize {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let _ = param.val();
+    }
 }
 
 /// Progress callback: (model, step, steps, loss).
@@ -210,18 +229,14 @@ struct Loop<'a> {
 
 /// Run a training loop: `step(model, optim, rng) -> (model, loss)`; checkpoints every
 /// `every` steps and at the end.
-fn run_loop<M, O>(
+fn run_loop<M: Module>(
     l: Loop<'_>,
     meta: &mut CheckpointMeta,
     mut model: M,
-    mut optim: O,
+    mut optim: ModuleOptimizer,
     progress: Progress<'_>,
-    mut step: impl FnMut(M, &mut O, &mut Lcg) -> (M, f32),
-) -> Result<M, GenError>
-where
-    M: Module,
-    O: Optimizer<M>,
-{
+    mut step: impl FnMut(M, &mut ModuleOptimizer, &mut Lcg) -> (M, f32),
+) -> Result<M, GenError> {
     let weights = l.dir.join(format!("{}.safetensors", l.name));
     let opt_path = l.dir.join(format!("{}.optim.bpk", l.name));
     let mut state = meta.models.get(l.name).cloned().unwrap_or_default();
@@ -370,8 +385,7 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
     for name in &cfg.train.models {
         match name.as_str() {
             "flow" => {
-                let device = device_for(seed, "flow");
-                let net = WindowNet::new(d, t.p, FRAME_DIM, cfg.flow.hidden, &device);
+                let (net, device) = seeded(seed, "flow", |dev| WindowNet::new(d, t.p, FRAME_DIM, cfg.flow.hidden, dev));
                 let (lr, w, tau) = (cfg.flow.lr, cfg.flow.infonce_weight as f32, cfg.flow.temperature as f32);
                 let l = Loop { dir, name: "flow", steps: cfg.flow.steps, every, seed };
                 run_loop(l, meta, net, AdamConfig::new().init(), progress, |m, o, rng| {
@@ -383,8 +397,7 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
                 })?;
             }
             "ddpm" => {
-                let device = device_for(seed, "ddpm");
-                let net = WindowNet::new(d, t.p, FRAME_DIM, cfg.ddpm.hidden, &device);
+                let (net, device) = seeded(seed, "ddpm", |dev| WindowNet::new(d, t.p, FRAME_DIM, cfg.ddpm.hidden, dev));
                 let sched = Schedule::cosine(cfg.ddpm.diffusion_steps);
                 let lr = cfg.ddpm.lr;
                 let l = Loop { dir, name: "ddpm", steps: cfg.ddpm.steps, every, seed };
@@ -397,8 +410,7 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
                 })?;
             }
             "sns" => {
-                let device = device_for(seed, "recognizer");
-                let rec = Recognizer::new(intents, &device);
+                let (rec, device) = seeded(seed, "recognizer", |dev| Recognizer::new(intents, dev));
                 let lr = cfg.sns.recognizer_lr;
                 let l = Loop { dir, name: "recognizer", steps: cfg.sns.recognizer_steps, every, seed };
                 run_loop(l, meta, rec, AdamConfig::new().init(), progress, |m, o, rng| {
@@ -408,8 +420,7 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
                     let g = GradientsParams::from_grads(loss.backward(), &m);
                     (o.step(lr, m, g), v)
                 })?;
-                let device = device_for(seed, "sns");
-                let net = SnsNet::new(GRASP_DIM, intents, t.p, cfg.sns.hidden, &device);
+                let (net, device) = seeded(seed, "sns", |dev| SnsNet::new(GRASP_DIM, intents, t.p, cfg.sns.hidden, dev));
                 let sched = Schedule::cosine(cfg.sns.diffusion_steps);
                 let lr = cfg.sns.lr;
                 let l = Loop { dir, name: "sns", steps: cfg.sns.steps, every, seed };
@@ -433,7 +444,9 @@ pub fn curves_svg(meta: &CheckpointMeta) -> String {
     let logs: Vec<(String, Vec<f64>)> = meta
         .models
         .iter()
-        .map(|(k, s)| (format!("{k} log10 loss (every {} steps)", s.curve_every), s.curve.iter().map(|v| (*v as f64).max(1e-12).log10()).collect()))
+        .map(|(k, s)| {
+            (format!("{k} log10 loss (every {} steps)", s.curve_every), s.curve.iter().map(|v| (*v as f64).max(1e-12).log10()).collect())
+        })
         .collect();
     let series: Vec<hoiprior_qa::plots::Series<'_>> = logs
         .iter()
