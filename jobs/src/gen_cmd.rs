@@ -78,7 +78,7 @@ pub fn train(a: &TrainArgs) -> Result<()> {
             bar.set_length(steps as u64);
         }
         bar.set_position(step as u64);
-        if step % 10 == 0 {
+        if step.checked_rem(10) == Some(0) {
             bar.set_message(format!("{loss:.4}"));
         }
     };

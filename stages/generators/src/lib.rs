@@ -1,4 +1,23 @@
-//! Stage `generators`: train and validate grasp generators on the prior dataset.
+//! Stage `generators`: train, sample and validate grasp generators on the prior dataset.
+//!
+//! Three models, trained on the CPU with burn (Flex backend) from the exported prior
+//! (`hoiprior-export`'s HDF5 files and manifest), nothing downloaded:
+//! - `flow`: FlowHOI's grasp generator, conditional flow matching with x-prediction over the
+//!   grasp-phase window (linear path, Euler sampler), conditioned on the object's BPS, the
+//!   instruction's all-MiniLM-L6-v2 embedding ([`text`], run in plain Rust) and the initial
+//!   hand-object state, with a symmetric InfoNCE motion-text term;
+//! - `ddpm`: the DDPM baseline on exactly that representation and conditioning;
+//! - `sns`: SNS-Grasp, DDPM over single-frame grasps conditioned on intent and object, with the
+//!   intent recognizer, semantic-guided noise scaling and the alignment solver as refinement.
+//!
+//! Inputs: a training config ([`config::TrainConfig`]) naming a prior dataset; a checkpoint
+//! folder; object meshes and instructions for sampling. Outputs: checkpoints (safetensors, the
+//! config, the dataset hash, loss curves), validation reports ([`run::ValidationReport`],
+//! scored with `core`'s metrics and simulation as QA scores the data), sampled grasps (arrays and
+//! canonical MCAP recordings).
+//!
+//! It does not train on a GPU (burn's CUDA backend is not built), does not read raw recordings
+//! (only the prior dataset), and does not tune hyperparameters.
 pub mod config;
 pub mod data;
 pub mod diffusion;

@@ -236,16 +236,22 @@ pub fn object_pose(p: &HandPose, world_from_object: &Isometry3<f64>) -> HandPose
     world_pose(p, &world_from_object.inverse())
 }
 
-/// Refine object-frame poses with the alignment solver (object fixed, hand corrected).
-pub fn refine(poses: &mut [HandPose], conds: &[&Sample], k: usize, g: &Generators) {
+/// Refine an object-frame pose with the alignment solver (object fixed at the origin, hand
+/// corrected); left as is when the solver finds no contact to make.
+pub fn refine_pose(g: &Generators, p: &mut HandPose, object: &hoiprior_core::metrics::Solid) {
     let cfg = hoiprior_align::Config::default();
+    if let Ok(r) = hoiprior_align::align_grasp(&cfg, &g.hand, p, object, Some(nalgebra::Vector3::zeros()))
+        && r.aligned
+    {
+        *p = r.pose;
+    }
+}
+
+/// Refine object-frame poses (`k` per condition) against their conditions' objects.
+pub fn refine(poses: &mut [HandPose], conds: &[&Sample], k: usize, g: &Generators) {
     for (i, p) in poses.iter_mut().enumerate() {
-        let s = conds[i / k];
-        let Ok(solid) = hoiprior_core::metrics::Solid::new(&s.mesh, Isometry3::identity()) else { continue };
-        if let Ok(r) = hoiprior_align::align_grasp(&cfg, &g.hand, p, &solid, Some(nalgebra::Vector3::zeros())) {
-            if r.aligned {
-                *p = r.pose;
-            }
+        if let Ok(solid) = hoiprior_core::metrics::Solid::new(&conds[i / k].mesh, Isometry3::identity()) {
+            refine_pose(g, p, &solid);
         }
     }
 }

@@ -81,13 +81,8 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
             let refs: Vec<&[f32]> = vec![pts.as_slice(); n];
             let (mut poses, _) = g.sample_sns(&c, &refs, req.seed, g.meta.config.sns.noise_scaling).ok_or_else(|| missing("sns"))?;
             if g.meta.config.sns.refine == "align" {
-                let cfg = hoiprior_align::Config::default();
                 for p in poses.iter_mut() {
-                    if let Ok(r) = hoiprior_align::align_grasp(&cfg, &g.hand, p, &solid, Some(nalgebra::Vector3::zeros())) {
-                        if r.aligned {
-                            *p = r.pose;
-                        }
-                    }
+                    crate::run::refine_pose(g, p, &solid);
                 }
             }
             (poses.into_iter().map(|p| vec![p]).collect(), 2.0)
