@@ -8,7 +8,7 @@ from typing_extensions import Self
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "signed_distance", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "sample", "signed_distance", "train", "validate", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
 SCHEMA_VERSION: str
 __version__: str
