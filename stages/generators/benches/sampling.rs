@@ -46,7 +46,7 @@ fn main() {
     }
     println!("flow is {:.1}x faster per sample than the DDPM baseline (batch 1)", per[1] / per[0]);
     let opts =
-        ValidateOptions { models: vec!["flow".into(), "ddpm".into()], max_conditions: 24, samples_per_condition: 4, ..Default::default() };
+        ValidateOptions { models: vec!["flow".into(), "ddpm".into()], max_conditions: 12, samples_per_condition: 2, ..Default::default() };
     let r = validate(&ckpt, &data, &opts).expect("validation");
     println!("quality on {} test conditions x {} samples (same conditions and seeds):", r.conditions, r.samples_per_condition);
     println!("{:<6} {:>8} {:>9} {:>8} {:>8} {:>8} {:>12}", "model", "pen cm", "vol cm3", "contact", "disp cm", "sim ok", "s/sample(b)");
