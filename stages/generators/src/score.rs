@@ -31,26 +31,12 @@ pub fn score_pose(
     metrics: &MetricsConfig,
     sim: &SimConfig,
 ) -> Result<GraspScore, String> {
-    let solid = Solid::new(&sample.mesh, sample.world_from_object).map_err(|e| e.to_string())?;
-    score_with(pose, &solid, &sample.mesh, sample, model, parts, metrics, sim)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn score_with(
-    pose: &HandPose,
-    solid: &Solid,
-    mesh: &TriMesh,
-    sample: &Sample,
-    model: &SkinnedHand,
-    parts: &[u32],
-    metrics: &MetricsConfig,
-    sim: &SimConfig,
-) -> Result<GraspScore, String> {
     use hoiprior_core::hand::HandModel as _;
+    let solid = Solid::new(&sample.mesh, sample.world_from_object).map_err(|e| e.to_string())?;
     let verts = model.vertices(pose);
-    let m = hand_object(&verts, model.faces(), model.fingerpads(), solid, metrics).map_err(|e| e.to_string())?;
+    let m = hand_object(&verts, model.faces(), model.fingerpads(), &solid, metrics).map_err(|e| e.to_string())?;
     let hand_mesh = TriMesh { vertices: verts.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: model.faces().to_vec() };
-    let s = hoiprior_qa::simulate(&hand_mesh, parts, mesh, &sample.world_from_object, sim).map_err(|e| e.to_string())?;
+    let s = hoiprior_qa::simulate(&hand_mesh, parts, &sample.mesh, &sample.world_from_object, sim).map_err(|e| e.to_string())?;
     Ok(GraspScore {
         penetration_depth_cm: 100.0 * m.penetration_depth_m,
         intersection_volume_cm3: 1e6 * m.intersection_volume_m3,

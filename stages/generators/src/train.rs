@@ -305,16 +305,23 @@ pub fn flow_loss(net: &WindowNet, t: &Tables, ids: &[usize], rng: &mut Lcg, devi
     }
 }
 
-/// DDPM ε-prediction step on the window representation (the baseline).
-pub fn ddpm_loss(net: &WindowNet, t: &Tables, ids: &[usize], sched: &Schedule, rng: &mut Lcg, device: &Device) -> Tensor<1> {
-    let (b, d) = (ids.len(), t.w * FRAME_DIM);
-    let x0 = rows(&t.window, ids, d);
-    let eps = crate::diffusion::gaussian(rng, b * d);
+/// Uniform diffusion steps (1..=T) per row and the rows noised to them.
+fn noisy_batch(sched: &Schedule, x0: &[f32], eps: &[f32], d: usize, rng: &mut Lcg) -> (Vec<usize>, Vec<f32>) {
+    let b = x0.len() / d;
     let steps: Vec<usize> = (0..b).map(|_| 1 + (rng.next_u64() % sched.steps() as u64) as usize).collect();
     let mut xt = Vec::with_capacity(b * d);
     for r in 0..b {
         xt.extend(sched.noisy(&x0[r * d..(r + 1) * d], &eps[r * d..(r + 1) * d], steps[r]));
     }
+    (steps, xt)
+}
+
+/// DDPM ε-prediction step on the window representation (the baseline).
+pub fn ddpm_loss(net: &WindowNet, t: &Tables, ids: &[usize], sched: &Schedule, rng: &mut Lcg, device: &Device) -> Tensor<1> {
+    let (b, d) = (ids.len(), t.w * FRAME_DIM);
+    let x0 = rows(&t.window, ids, d);
+    let eps = crate::diffusion::gaussian(rng, b * d);
+    let (steps, xt) = noisy_batch(sched, &x0, &eps, d, rng);
     let time = nn::sinusoidal(&steps.iter().map(|s| *s as f32).collect::<Vec<_>>(), nn::TIME_DIM);
     let pred = net.forward(
         nn::tensor2(xt, b, d, device),
@@ -332,11 +339,7 @@ pub fn sns_loss(net: &SnsNet, t: &Tables, ids: &[usize], intents: usize, sched: 
     let (b, d) = (ids.len(), GRASP_DIM);
     let x0 = rows(&t.grasp, ids, d);
     let eps = crate::diffusion::gaussian(rng, b * d);
-    let steps: Vec<usize> = (0..b).map(|_| 1 + (rng.next_u64() % sched.steps() as u64) as usize).collect();
-    let mut xt = Vec::with_capacity(b * d);
-    for r in 0..b {
-        xt.extend(sched.noisy(&x0[r * d..(r + 1) * d], &eps[r * d..(r + 1) * d], steps[r]));
-    }
+    let (steps, xt) = noisy_batch(sched, &x0, &eps, d, rng);
     let time = nn::sinusoidal(&steps.iter().map(|s| *s as f32).collect::<Vec<_>>(), nn::SNS_COND);
     let intent: Vec<usize> = ids.iter().map(|&i| t.intent[i]).collect();
     let pred = net.forward(

@@ -189,16 +189,18 @@ fn recognizer_gradients_match_finite_differences() {
     // Central differences on a spread of input coordinates (f32 forward: h = 1e-2 dm).
     let h = 1e-2;
     let mut checked = 0;
-    for i in (0..HAND_POINTS * 4).step_by(37).filter(|i| i % 4 != 3) {
+    for i in (0..HAND_POINTS * 4).filter(|i| i % 4 != 3) {
         let (mut a, mut b) = (x.clone(), x.clone());
         a[i] += h;
         b[i] -= h;
         let fd = (ce(&rec, &a, 0, &dev) - ce(&rec, &b, 0, &dev)) / (2.0 * h as f64);
         let tol = 2e-3 + 0.05 * fd.abs().max(g[i].abs() as f64);
         assert!((fd - g[i] as f64).abs() < tol, "input {i}: finite difference {fd}, autodiff {}", g[i]);
-        checked += 1;
+        checked += usize::from(g[i].abs() > 1e-4);
     }
-    assert!(checked > 10);
+    // Max-pooling routes the gradient to the points that win a channel: enough of them must
+    // carry a non-zero gradient for the comparison to mean something.
+    assert!(checked > 10, "only {checked} non-zero input gradients");
     // The chain to the pose parameters, Jᵀ·(∂L/∂v), against central differences in f64 of the
     // first-order model L(θ) ≈ Σ ∂L/∂v · v(θ) (the recognizer itself is f32 and max-pooled, so
     // differencing it through the hand model mostly measures rounding and pooling switches).
