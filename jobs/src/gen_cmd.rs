@@ -166,10 +166,6 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
 
 /// `hoi sample`.
 pub fn sample(a: &SampleArgs) -> Result<()> {
-    let bytes = std::fs::read(&a.object).with_context(|| format!("{}: cannot read", a.object.display()))?;
-    let ext = a.object.extension().and_then(|e| e.to_str()).unwrap_or("").to_lowercase();
-    let mesh = hoiprior_core::mesh::TriMesh::from_format(&ext, &bytes).with_context(|| format!("{}: not a mesh", a.object.display()))?;
-    let g = hoiprior_generators::generate::Generators::load(&a.checkpoint)?;
     let req = hoiprior_generators::sample::SampleRequest {
         model: a.model.clone(),
         text: a.text.clone(),
@@ -177,9 +173,7 @@ pub fn sample(a: &SampleArgs) -> Result<()> {
         samples: a.samples,
         seed: a.seed,
     };
-    let s = hoiprior_generators::sample::sample(&g, &mesh, &a.object, &req)?;
-    let ep = hoiprior_generators::sample::to_episode(&s, &mesh, &a.text, &a.checkpoint);
-    hoiprior_datasets::mcap_io::write_episode_file(&ep, &a.out)?;
+    let s = hoiprior_generators::sample::sample_file(&a.checkpoint, &a.object, &req, Some(&a.out))?;
     if a.json {
         println!(
             "{}",

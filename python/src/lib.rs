@@ -667,15 +667,8 @@ fn train(py: Python<'_>, config: PathBuf) -> PyResult<String> {
 #[pyfunction]
 #[pyo3(signature = (checkpoint, data, options_json="{}"))]
 fn validate(py: Python<'_>, checkpoint: PathBuf, data: PathBuf, options_json: &str) -> PyResult<String> {
-    let mut v: serde_json::Value = serde_json::from_str(options_json).map_err(|e| InvalidInputError::new_err(format!("options: {e}")))?;
-    let defaults = serde_json::to_value(hoiprior_generators::run::ValidateOptions::default()).expect("serializes");
-    if let (Some(o), Some(d)) = (v.as_object_mut(), defaults.as_object()) {
-        for (k, val) in d {
-            o.entry(k.clone()).or_insert(val.clone());
-        }
-    }
     let opts: hoiprior_generators::run::ValidateOptions =
-        serde_json::from_value(v).map_err(|e| InvalidInputError::new_err(format!("options: {e}")))?;
+        serde_json::from_str(options_json).map_err(|e| InvalidInputError::new_err(format!("options: {e}")))?;
     let r = py.detach(|| hoiprior_generators::run::validate(&checkpoint, &data, &opts)).map_err(gen_err)?;
     Ok(serde_json::to_string(&r).expect("report serializes"))
 }
@@ -697,22 +690,8 @@ fn sample<'py>(
     intent: Option<String>,
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let req = hoiprior_generators::sample::SampleRequest { model: model.into(), text: text.clone(), intent, samples, seed };
-    let s = py
-        .detach(|| -> Result<_, hoiprior_generators::GenError> {
-            let bytes = std::fs::read(&object).map_err(|e| hoiprior_generators::GenError::data(&object, format!("cannot read: {e}")))?;
-            let ext = object.extension().and_then(|e| e.to_str()).unwrap_or("").to_lowercase();
-            let mesh = hoiprior_core::mesh::TriMesh::from_format(&ext, &bytes)
-                .map_err(|e| hoiprior_generators::GenError::data(&object, e.to_string()))?;
-            let g = hoiprior_generators::generate::Generators::load(&checkpoint)?;
-            let s = hoiprior_generators::sample::sample(&g, &mesh, &object, &req)?;
-            if let Some(o) = &out {
-                let ep = hoiprior_generators::sample::to_episode(&s, &mesh, &text, &checkpoint);
-                mcap_io::write_episode_file(&ep, o).map_err(|e| hoiprior_generators::GenError::data(o, e.to_string()))?;
-            }
-            Ok(s)
-        })
-        .map_err(gen_err)?;
+    let req = hoiprior_generators::sample::SampleRequest { model: model.into(), text, intent, samples, seed };
+    let s = py.detach(|| hoiprior_generators::sample::sample_file(&checkpoint, &object, &req, out.as_deref())).map_err(gen_err)?;
     let (n, f) = (s.poses.len(), s.poses.first().map_or(0, Vec::len));
     let flat = |g: &dyn Fn(&HandPose) -> Vec<f64>| -> Vec<f64> { s.poses.iter().flatten().flat_map(g).collect() };
     let d = PyDict::new(py);

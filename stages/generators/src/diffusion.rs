@@ -25,26 +25,6 @@ pub struct Condition {
     pub intent: Vec<usize>,
 }
 
-impl Condition {
-    /// Rows `ids` of this condition, in that order.
-    pub fn select(&self, ids: &[usize]) -> Condition {
-        let pick = |v: &[f32]| -> Vec<f32> {
-            if self.batch == 0 || v.is_empty() {
-                return vec![];
-            }
-            let w = v.len() / self.batch;
-            ids.iter().flat_map(|&i| v[i * w..(i + 1) * w].iter().copied()).collect()
-        };
-        Condition {
-            batch: ids.len(),
-            bps: pick(&self.bps),
-            text: pick(&self.text),
-            init: pick(&self.init),
-            intent: if self.intent.is_empty() { vec![] } else { ids.iter().map(|&i| self.intent[i]).collect() },
-        }
-    }
-}
-
 /// A trained network: `x` is `batch × dim`, `t` one value per row (flow: t ∈ [0, 1]; DDPM: the
 /// step index as f32). Returns `batch × dim` (flow: x̂₁; DDPM: ε̂).
 pub trait Network {

@@ -225,10 +225,10 @@ impl Generators {
         Some((scales, gammas))
     }
 
-    /// SNS-Grasp samples: poses in the object frame. `scaling`: the semantic-guided second pass
-    /// (otherwise the first pass is the result). Returns the poses and the γ of each sample
-    /// (empty without scaling).
-    pub fn sample_sns(&self, c: &Condition, object_points: &[&[f32]], seed: u64, scaling: bool) -> Option<(Vec<HandPose>, Vec<f32>)> {
+    /// SNS-Grasp samples: poses in the object frame. The first denoising pass gives the
+    /// proposals; with `scaling` (and a recognizer), the semantic-guided second pass and the γ
+    /// of each sample.
+    pub fn sample_sns(&self, c: &Condition, object_points: &[&[f32]], seed: u64, scaling: bool) -> Option<SnsSamples> {
         let m = self.sns.as_ref()?;
         let sched = Schedule::cosine(self.meta.config.sns.diffusion_steps);
         let decode = |x: &[f32]| -> Vec<HandPose> {
@@ -240,16 +240,31 @@ impl Generators {
                 })
                 .collect()
         };
-        let first = ddpm_sample(m, &sched, c, &mut Lcg::new(seed), None);
-        let proposals = decode(&first);
+        let proposals = decode(&ddpm_sample(m, &sched, c, &mut Lcg::new(seed), None));
         if !scaling || self.recognizer.is_none() {
-            return Some((proposals, vec![]));
+            return Some(SnsSamples { proposals, scaled: None });
         }
         let (scales, gammas) = self.noise_scales(&proposals, &c.intent, object_points)?;
         // The same seed: the second pass restarts from the same x_T (and the same later draws),
         // each joint's noise scaled.
         let second = ddpm_sample(m, &sched, c, &mut Lcg::new(seed), Some(&scales));
-        Some((decode(&second), gammas))
+        Some(SnsSamples { proposals, scaled: Some((decode(&second), gammas)) })
+    }
+}
+
+/// SNS-Grasp's two passes.
+#[derive(Debug, Clone)]
+pub struct SnsSamples {
+    /// The first pass (no noise scaling).
+    pub proposals: Vec<HandPose>,
+    /// The semantic-guided second pass and the γ of each sample (`17` per sample).
+    pub scaled: Option<(Vec<HandPose>, Vec<f32>)>,
+}
+
+impl SnsSamples {
+    /// The result: the second pass when there is one.
+    pub fn result(self) -> Vec<HandPose> {
+        self.scaled.map_or(self.proposals, |(p, _)| p)
     }
 }
 

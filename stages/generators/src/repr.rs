@@ -12,7 +12,7 @@
 
 use hoiprior_core::frames::{rotation_6d, rotation_from_6d};
 use hoiprior_core::hand::HandPose;
-use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 /// Values per window frame.
 pub const FRAME_DIM: usize = 54;
@@ -106,14 +106,14 @@ pub fn joint_columns(j: usize) -> [usize; 3] {
     }
 }
 
-/// Rotation matrix columns for a pure rotation (used by tests).
-pub fn rot(axis: Vector3<f64>, angle: f64) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Rotation3;
+
+    fn rot(axis: Vector3<f64>, angle: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle))
+    }
 
     fn pose() -> HandPose {
         HandPose {

@@ -114,6 +114,7 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
                 text_embeddings: text,
                 models: BTreeMap::new(),
                 train_grasps: samples.len(),
+                train_objects: samples.iter().map(|s| s.object.clone()).collect(),
                 skipped: skipped.clone(),
                 config: cfg.clone(),
             }
@@ -133,8 +134,9 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
     Ok(TrainSummary { checkpoint: dir, dataset_hash: hash, train_grasps: samples.len(), skipped, models: meta.models, resumed })
 }
 
-/// Validation settings.
+/// Validation settings (every field optional in JSON).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ValidateOptions {
     pub split: String,
     /// Test grasps used as conditions (the first ones in id order; 0 = all).
@@ -269,14 +271,10 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
         samples = ids.into_iter().map(|i| samples[i].clone()).collect();
     }
     let same_dataset = data::dataset_hash(data_dir).ok().as_deref() == Some(g.meta.dataset_hash.as_str());
-    let (train_samples, _) =
-        data::load(&g.meta.dataset, &g.meta.config.data.train_splits.iter().map(String::as_str).collect::<Vec<_>>(), &g.meta.intents)
-            .unwrap_or_default();
-    let seen: std::collections::BTreeSet<&str> = train_samples.iter().map(|s| s.object.as_str()).collect();
     let mut objects: Vec<String> = samples.iter().map(|s| s.object.clone()).collect();
     objects.sort();
     objects.dedup();
-    let unseen_objects = objects.iter().all(|o| !seen.contains(o.as_str()));
+    let unseen_objects = objects.iter().all(|o| !g.meta.train_objects.contains(o));
     let k = opts.samples_per_condition.max(1);
     let conds: Vec<&Sample> = samples.iter().collect();
     let scorer =
@@ -323,19 +321,23 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
                 pts.push(&s.object_points);
             }
         }
-        let (plain, _) = g.sample_sns(&c, &pts, opts.seed, false).expect("model loaded");
         let t0 = std::time::Instant::now();
         let scaling = g.meta.config.sns.noise_scaling && g.recognizer.is_some();
-        let (mut poses, gammas) = g.sample_sns(&c, &pts, opts.seed, scaling).expect("model loaded");
+        let sns = g.sample_sns(&c, &pts, opts.seed, scaling).expect("model loaded");
         let sampled = t0.elapsed().as_secs_f64();
         let acc_of = |ps: &[HandPose]| -> Option<f64> {
             let probs = g.recognize(&ps.iter().zip(&pts).map(|(p, o)| (p.clone(), *o)).collect::<Vec<_>>())?;
             Some(probs.iter().zip(&c.intent).filter(|(p, w)| argmax(p) == **w).count() as f64 / ps.len().max(1) as f64)
         };
-        if let (Some(a0), Some(a1)) = (acc_of(&plain), acc_of(&poses)) {
+        let (scaled, gammas): (&[HandPose], &[f32]) = match &sns.scaled {
+            Some((p, g)) => (p, g),
+            None => (&sns.proposals, &[]),
+        };
+        if let (Some(a0), Some(a1)) = (acc_of(&sns.proposals), acc_of(scaled)) {
             let mean_gamma = gammas.iter().map(|v| *v as f64).sum::<f64>() / gammas.len().max(1) as f64;
             sns_ablation = Some(SnsAblation { intent_accuracy_no_scaling: a0, intent_accuracy_scaling: a1, mean_gamma });
         }
+        let mut poses = sns.result();
         let t1 = std::time::Instant::now();
         if g.meta.config.sns.refine == "align" {
             refine(&mut poses, &conds, k, &g);

@@ -79,7 +79,7 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
             let pts = crate::data::object_points(mesh);
             let c = Condition { batch: n, bps: bps.repeat(n), intent: vec![intent; n], ..Default::default() };
             let refs: Vec<&[f32]> = vec![pts.as_slice(); n];
-            let (mut poses, _) = g.sample_sns(&c, &refs, req.seed, g.meta.config.sns.noise_scaling).ok_or_else(|| missing("sns"))?;
+            let mut poses = g.sample_sns(&c, &refs, req.seed, g.meta.config.sns.noise_scaling).ok_or_else(|| missing("sns"))?.result();
             if g.meta.config.sns.refine == "align" {
                 for p in poses.iter_mut() {
                     crate::run::refine_pose(g, p, &solid);
@@ -92,6 +92,21 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
     let keypoints =
         poses.iter().map(|s: &Vec<HandPose>| s.iter().map(|p| g.hand.keypoints(p).map(|k| [k.x, k.y, k.z])).collect()).collect();
     Ok(Sampled { model: req.model.clone(), intent: g.meta.intents.names[intent].clone(), poses, keypoints, fps })
+}
+
+/// `hoi sample` and `hoiprior.sample`: read the mesh file, load the checkpoint, sample, and
+/// write the recording to `out` when given.
+pub fn sample_file(checkpoint: &Path, mesh_path: &Path, req: &SampleRequest, out: Option<&Path>) -> Result<Sampled, GenError> {
+    let bytes = std::fs::read(mesh_path).map_err(|e| GenError::data(mesh_path, format!("cannot read: {e}")))?;
+    let ext = mesh_path.extension().and_then(|e| e.to_str()).unwrap_or("").to_lowercase();
+    let mesh = TriMesh::from_format(&ext, &bytes).map_err(|e| GenError::data(mesh_path, format!("not a mesh: {e}")))?;
+    let g = Generators::load(checkpoint)?;
+    let s = sample(&g, &mesh, mesh_path, req)?;
+    if let Some(o) = out {
+        let ep = to_episode(&s, &mesh, &req.text, checkpoint);
+        hoiprior_datasets::mcap_io::write_episode_file(&ep, o).map_err(|e| GenError::data(o, e.to_string()))?;
+    }
+    Ok(s)
 }
 
 /// The samples as one canonical recording: the samples one after another (right hand), the

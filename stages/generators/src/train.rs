@@ -61,18 +61,17 @@ pub struct CheckpointMeta {
     /// Instruction → MiniLM embedding (384, L2-normalised), sorted.
     pub text_embeddings: BTreeMap<String, Vec<f32>>,
     pub models: BTreeMap<String, ModelState>,
-    /// Grasps trained on and files skipped (path: reason).
+    /// Grasps trained on, the objects they hold (sorted) and files skipped (path: reason).
     pub train_grasps: usize,
+    pub train_objects: std::collections::BTreeSet<String>,
     pub skipped: Vec<String>,
 }
 
 pub const FORMAT: &str = "hoiprior-generators-checkpoint";
 
-/// Write `bytes` to `path` through a temporary file and a rename.
+/// Write `bytes` to `path` atomically (the datasets crate's temp file, fsync and rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), GenError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| GenError::checkpoint(&tmp, format!("cannot write: {e}")))?;
-    std::fs::rename(&tmp, path).map_err(|e| GenError::checkpoint(path, format!("cannot rename into place: {e}")))
+    hoiprior_datasets::write_atomic(path, bytes).map_err(|e| GenError::checkpoint(path, e.to_string()))
 }
 
 impl CheckpointMeta {
@@ -225,17 +224,21 @@ struct Loop<'a> {
     steps: usize,
     every: usize,
     seed: u64,
+    /// Rows per batch, drawn from `0..rows`.
+    batch: usize,
+    rows: usize,
+    lr: f64,
 }
 
-/// Run a training loop: `step(model, optim, rng) -> (model, loss)`; checkpoints every
-/// `every` steps and at the end.
+/// Run a training loop: each step draws a batch of row ids, evaluates `loss(model, ids, rng)`
+/// and takes one Adam step; checkpoints every `every` steps and at the end.
 fn run_loop<M: Module>(
     l: Loop<'_>,
     meta: &mut CheckpointMeta,
     mut model: M,
     mut optim: ModuleOptimizer,
     progress: Progress<'_>,
-    mut step: impl FnMut(M, &mut ModuleOptimizer, &mut Lcg) -> (M, f32),
+    loss: impl Fn(&M, &[usize], &mut Lcg) -> Tensor<1>,
 ) -> Result<M, GenError> {
     let weights = l.dir.join(format!("{}.safetensors", l.name));
     let opt_path = l.dir.join(format!("{}.optim.bpk", l.name));
@@ -254,8 +257,11 @@ fn run_loop<M: Module>(
     let mut acc = (0.0f64, 0usize);
     while state.steps_done < l.steps {
         let mut rng = step_rng(l.seed, l.name, state.steps_done);
-        let (m, loss) = step(model, &mut optim, &mut rng);
-        model = m;
+        let ids = batch_ids(&mut rng, l.rows, l.batch);
+        let value = loss(&model, &ids, &mut rng);
+        let loss = scalar(value.clone());
+        let grads = GradientsParams::from_grads(value.backward(), &model);
+        model = optim.step(l.lr, model, grads);
         state.steps_done += 1;
         acc.0 += loss as f64;
         acc.1 += 1;
@@ -386,53 +392,33 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
         return Err(GenError::data(&meta.dataset, "no training grasps"));
     }
     for name in &cfg.train.models {
+        let l = |name, steps, lr| Loop { dir, name, steps, every, seed, batch, rows: n, lr };
+        let adam = || AdamConfig::new().init();
         match name.as_str() {
             "flow" => {
                 let (net, device) = seeded(seed, "flow", |dev| WindowNet::new(d, t.p, FRAME_DIM, cfg.flow.hidden, dev));
-                let (lr, w, tau) = (cfg.flow.lr, cfg.flow.infonce_weight as f32, cfg.flow.temperature as f32);
-                let l = Loop { dir, name: "flow", steps: cfg.flow.steps, every, seed };
-                run_loop(l, meta, net, AdamConfig::new().init(), progress, |m, o, rng| {
-                    let ids = batch_ids(rng, n, batch);
-                    let loss = flow_loss(&m, t, &ids, rng, &device, w, tau);
-                    let v = scalar(loss.clone());
-                    let g = GradientsParams::from_grads(loss.backward(), &m);
-                    (o.step(lr, m, g), v)
+                let (w, tau) = (cfg.flow.infonce_weight as f32, cfg.flow.temperature as f32);
+                run_loop(l("flow", cfg.flow.steps, cfg.flow.lr), meta, net, adam(), progress, |m, ids, rng| {
+                    flow_loss(m, t, ids, rng, &device, w, tau)
                 })?;
             }
             "ddpm" => {
                 let (net, device) = seeded(seed, "ddpm", |dev| WindowNet::new(d, t.p, FRAME_DIM, cfg.ddpm.hidden, dev));
                 let sched = Schedule::cosine(cfg.ddpm.diffusion_steps);
-                let lr = cfg.ddpm.lr;
-                let l = Loop { dir, name: "ddpm", steps: cfg.ddpm.steps, every, seed };
-                run_loop(l, meta, net, AdamConfig::new().init(), progress, |m, o, rng| {
-                    let ids = batch_ids(rng, n, batch);
-                    let loss = ddpm_loss(&m, t, &ids, &sched, rng, &device);
-                    let v = scalar(loss.clone());
-                    let g = GradientsParams::from_grads(loss.backward(), &m);
-                    (o.step(lr, m, g), v)
+                run_loop(l("ddpm", cfg.ddpm.steps, cfg.ddpm.lr), meta, net, adam(), progress, |m, ids, rng| {
+                    ddpm_loss(m, t, ids, &sched, rng, &device)
                 })?;
             }
             "sns" => {
                 let (rec, device) = seeded(seed, "recognizer", |dev| Recognizer::new(intents, dev));
                 let lr = cfg.sns.recognizer_lr;
-                let l = Loop { dir, name: "recognizer", steps: cfg.sns.recognizer_steps, every, seed };
-                run_loop(l, meta, rec, AdamConfig::new().init(), progress, |m, o, rng| {
-                    let ids = batch_ids(rng, n, batch);
-                    let loss = recognizer_loss(&m, t, &ids, intents, rng, &device);
-                    let v = scalar(loss.clone());
-                    let g = GradientsParams::from_grads(loss.backward(), &m);
-                    (o.step(lr, m, g), v)
+                run_loop(l("recognizer", cfg.sns.recognizer_steps, lr), meta, rec, adam(), progress, |m, ids, rng| {
+                    recognizer_loss(m, t, ids, intents, rng, &device)
                 })?;
                 let (net, device) = seeded(seed, "sns", |dev| SnsNet::new(GRASP_DIM, intents, t.p, cfg.sns.hidden, dev));
                 let sched = Schedule::cosine(cfg.sns.diffusion_steps);
-                let lr = cfg.sns.lr;
-                let l = Loop { dir, name: "sns", steps: cfg.sns.steps, every, seed };
-                run_loop(l, meta, net, AdamConfig::new().init(), progress, |m, o, rng| {
-                    let ids = batch_ids(rng, n, batch);
-                    let loss = sns_loss(&m, t, &ids, intents, &sched, rng, &device);
-                    let v = scalar(loss.clone());
-                    let g = GradientsParams::from_grads(loss.backward(), &m);
-                    (o.step(lr, m, g), v)
+                run_loop(l("sns", cfg.sns.steps, cfg.sns.lr), meta, net, adam(), progress, |m, ids, rng| {
+                    sns_loss(m, t, ids, intents, &sched, rng, &device)
                 })?;
             }
             other => return Err(GenError::config(&meta.dataset, format!("unknown model {other}"))),
