@@ -2,6 +2,7 @@
 //! relative to the file).
 
 use crate::GenError;
+use crate::diffusion::Prediction;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -145,11 +146,13 @@ pub struct DdpmConfig {
     pub hidden: usize,
     /// Diffusion steps (cosine schedule); the sampler runs all of them.
     pub diffusion_steps: usize,
+    /// What the network predicts: `sample` (x₀, default) or `epsilon`.
+    pub prediction: Prediction,
 }
 
 impl Default for DdpmConfig {
     fn default() -> Self {
-        DdpmConfig { steps: 3000, lr: 3e-4, hidden: 1024, diffusion_steps: 1000 }
+        DdpmConfig { steps: 3000, lr: 3e-4, hidden: 1024, diffusion_steps: 1000, prediction: Prediction::Sample }
     }
 }
 
@@ -161,6 +164,8 @@ pub struct SnsConfig {
     pub lr: f64,
     pub hidden: usize,
     pub diffusion_steps: usize,
+    /// What the denoiser predicts: `sample` (x₀, default) or `epsilon`.
+    pub prediction: Prediction,
     /// Training steps of the intent recognizer.
     pub recognizer_steps: usize,
     pub recognizer_lr: f64,
@@ -177,6 +182,7 @@ impl Default for SnsConfig {
             lr: 3e-4,
             hidden: 512,
             diffusion_steps: 100,
+            prediction: Prediction::Sample,
             recognizer_steps: 1500,
             recognizer_lr: 1e-3,
             noise_scaling: true,

@@ -5,9 +5,16 @@
 //! - **Flow matching** (FlowHOI): linear path `x_t = (1 − t)·ε + t·x₁`, t ∈ [0, 1] (0 noise, 1
 //!   data); the network predicts the clean target `x̂₁` (x-prediction), the velocity is
 //!   `(x̂₁ − x_t)/(1 − t)`; Euler steps at `t_k = k/N`.
-//! - **DDPM** (cosine schedule, Nichol & Dhariwal 2021, s = 0.008): the network predicts ε;
+//! - **DDPM** (cosine schedule, Nichol & Dhariwal 2021, s = 0.008): the network predicts the
+//!   clean sample x₀ (default, as the motion-diffusion models do) or ε ([`Prediction`]);
 //!   ancestral sampling through all `T` steps with σ_t² = β̃_t. Per-dimension noise scales
 //!   (SNS-Grasp's semantic-guided scaling) multiply `x_T` and every injected noise draw.
+//!
+//! Why x₀ by default: the window is 2 700 values and the networks are MLPs with a 1 024-wide
+//! hidden layer, which cannot carry `x_t` through to the output. ε ≈ x_t over most of a cosine
+//! schedule, so ε-prediction asks for exactly that identity; trained this way the baseline's
+//! ε-loss stalled at 0.86 (of 1.0) and its samples left the object. The x₀ target is the
+//! data's conditional mean, which the same network learns as well as the flow model does.
 
 use hoiprior_core::rng::Lcg;
 
@@ -25,8 +32,19 @@ pub struct Condition {
     pub intent: Vec<usize>,
 }
 
+/// What a DDPM network predicts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Prediction {
+    /// The clean sample x₀.
+    #[default]
+    Sample,
+    /// The noise ε (Ho et al. 2020).
+    Epsilon,
+}
+
 /// A trained network: `x` is `batch × dim`, `t` one value per row (flow: t ∈ [0, 1]; DDPM: the
-/// step index as f32). Returns `batch × dim` (flow: x̂₁; DDPM: ε̂).
+/// step index as f32). Returns `batch × dim` (flow: x̂₁; DDPM: x̂₀ or ε̂, see [`Prediction`]).
 pub trait Network {
     fn dim(&self) -> usize;
     fn predict(&self, x: &[f32], t: &[f32], cond: &Condition) -> Vec<f32>;
@@ -99,8 +117,15 @@ pub const X0_CLIP: f32 = 6.0;
 
 /// DDPM ancestral sampling from `x_T = scale ⊙ ε` through every step; `scale` (per dimension,
 /// `dim` values for every row or `batch × dim`; `None` = 1) also multiplies every injected
-/// noise draw.
-pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &mut Lcg, scale: Option<&[f32]>) -> Vec<f32> {
+/// noise draw. `prediction` says what `net` returns.
+pub fn ddpm_sample(
+    net: &dyn Network,
+    prediction: Prediction,
+    sched: &Schedule,
+    cond: &Condition,
+    rng: &mut Lcg,
+    scale: Option<&[f32]>,
+) -> Vec<f32> {
     let (b, d) = (cond.batch, net.dim());
     let scaled = |mut z: Vec<f32>| -> Vec<f32> {
         if let Some(s) = scale {
@@ -113,7 +138,7 @@ pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &
     };
     let mut x = scaled(gaussian(rng, b * d));
     for t in (1..=sched.steps()).rev() {
-        let eps = net.predict(&x, &vec![t as f32; b], cond);
+        let out = net.predict(&x, &vec![t as f32; b], cond);
         let (ab, beta) = (sched.alpha_bar[t - 1], sched.beta[t - 1]);
         let ab_prev = if t > 1 { sched.alpha_bar[t - 2] } else { 1.0 };
         // Posterior mean from the predicted clean sample, clipped to the data's (normalized)
@@ -122,8 +147,12 @@ pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &
         let c0 = (ab_prev.sqrt() * beta / (1.0 - ab)) as f32;
         let ct = ((1.0 - beta).sqrt() * (1.0 - ab_prev) / (1.0 - ab)) as f32;
         let (sa, sb) = (ab.sqrt() as f32, (1.0 - ab).sqrt() as f32);
-        for (xi, e) in x.iter_mut().zip(&eps) {
-            let x0 = ((*xi - sb * e) / sa).clamp(-X0_CLIP, X0_CLIP);
+        for (xi, o) in x.iter_mut().zip(&out) {
+            let x0 = match prediction {
+                Prediction::Sample => *o,
+                Prediction::Epsilon => (*xi - sb * o) / sa,
+            }
+            .clamp(-X0_CLIP, X0_CLIP);
             *xi = c0 * x0 + ct * *xi;
         }
         if t > 1 {
@@ -141,7 +170,8 @@ pub fn ddpm_sample(net: &dyn Network, sched: &Schedule, cond: &Condition, rng: &
 mod tests {
     use super::*;
 
-    /// A network that knows the answer: the clean target (flow) or the exact noise (DDPM).
+    /// A network that knows the answer: the clean target (flow, DDPM x₀) or the exact noise
+    /// (DDPM ε, when `sched` is given).
     struct Oracle {
         target: Vec<f32>,
         sched: Option<Schedule>,
@@ -187,9 +217,20 @@ mod tests {
         let sched = Schedule::cosine(100);
         let net = Oracle { target: vec![0.3, -0.7], sched: Some(sched.clone()) };
         let cond = Condition { batch: 3, ..Default::default() };
-        let x = ddpm_sample(&net, &sched, &cond, &mut Lcg::new(5), None);
+        let x = ddpm_sample(&net, Prediction::Epsilon, &sched, &cond, &mut Lcg::new(5), None);
         for (a, b) in x.iter().zip(net.target.iter().cycle()) {
             assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn ddpm_with_the_true_sample_recovers_the_data() {
+        let sched = Schedule::cosine(100);
+        let net = Oracle { target: vec![0.3, -0.7], sched: None };
+        let cond = Condition { batch: 3, ..Default::default() };
+        let x = ddpm_sample(&net, Prediction::Sample, &sched, &cond, &mut Lcg::new(5), None);
+        for (a, b) in x.iter().zip(net.target.iter().cycle()) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
     }
 
@@ -198,8 +239,8 @@ mod tests {
         let sched = Schedule::cosine(50);
         let net = Oracle { target: vec![0.1; 4], sched: Some(sched.clone()) };
         let cond = Condition { batch: 2, ..Default::default() };
-        let a = ddpm_sample(&net, &sched, &cond, &mut Lcg::new(9), Some(&[1.0, 0.5, 0.5, 1.0]));
-        let b = ddpm_sample(&net, &sched, &cond, &mut Lcg::new(9), Some(&[1.0, 0.5, 0.5, 1.0]));
+        let a = ddpm_sample(&net, Prediction::Epsilon, &sched, &cond, &mut Lcg::new(9), Some(&[1.0, 0.5, 0.5, 1.0]));
+        let b = ddpm_sample(&net, Prediction::Epsilon, &sched, &cond, &mut Lcg::new(9), Some(&[1.0, 0.5, 0.5, 1.0]));
         assert_eq!(a, b);
     }
 }

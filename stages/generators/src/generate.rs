@@ -140,7 +140,7 @@ impl Generators {
     pub fn sample_ddpm(&self, c: &Condition, seed: u64) -> Option<Vec<Vec<f32>>> {
         let m = self.ddpm.as_ref()?;
         let sched = Schedule::cosine(self.meta.config.ddpm.diffusion_steps);
-        let x = ddpm_sample(m, &sched, c, &mut Lcg::new(seed), None);
+        let x = ddpm_sample(m, self.meta.config.ddpm.prediction, &sched, c, &mut Lcg::new(seed), None);
         Some(self.unwindow(x, m.dim))
     }
 
@@ -231,6 +231,7 @@ impl Generators {
     pub fn sample_sns(&self, c: &Condition, object_points: &[&[f32]], seed: u64, scaling: bool) -> Option<SnsSamples> {
         let m = self.sns.as_ref()?;
         let sched = Schedule::cosine(self.meta.config.sns.diffusion_steps);
+        let pred = self.meta.config.sns.prediction;
         let decode = |x: &[f32]| -> Vec<HandPose> {
             x.chunks(GRASP_DIM)
                 .map(|r| {
@@ -240,14 +241,14 @@ impl Generators {
                 })
                 .collect()
         };
-        let proposals = decode(&ddpm_sample(m, &sched, c, &mut Lcg::new(seed), None));
+        let proposals = decode(&ddpm_sample(m, pred, &sched, c, &mut Lcg::new(seed), None));
         if !scaling || self.recognizer.is_none() {
             return Some(SnsSamples { proposals, scaled: None });
         }
         let (scales, gammas) = self.noise_scales(&proposals, &c.intent, object_points)?;
         // The same seed: the second pass restarts from the same x_T (and the same later draws),
         // each joint's noise scaled.
-        let second = ddpm_sample(m, &sched, c, &mut Lcg::new(seed), Some(&scales));
+        let second = ddpm_sample(m, pred, &sched, c, &mut Lcg::new(seed), Some(&scales));
         Some(SnsSamples { proposals, scaled: Some((decode(&second), gammas)) })
     }
 }

@@ -39,7 +39,7 @@ pub fn sinusoidal(a: &[f32], width: usize) -> Vec<f32> {
     out
 }
 
-/// The FlowHOI window network (also the DDPM baseline's ε network): condition encoders (BPS →
+/// The FlowHOI window network (also the DDPM baseline's denoiser): condition encoders (BPS →
 /// 256, text → 256, initial state → 128, time → 128), concatenated with the noisy window, three
 /// SiLU layers, out to the window; plus the motion and text heads of the InfoNCE term.
 #[derive(Module, Debug)]
@@ -111,7 +111,7 @@ pub fn info_nce(a: Tensor<2>, b: Tensor<2>, tau: f32) -> Tensor<1> {
 
 /// SNS-Grasp's denoiser: the grasp (99) projected to 256, the intent (one-hot through a learned
 /// 16-D table, projected to 256), the object BPS (projected to 256) and the timestep
-/// (sinusoidal, 256, projected), concatenated, three SiLU layers, ε out.
+/// (sinusoidal, 256, projected), concatenated, three SiLU layers, x̂₀ (or ε̂) out.
 #[derive(Module, Debug)]
 pub struct SnsNet {
     x: Linear,

@@ -14,7 +14,7 @@
 
 use crate::config::TrainConfig;
 use crate::data::{Normalizer, Sample};
-use crate::diffusion::Schedule;
+use crate::diffusion::{Prediction, Schedule};
 use crate::nn::{self, Recognizer, SnsNet, WindowNet};
 use crate::repr::{FRAME_DIM, GRASP_DIM};
 use crate::{GenError, IntentRules};
@@ -322,8 +322,24 @@ fn noisy_batch(sched: &Schedule, x0: &[f32], eps: &[f32], d: usize, rng: &mut Lc
     (steps, xt)
 }
 
-/// DDPM ε-prediction step on the window representation (the baseline).
-pub fn ddpm_loss(net: &WindowNet, t: &Tables, ids: &[usize], sched: &Schedule, rng: &mut Lcg, device: &Device) -> Tensor<1> {
+/// The regression target of a DDPM step: the clean rows or the noise.
+fn ddpm_target(prediction: Prediction, x0: Vec<f32>, eps: Vec<f32>) -> Vec<f32> {
+    match prediction {
+        Prediction::Sample => x0,
+        Prediction::Epsilon => eps,
+    }
+}
+
+/// DDPM step on the window representation (the baseline), x₀- or ε-prediction.
+pub fn ddpm_loss(
+    net: &WindowNet,
+    t: &Tables,
+    ids: &[usize],
+    sched: &Schedule,
+    prediction: Prediction,
+    rng: &mut Lcg,
+    device: &Device,
+) -> Tensor<1> {
     let (b, d) = (ids.len(), t.w * FRAME_DIM);
     let x0 = rows(&t.window, ids, d);
     let eps = crate::diffusion::gaussian(rng, b * d);
@@ -337,11 +353,22 @@ pub fn ddpm_loss(net: &WindowNet, t: &Tables, ids: &[usize], sched: &Schedule, r
         nn::tensor2(rows(&t.init, ids, FRAME_DIM), b, FRAME_DIM, device),
     );
     let mask = nn::tensor2(rows(&t.mask, ids, d), b, d, device);
-    ((pred - nn::tensor2(eps, b, d, device)).powi_scalar(2) * mask.clone()).sum() / (mask.sum() + 1e-6)
+    let target = nn::tensor2(ddpm_target(prediction, x0, eps), b, d, device);
+    ((pred - target).powi_scalar(2) * mask.clone()).sum() / (mask.sum() + 1e-6)
 }
 
-/// SNS-Grasp denoiser step (ε-prediction, single-frame grasps).
-pub fn sns_loss(net: &SnsNet, t: &Tables, ids: &[usize], intents: usize, sched: &Schedule, rng: &mut Lcg, device: &Device) -> Tensor<1> {
+/// SNS-Grasp denoiser step (single-frame grasps), x₀- or ε-prediction.
+#[allow(clippy::too_many_arguments)]
+pub fn sns_loss(
+    net: &SnsNet,
+    t: &Tables,
+    ids: &[usize],
+    intents: usize,
+    sched: &Schedule,
+    prediction: Prediction,
+    rng: &mut Lcg,
+    device: &Device,
+) -> Tensor<1> {
     let (b, d) = (ids.len(), GRASP_DIM);
     let x0 = rows(&t.grasp, ids, d);
     let eps = crate::diffusion::gaussian(rng, b * d);
@@ -354,7 +381,7 @@ pub fn sns_loss(net: &SnsNet, t: &Tables, ids: &[usize], intents: usize, sched: 
         nn::tensor2(nn::one_hot(&intent, intents), b, intents, device),
         nn::tensor2(rows(&t.bps, ids, t.p), b, t.p, device),
     );
-    (pred - nn::tensor2(eps, b, d, device)).powi_scalar(2).mean()
+    (pred - nn::tensor2(ddpm_target(prediction, x0, eps), b, d, device)).powi_scalar(2).mean()
 }
 
 /// Recognizer points `[B, N, 4]` of rows `ids` with a small jitter (training augmentation).
@@ -406,7 +433,7 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
                 let (net, device) = seeded(seed, "ddpm", |dev| WindowNet::new(d, t.p, FRAME_DIM, cfg.ddpm.hidden, dev));
                 let sched = Schedule::cosine(cfg.ddpm.diffusion_steps);
                 run_loop(l("ddpm", cfg.ddpm.steps, cfg.ddpm.lr), meta, net, adam(), progress, |m, ids, rng| {
-                    ddpm_loss(m, t, ids, &sched, rng, &device)
+                    ddpm_loss(m, t, ids, &sched, cfg.ddpm.prediction, rng, &device)
                 })?;
             }
             "sns" => {
@@ -418,7 +445,7 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
                 let (net, device) = seeded(seed, "sns", |dev| SnsNet::new(GRASP_DIM, intents, t.p, cfg.sns.hidden, dev));
                 let sched = Schedule::cosine(cfg.sns.diffusion_steps);
                 run_loop(l("sns", cfg.sns.steps, cfg.sns.lr), meta, net, adam(), progress, |m, ids, rng| {
-                    sns_loss(m, t, ids, intents, &sched, rng, &device)
+                    sns_loss(m, t, ids, intents, &sched, cfg.sns.prediction, rng, &device)
                 })?;
             }
             other => return Err(GenError::config(&meta.dataset, format!("unknown model {other}"))),

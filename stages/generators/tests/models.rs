@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use hoiprior_core::hand::{HandModel, HandPose, ModelSpec};
 use hoiprior_core::rng::Lcg;
 use hoiprior_generators::data::{HAND_POINTS, OBJECT_POINTS, hand_point_ids};
-use hoiprior_generators::diffusion::{Condition, Schedule, ddpm_sample, flow_sample, gaussian};
+use hoiprior_generators::diffusion::{Condition, Prediction, Schedule, ddpm_sample, flow_sample, gaussian};
 use hoiprior_generators::generate::{SnsModel, WindowModel, points_row};
 use hoiprior_generators::nn::{self, Recognizer, SnsNet, WindowNet};
 use hoiprior_generators::repr::{FRAME_DIM, GRASP_DIM};
@@ -72,6 +72,26 @@ fn flow_model_overfits_a_tiny_dataset() {
 }
 
 #[test]
+fn ddpm_baseline_overfits_a_tiny_dataset() {
+    let t = tiny(4, 5);
+    let dev = device(6);
+    let sched = Schedule::cosine(50);
+    let mut net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
+    let mut opt = AdamConfig::new().init();
+    let ids: Vec<usize> = (0..4).collect();
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let mut losses = Vec::new();
+    for step in 0..400 {
+        let loss = train::ddpm_loss(&net, &t, &ids, &sched, Prediction::Sample, &mut Lcg::new(step), &dev);
+        losses.push(loss.clone().into_scalar::<f32>());
+        let g = GradientsParams::from_grads(loss.backward(), &net);
+        net = opt.step(1e-3, net, g);
+    }
+    let (a, b) = (mean(&losses[..10]), mean(&losses[380..]));
+    assert!(b < 0.02 * a && b < 0.03, "loss {a} → {b}");
+}
+
+#[test]
 fn sns_denoiser_and_recognizer_losses_fall_on_a_tiny_dataset() {
     let t = tiny(4, 2);
     let dev = device(4);
@@ -81,16 +101,14 @@ fn sns_denoiser_and_recognizer_losses_fall_on_a_tiny_dataset() {
     let ids: Vec<usize> = (0..4).collect();
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
     let mut losses = Vec::new();
-    for step in 0..3000 {
-        let loss = train::sns_loss(&net, &t, &ids, 2, &sched, &mut Lcg::new(step), &dev);
+    for step in 0..600 {
+        let loss = train::sns_loss(&net, &t, &ids, 2, &sched, Prediction::Sample, &mut Lcg::new(step), &dev);
         losses.push(loss.clone().into_scalar::<f32>());
         let g = GradientsParams::from_grads(loss.backward(), &net);
-        net = opt.step(2e-3, net, g);
+        net = opt.step(1e-3, net, g);
     }
-    let (a, b) = (mean(&losses[..50]), mean(&losses[2900..]));
-    // ε-prediction converges slowly at the smallest steps (the flow model's x-prediction, above,
-    // memorizes within 400 steps).
-    assert!(b < 0.7 * a, "{a} → {b}");
+    let (a, b) = (mean(&losses[..10]), mean(&losses[580..]));
+    assert!(b < 0.02 * a && b < 0.03, "loss {a} → {b}");
     let mut rec = Recognizer::new(2, &dev);
     let mut opt = AdamConfig::new().init();
     let mut last = f32::INFINITY;
@@ -137,8 +155,8 @@ fn sampling_is_deterministic_for_a_seed_and_differs_across_seeds() {
     let dev = Device::flex();
     let sns = SnsModel { net: SnsNet::new(GRASP_DIM, 2, P, 64, &dev), intents: 2, bps: P, device: dev };
     let sched = Schedule::cosine(10);
-    let a = ddpm_sample(&sns, &sched, &c, &mut Lcg::new(4), None);
-    let b = ddpm_sample(&sns, &sched, &c, &mut Lcg::new(4), None);
+    let a = ddpm_sample(&sns, Prediction::Sample, &sched, &c, &mut Lcg::new(4), None);
+    let b = ddpm_sample(&sns, Prediction::Sample, &sched, &c, &mut Lcg::new(4), None);
     assert_eq!(a, b);
 }
 
