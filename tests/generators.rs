@@ -118,6 +118,15 @@ fn trains_resumes_and_is_deterministic_for_a_seed() {
     std::fs::write(&bad, text).unwrap();
     let e = train(&bad, &mut |_, _, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("ckpt") && e.contains("different config"), "{e}");
+    // Paths are not compared: the folder moved elsewhere, named by an absolute path from a
+    // config in another folder, resumes.
+    let m = tempfile::tempdir().unwrap();
+    let moved = m.path().join("moved");
+    std::fs::rename(a.path().join("ckpt"), &moved).unwrap();
+    let p = config(m.path(), 12, 3);
+    let text = std::fs::read_to_string(&p).unwrap().replace("out = \"ckpt\"", &format!("out = {moved:?}"));
+    std::fs::write(&p, text).unwrap();
+    assert!(train(&p, &mut |_, _, _, _| {}).unwrap().resumed);
 }
 
 #[test]

@@ -45,18 +45,23 @@ fn main() {
         per.push(s);
     }
     println!("flow is {:.1}x faster per sample than the DDPM baseline (batch 1)", per[1] / per[0]);
+    // The README's validation table uses the same conditions and draws (24 × 4).
     let opts =
-        ValidateOptions { models: vec!["flow".into(), "ddpm".into()], max_conditions: 12, samples_per_condition: 2, ..Default::default() };
+        ValidateOptions { models: vec!["flow".into(), "ddpm".into()], max_conditions: 24, samples_per_condition: 4, ..Default::default() };
     let r = validate(&ckpt, &data, &opts).expect("validation");
     println!("quality on {} test conditions x {} samples (same conditions and seeds):", r.conditions, r.samples_per_condition);
-    println!("{:<6} {:>8} {:>9} {:>8} {:>8} {:>8} {:>12}", "model", "pen cm", "vol cm3", "contact", "disp cm", "sim ok", "s/sample(b)");
+    println!(
+        "{:<6} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>12}",
+        "model", "pen cm", "vol cm3", "contact", "c.rate", "disp cm", "sim ok", "s/sample(b)"
+    );
     for m in &r.models {
         println!(
-            "{:<6} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>12.4}",
+            "{:<6} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>12.4}",
             m.model,
             m.penetration_depth_cm,
             m.intersection_volume_cm3,
             m.contact_ratio,
+            m.contact_rate,
             m.sim_displacement_cm,
             m.sim_success_rate,
             m.inference_s_per_sample

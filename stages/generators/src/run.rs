@@ -72,6 +72,10 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
                 let mut c = c.clone();
                 c.train.models.clear();
                 (c.flow.steps, c.ddpm.steps, c.sns.steps, c.sns.recognizer_steps) = (0, 0, 0, 0);
+                // Where the dataset and the folder are is not part of the training: the
+                // dataset's hash is checked above, and a moved checkpoint resumes.
+                c.data.dataset = Default::default();
+                c.train.out = Default::default();
                 c
             };
             if strip(&m.config) != strip(&cfg) {
