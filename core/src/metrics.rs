@@ -219,6 +219,13 @@ pub fn intersection_volume(a: &Solid, b: &Solid, pitch: f64) -> f64 {
 /// [`intersection_volume`] over the voxels whose centres lie in the box `[lo, hi]` (callers
 /// that know where the overlap can be).
 pub fn intersection_volume_in(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<f64>, hi: Vector3<f64>) -> f64 {
+    intersection_volume_blocks(a, b, pitch, lo, hi, DIRECT_BLOCK)
+}
+
+/// [`intersection_volume_in`] with blocks of at most `direct_block` voxels counted voxel by
+/// voxel (1: the octree down to single voxels). The count is the same for every value; the
+/// benchmark compares the times.
+pub fn intersection_volume_blocks(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<f64>, hi: Vector3<f64>, direct_block: u64) -> f64 {
     let (alo, ahi) = a.bbox();
     let (blo, bhi) = b.bbox();
     let lo = lo.sup(&alo).sup(&blo);
@@ -232,11 +239,19 @@ pub fn intersection_volume_in(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<f64>
     if (0..3).any(|i| i1[i] <= i0[i]) {
         return 0.0;
     }
-    let count = count_inside(a, b, pitch, [i0.x, i0.y, i0.z], [i1.x, i1.y, i1.z]);
+    let count = count_inside(a, b, pitch, [i0.x, i0.y, i0.z], [i1.x, i1.y, i1.z], direct_block.max(1));
     count as f64 * pitch.powi(3)
 }
 
-fn count_inside(a: &Solid, b: &Solid, pitch: f64, lo: [i64; 3], hi: [i64; 3]) -> u64 {
+/// Blocks of at most this many voxels (4 × 4 × 4) that the block test cannot decide are counted
+/// voxel by voxel instead of split further: splitting a small block costs up to two queries per
+/// node of its split tree, testing its centres at most two per voxel (the hand only where the
+/// object holds the centre). The align benchmark times 1, 8, 64 and 216 in one run: 64 and 216
+/// were fastest, 3.4× faster than the octree down to single voxels; big fully inside blocks
+/// still count whole.
+const DIRECT_BLOCK: u64 = 64;
+
+fn count_inside(a: &Solid, b: &Solid, pitch: f64, lo: [i64; 3], hi: [i64; 3], direct: u64) -> u64 {
     let n = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
     let total = (n[0] * n[1] * n[2]) as u64;
     if total == 0 {
@@ -259,12 +274,27 @@ fn count_inside(a: &Solid, b: &Solid, pitch: f64, lo: [i64; 3], hi: [i64; 3]) ->
     if da < -r && db < -r {
         return total;
     }
+    if total <= direct {
+        // Voxel by voxel; `a` only where `b` holds the centre.
+        let mut inside = 0;
+        for i in lo[0]..hi[0] {
+            for j in lo[1]..hi[1] {
+                for k in lo[2]..hi[2] {
+                    let p = Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * pitch;
+                    if b.signed_distance(&p) < 0.0 && a.signed_distance(&p) < 0.0 {
+                        inside += 1;
+                    }
+                }
+            }
+        }
+        return inside;
+    }
     let axis = (0..3).max_by_key(|&i| n[i]).unwrap_or(0);
     let mid = lo[axis] + n[axis] / 2;
     let (mut hi1, mut lo2) = (hi, lo);
     hi1[axis] = mid;
     lo2[axis] = mid;
-    count_inside(a, b, pitch, lo, hi1) + count_inside(a, b, pitch, lo2, hi)
+    count_inside(a, b, pitch, lo, hi1, direct) + count_inside(a, b, pitch, lo2, hi, direct)
 }
 
 /// The metrics of one frame: hand `vertices` (world) with its `triangles` and named
@@ -303,8 +333,18 @@ pub fn hand_object(
     for (name, ids) in fingerpads {
         let mut d = ids.iter().filter_map(|&i| sd.get(i as usize)).copied().fold(f64::INFINITY, f64::min);
         if d >= band {
-            // Beyond the band the distances are lower bounds: the exact one for the report.
-            d = ids.iter().filter_map(|&i| vertices.get(i as usize)).map(|v| object.signed_distance(v)).fold(f64::INFINITY, f64::min);
+            // Beyond the band the distances are lower bounds: the exact minimum for the report.
+            // Every one of these vertices is outside (inside ones are exact already), so each
+            // query after the first only has to look nearer than the best so far: a BVH
+            // traversal that prunes at that distance instead of a full projection.
+            let mut best = f64::INFINITY;
+            for v in ids.iter().filter_map(|&i| vertices.get(i as usize)) {
+                let hit = if best.is_finite() { object.query_within(v, best) } else { Some(object.query(v)) };
+                if let Some(h) = hit {
+                    best = best.min(h.distance);
+                }
+            }
+            d = best;
         }
         if d.is_finite() {
             if d <= cfg.contact_threshold_m {
@@ -393,6 +433,10 @@ mod tests {
                 }
             }
             assert!((v - brute as f64 * pitch.powi(3)).abs() < 1e-12, "pitch {pitch}: {v} vs brute {brute}");
+            let (lo, hi) = (Vector3::repeat(-0.1), Vector3::repeat(0.1));
+            for direct in [1, 2, 27, 1000, u64::MAX] {
+                assert_eq!(intersection_volume_blocks(&s, &b, pitch, lo, hi, direct), v, "pitch {pitch}, blocks of {direct}");
+            }
             // Analytic: the half ball clipped by the cube's other faces (|y|, |z| ≤ 2 cm).
             let analytic = {
                 let mut c = 0u64;
@@ -438,6 +482,9 @@ mod tests {
         assert!((m.penetration_depth_m - 0.004).abs() < 0.0008, "penetration {}", m.penetration_depth_m);
         assert_eq!(m.fingerpads_in_contact, vec!["bottom".to_string()]);
         assert!((m.fingerpad_distance_m["top"] - 0.016).abs() < 0.001);
+        // Beyond the contact band the pad distance is still the exact minimum over its vertices.
+        let exact = pads["top"].iter().map(|&i| object.signed_distance(&verts[i as usize])).fold(f64::INFINITY, f64::min);
+        assert!((m.fingerpad_distance_m["top"] - exact).abs() < 1e-9, "{} vs {exact}", m.fingerpad_distance_m["top"]);
         // Brute force contact ratio.
         let brute = verts.iter().filter(|p| object.signed_distance(p) <= 0.005).count() as f64 / verts.len() as f64;
         assert!((m.contact_ratio - brute).abs() < 1e-12);

@@ -188,6 +188,32 @@ fn main() {
         1e3 * per_build,
         1e3 * (per - per_sd - per_build)
     );
+    // The volume's octree against its variants, in this run: blocks of up to N voxels that
+    // the block test cannot decide are counted voxel by voxel (N = 1: the octree down to single
+    // voxels, how it was before).
+    {
+        let hand = Solid::from_world(&verts, mano.faces()).unwrap();
+        let sd = hoiprior_core::metrics::signed_distances(&object, &verts, 0.01);
+        let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+        for (v, d) in verts.iter().zip(&sd) {
+            if *d < 0.0 {
+                lo = lo.inf(v);
+                hi = hi.sup(v);
+            }
+        }
+        let grow = Vector3::repeat(m.penetration_depth_m + mcfg.voxel_pitch_m);
+        let mut line = String::from("  volume by block size:");
+        for direct in [1u64, 8, 64, 216] {
+            let t0 = Instant::now();
+            let mut v = 0.0;
+            for _ in 0..reps {
+                v = hoiprior_core::metrics::intersection_volume_blocks(&hand, &object, mcfg.voxel_pitch_m, lo - grow, hi + grow, direct);
+            }
+            let per_v = t0.elapsed().as_secs_f64() / reps as f64;
+            line += &format!(" {direct}: {:.3} ms ({:.2} cm³);", 1e3 * per_v, 1e6 * v);
+        }
+        println!("{line}");
+    }
     println!(
         "metrics: {} hand vertices, {} object triangles: {:.3} ms per frame (penetration {:.2} cm, volume {:.2} cm³, contact ratio {:.3})",
         verts.len(),
