@@ -2,7 +2,7 @@
 //! `hoiprior_generators::run` and `::sample`).
 
 use anyhow::{Context, Result};
-use hoiprior_generators::run::{ValidateOptions, ValidationReport};
+use hoiprior_generators::run::ValidateOptions;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -106,42 +106,6 @@ pub fn train(a: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-fn print_table(r: &ValidationReport) {
-    println!(
-        "{} split: {} conditions × {} samples, objects {:?} ({})",
-        r.split,
-        r.conditions,
-        r.samples_per_condition,
-        r.objects,
-        if r.unseen_objects { "unseen in training" } else { "some seen in training" }
-    );
-    println!(
-        "{:<7} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
-        "model", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok", "div cm", "intent", "s/sample"
-    );
-    for m in r.models.iter().chain(std::iter::once(&r.reference)) {
-        println!(
-            "{:<7} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8} {:>10.4}",
-            m.model,
-            m.penetration_depth_cm,
-            m.intersection_volume_cm3,
-            m.contact_ratio,
-            m.contact_rate,
-            m.sim_displacement_cm,
-            m.sim_success_rate,
-            m.diversity_cm,
-            m.intent_accuracy.map_or("-".into(), |a| format!("{a:.3}")),
-            m.inference_s_per_sample
-        );
-    }
-    if let Some(a) = &r.sns_ablation {
-        println!(
-            "SNS ablation (intent accuracy before refinement): no scaling {:.3}, scaling {:.3} (mean γ {:.3})",
-            a.intent_accuracy_no_scaling, a.intent_accuracy_scaling, a.mean_gamma
-        );
-    }
-}
-
 /// `hoi validate`.
 pub fn validate(a: &ValidateArgs) -> Result<()> {
     let opts = ValidateOptions {
@@ -159,7 +123,7 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
     if a.json {
         println!("{text}");
     } else {
-        print_table(&r);
+        print!("{}", r.table());
     }
     Ok(())
 }

@@ -49,24 +49,8 @@ fn main() {
     let opts =
         ValidateOptions { models: vec!["flow".into(), "ddpm".into()], max_conditions: 24, samples_per_condition: 4, ..Default::default() };
     let r = validate(&ckpt, &data, &opts).expect("validation");
-    println!("quality on {} test conditions x {} samples (same conditions and seeds):", r.conditions, r.samples_per_condition);
-    println!(
-        "{:<6} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>12}",
-        "model", "pen cm", "vol cm3", "contact", "c.rate", "disp cm", "sim ok", "s/sample(b)"
-    );
-    for m in &r.models {
-        println!(
-            "{:<6} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>12.4}",
-            m.model,
-            m.penetration_depth_cm,
-            m.intersection_volume_cm3,
-            m.contact_ratio,
-            m.contact_rate,
-            m.sim_displacement_cm,
-            m.sim_success_rate,
-            m.inference_s_per_sample
-        );
-    }
+    println!("quality (same conditions and seeds for both):");
+    print!("{}", r.table());
     if let [f, d] = r.models.as_slice() {
         println!("batched: flow {:.1}x faster per sample", d.inference_s_per_sample / f.inference_s_per_sample);
     }

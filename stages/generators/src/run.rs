@@ -180,6 +180,50 @@ pub struct ValidationReport {
     pub units: BTreeMap<String, String>,
 }
 
+impl ValidationReport {
+    /// The report as a text table (what `hoi validate` prints): the split, a row per model and
+    /// the reference, and the SNS ablation.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut out = String::new();
+        let seen = if self.unseen_objects { "unseen in training" } else { "some seen in training" };
+        let _ = writeln!(
+            out,
+            "{} split: {} conditions × {} samples, objects {:?} ({seen})",
+            self.split, self.conditions, self.samples_per_condition, self.objects
+        );
+        let _ = writeln!(
+            out,
+            "{:<7} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
+            "model", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok", "div cm", "intent", "s/sample"
+        );
+        for m in self.models.iter().chain(std::iter::once(&self.reference)) {
+            let _ = writeln!(
+                out,
+                "{:<7} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8} {:>10.4}",
+                m.model,
+                m.penetration_depth_cm,
+                m.intersection_volume_cm3,
+                m.contact_ratio,
+                m.contact_rate,
+                m.sim_displacement_cm,
+                m.sim_success_rate,
+                m.diversity_cm,
+                m.intent_accuracy.map_or("-".into(), |a| format!("{a:.3}")),
+                m.inference_s_per_sample
+            );
+        }
+        if let Some(a) = &self.sns_ablation {
+            let _ = writeln!(
+                out,
+                "SNS ablation (intent accuracy before refinement): no scaling {:.3}, scaling {:.3} (mean γ {:.3})",
+                a.intent_accuracy_no_scaling, a.intent_accuracy_scaling, a.mean_gamma
+            );
+        }
+        out
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SnsAblation {
     pub intent_accuracy_no_scaling: f64,
