@@ -297,6 +297,25 @@ fn count_inside(a: &Solid, b: &Solid, pitch: f64, lo: [i64; 3], hi: [i64; 3], di
     count_inside(a, b, pitch, lo, hi1, direct) + count_inside(a, b, pitch, lo2, hi, direct)
 }
 
+/// Where a hand's overlap with an object can be, from the hand's `vertices` and their signed
+/// distances `sd` to the object: the bounding box of the vertices inside, grown by the
+/// penetration depth and one `pitch` (the object's surface inside the hand bulges at most about
+/// that far beyond them). Empty (inverted) when no vertex is inside.
+pub fn overlap_box(vertices: &[Vector3<f64>], sd: &[f64], pitch: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    let mut penetration = 0.0f64;
+    for (v, d) in vertices.iter().zip(sd) {
+        if *d < 0.0 {
+            lo = lo.inf(v);
+            hi = hi.sup(v);
+            penetration = penetration.max(-d);
+        }
+    }
+    let grow = Vector3::repeat(penetration + pitch);
+    (lo - grow, hi + grow)
+}
+
 /// The metrics of one frame: hand `vertices` (world) with its `triangles` and named
 /// `fingerpads` (vertex ids) against `object`.
 pub fn hand_object(
@@ -310,21 +329,11 @@ pub fn hand_object(
     let sd = signed_distances(object, vertices, band);
     let penetration = sd.iter().copied().fold(0.0f64, |m, d| m.max(-d));
     let touching = sd.iter().filter(|d| **d <= cfg.contact_threshold_m).count();
-    // The overlap lies around the hand vertices inside the object: voxels in their bounding
-    // box grown by the penetration depth and one pitch (the object's surface inside the hand
-    // bulges at most about that far beyond them).
+    // The overlap lies around the hand vertices inside the object ([`overlap_box`]).
     let volume = if penetration > 0.0 {
         let hand = Solid::from_world(vertices, triangles)?;
-        let mut lo = Vector3::repeat(f64::INFINITY);
-        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-        for (v, d) in vertices.iter().zip(&sd) {
-            if *d < 0.0 {
-                lo = lo.inf(v);
-                hi = hi.sup(v);
-            }
-        }
-        let grow = Vector3::repeat(penetration + cfg.voxel_pitch_m);
-        intersection_volume_in(&hand, object, cfg.voxel_pitch_m, lo - grow, hi + grow)
+        let (lo, hi) = overlap_box(vertices, &sd, cfg.voxel_pitch_m);
+        intersection_volume_in(&hand, object, cfg.voxel_pitch_m, lo, hi)
     } else {
         0.0
     };

@@ -194,20 +194,13 @@ fn main() {
     {
         let hand = Solid::from_world(&verts, mano.faces()).unwrap();
         let sd = hoiprior_core::metrics::signed_distances(&object, &verts, 0.01);
-        let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
-        for (v, d) in verts.iter().zip(&sd) {
-            if *d < 0.0 {
-                lo = lo.inf(v);
-                hi = hi.sup(v);
-            }
-        }
-        let grow = Vector3::repeat(m.penetration_depth_m + mcfg.voxel_pitch_m);
+        let (lo, hi) = hoiprior_core::metrics::overlap_box(&verts, &sd, mcfg.voxel_pitch_m);
         let mut line = String::from("  volume by block size:");
         for direct in [1u64, 8, 64, 216] {
             let t0 = Instant::now();
             let mut v = 0.0;
             for _ in 0..reps {
-                v = hoiprior_core::metrics::intersection_volume_blocks(&hand, &object, mcfg.voxel_pitch_m, lo - grow, hi + grow, direct);
+                v = hoiprior_core::metrics::intersection_volume_blocks(&hand, &object, mcfg.voxel_pitch_m, lo, hi, direct);
             }
             let per_v = t0.elapsed().as_secs_f64() / reps as f64;
             line += &format!(" {direct}: {:.3} ms ({:.2} cm³);", 1e3 * per_v, 1e6 * v);
