@@ -230,6 +230,14 @@ struct Loop<'a> {
     lr: f64,
 }
 
+/// One optimizer step: the gradients of `value` (a loss of `model`), then `optim`'s update at
+/// `lr`. Returns the updated model and the loss.
+pub fn step<M: Module>(model: M, optim: &mut ModuleOptimizer, lr: f64, value: Tensor<1>) -> (M, f32) {
+    let loss = scalar(value.clone());
+    let grads = GradientsParams::from_grads(value.backward(), &model);
+    (optim.step(lr, model, grads), loss)
+}
+
 /// Run a training loop: each step draws a batch of row ids, evaluates `loss(model, ids, rng)`
 /// and takes one Adam step; checkpoints every `every` steps and at the end.
 fn run_loop<M: Module>(
@@ -259,9 +267,8 @@ fn run_loop<M: Module>(
         let mut rng = step_rng(l.seed, l.name, state.steps_done);
         let ids = batch_ids(&mut rng, l.rows, l.batch);
         let value = loss(&model, &ids, &mut rng);
-        let loss = scalar(value.clone());
-        let grads = GradientsParams::from_grads(value.backward(), &model);
-        model = optim.step(l.lr, model, grads);
+        let loss;
+        (model, loss) = step(model, &mut optim, l.lr, value);
         state.steps_done += 1;
         acc.0 += loss as f64;
         acc.1 += 1;

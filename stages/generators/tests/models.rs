@@ -2,7 +2,7 @@
 //! seed, checkpoint round trips, and the recognizer's gradients (input and pose parameters)
 //! against finite differences.
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use hoiprior_core::hand::{HandModel, HandPose, ModelSpec};
 use hoiprior_core::rng::Lcg;
@@ -44,6 +44,23 @@ fn tiny(n: usize, seed: u64) -> Tables {
     }
 }
 
+/// `steps` Adam steps (lr 1e-3) on `loss(model, step)`: the model and every step's loss.
+fn fit<M: burn::module::Module>(mut model: M, steps: u64, loss: impl Fn(&M, u64) -> Tensor<1>) -> (M, Vec<f32>) {
+    let mut opt = AdamConfig::new().init();
+    let mut losses = Vec::new();
+    for s in 0..steps {
+        let value = loss(&model, s);
+        let l;
+        (model, l) = train::step(model, &mut opt, 1e-3, value);
+        losses.push(l);
+    }
+    (model, losses)
+}
+
+fn mean(v: &[f32]) -> f32 {
+    v.iter().sum::<f32>() / v.len() as f32
+}
+
 fn device(seed: u64) -> Device {
     let d = Device::flex().autodiff();
     d.seed(seed);
@@ -54,20 +71,10 @@ fn device(seed: u64) -> Device {
 fn flow_model_overfits_a_tiny_dataset() {
     let t = tiny(4, 1);
     let dev = device(3);
-    let mut net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
-    let mut opt = AdamConfig::new().init();
+    let net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
     let ids: Vec<usize> = (0..4).collect();
-    let mut first = None;
-    let mut last = 0.0;
-    for step in 0..400 {
-        let mut rng = Lcg::new(step);
-        let loss = train::flow_loss(&net, &t, &ids, &mut rng, &dev, 0.0, 0.07);
-        last = loss.clone().into_scalar::<f32>();
-        first.get_or_insert(last);
-        let g = GradientsParams::from_grads(loss.backward(), &net);
-        net = opt.step(1e-3, net, g);
-    }
-    let first = first.unwrap();
+    let (_, losses) = fit(net, 400, |m, step| train::flow_loss(m, &t, &ids, &mut Lcg::new(step), &dev, 0.0, 0.07));
+    let (first, last) = (losses[0], losses[399]);
     assert!(last < 0.02 * first && last < 0.03, "loss {first} → {last}");
 }
 
@@ -76,17 +83,9 @@ fn ddpm_baseline_overfits_a_tiny_dataset() {
     let t = tiny(4, 5);
     let dev = device(6);
     let sched = Schedule::cosine(50);
-    let mut net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
-    let mut opt = AdamConfig::new().init();
+    let net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
     let ids: Vec<usize> = (0..4).collect();
-    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
-    let mut losses = Vec::new();
-    for step in 0..400 {
-        let loss = train::ddpm_loss(&net, &t, &ids, &sched, Prediction::Sample, &mut Lcg::new(step), &dev);
-        losses.push(loss.clone().into_scalar::<f32>());
-        let g = GradientsParams::from_grads(loss.backward(), &net);
-        net = opt.step(1e-3, net, g);
-    }
+    let (_, losses) = fit(net, 400, |m, step| train::ddpm_loss(m, &t, &ids, &sched, Prediction::Sample, &mut Lcg::new(step), &dev));
     let (a, b) = (mean(&losses[..10]), mean(&losses[380..]));
     assert!(b < 0.02 * a && b < 0.03, "loss {a} → {b}");
 }
@@ -96,28 +95,13 @@ fn sns_denoiser_and_recognizer_losses_fall_on_a_tiny_dataset() {
     let t = tiny(4, 2);
     let dev = device(4);
     let sched = Schedule::cosine(20);
-    let mut net = SnsNet::new(GRASP_DIM, 2, P, 256, &dev);
-    let mut opt = AdamConfig::new().init();
+    let net = SnsNet::new(GRASP_DIM, 2, P, 256, &dev);
     let ids: Vec<usize> = (0..4).collect();
-    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
-    let mut losses = Vec::new();
-    for step in 0..600 {
-        let loss = train::sns_loss(&net, &t, &ids, 2, &sched, Prediction::Sample, &mut Lcg::new(step), &dev);
-        losses.push(loss.clone().into_scalar::<f32>());
-        let g = GradientsParams::from_grads(loss.backward(), &net);
-        net = opt.step(1e-3, net, g);
-    }
+    let (_, losses) = fit(net, 600, |m, step| train::sns_loss(m, &t, &ids, 2, &sched, Prediction::Sample, &mut Lcg::new(step), &dev));
     let (a, b) = (mean(&losses[..10]), mean(&losses[580..]));
     assert!(b < 0.02 * a && b < 0.03, "loss {a} → {b}");
-    let mut rec = Recognizer::new(2, &dev);
-    let mut opt = AdamConfig::new().init();
-    let mut last = f32::INFINITY;
-    for step in 0..60 {
-        let loss = train::recognizer_loss(&rec, &t, &ids, 2, &mut Lcg::new(step), &dev);
-        last = loss.clone().into_scalar::<f32>();
-        let g = GradientsParams::from_grads(loss.backward(), &rec);
-        rec = opt.step(1e-3, rec, g);
-    }
+    let (_, losses) = fit(Recognizer::new(2, &dev), 60, |m, step| train::recognizer_loss(m, &t, &ids, 2, &mut Lcg::new(step), &dev));
+    let last = losses[59];
     assert!(last < 0.05, "recognizer loss {last}");
 }
 
