@@ -16,19 +16,21 @@ fn no_render() -> SynthConfig {
 #[test]
 fn propagated_sequences_reproduce_the_true_motion() {
     let s = Settings::default();
-    for (seed, index) in [(3, 0), (3, 1), (3, 2), (4, 0), (4, 1), (4, 2)] {
+    // (11, 15): a mug held by its handle on the far side (the reach goes over the mug).
+    for (seed, index) in [(3, 0), (3, 1), (3, 2), (4, 0), (4, 1), (4, 2), (11, 15)] {
         let ep = generate(seed, index, &no_render());
         let (sc, report) = propagate_truth(Path::new("synthetic"), &ep.loaded, &ep.truth, &s).unwrap();
         eprintln!("{seed}/{index}: {sc:?}");
-        // The object through manipulation: its mean position error (align's error at the
-        // transition included) within the 3 mm target; the motion alone (align's error
-        // removed) at its worst frame near it (the README has the held-out figures).
+        // The object through manipulation within the 3 mm / 2° target at every frame (align's
+        // error at the transition included; the README has the held-out figures).
         assert!(sc.scored_frames > 20, "{sc:?}");
-        assert!(sc.object_error_mean_mm < 3.0, "{sc:?}");
-        assert!(sc.motion_error_max_mm < 3.5, "{sc:?}");
-        assert!(sc.rotation_error_mean_deg < 2.0 && sc.rotation_error_max_deg < 2.5, "{sc:?}");
+        assert!(sc.object_error_mean_mm < 2.0 && sc.object_error_max_mm < 3.0, "{sc:?}");
+        assert!(sc.motion_error_max_mm < 3.0, "{sc:?}");
+        assert!(sc.rotation_error_mean_deg < 1.5 && sc.rotation_error_max_deg < 2.0, "{sc:?}");
         // No approach frame deeper than 0.3 cm; the touching fingerpads touch at the transition.
         assert!(sc.max_approach_penetration_cm <= 0.3, "{sc:?}");
+        // The reference: the true hand itself stays (nearly) out of the object on its approach.
+        assert!(sc.true_approach_penetration_cm <= 0.1, "{sc:?}");
         assert!(sc.true_contacts.iter().all(|c| sc.contacts_at_transition.contains(c)), "{sc:?}");
         assert!(sc.release_error_frames.abs() <= 4, "{sc:?}");
         assert_eq!(report.frames.len(), ep.loaded.episode.len());

@@ -93,6 +93,14 @@ impl Scene<'_> {
     }
 }
 
+/// Signed clearance (m) of the hand at `pose` from `object` at `world_from_object`: the smallest
+/// exact signed distance over all hand vertices (negative: the hand penetrates that deep).
+pub fn clearance(hand: &SkinnedHand, object: ObjectKind, world_from_object: &Isometry3<f64>, pose: &HandPose) -> f64 {
+    let scene = Scene { object, object_from_world: world_from_object.inverse(), hand };
+    let all: Vec<u32> = (0..hand.rest_vertices.len() as u32).collect();
+    scene.min_sdf(pose, &all)
+}
+
 /// Set digit `d`'s articulation for closure `c` (all joints) and `c2` (extra distal flexion).
 fn set_digit(art: &mut [f64], d: usize, c: f64, c2: f64, thumb_axis: &Vector3<f64>, limits: &[[f64; 2]]) {
     let joints = DIGITS[d].1;

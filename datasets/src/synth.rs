@@ -254,6 +254,31 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     );
     let (t_hover, t_hover_end) = if hesitation { (t_reach0 + sec(0.45), t_reach0 + sec(0.75)) } else { (t_reach0, t_reach0) };
     let t_pre = t_hover_end + if hesitation { sec(0.6) } else { sec(0.9) };
+    // The reach to the pre-grasp pose, lifted by `arc` (m) at its middle (zero rate at both
+    // ends). A person reaching for a mug's handle on the far side goes over the mug, not
+    // through it: when the straight reach would pass the hand through the target, the arc is
+    // the lowest, in 2 cm steps up to 30 cm, that keeps every frame 5 mm clear of it. Straight
+    // reaches that stay outside are left as they are (and the episode bit-identical).
+    let reach_from = if hesitation { hover } else { rest_r };
+    let reach = |f: usize, arc: f64| -> (Isometry3<f64>, Vec<f64>) {
+        let s = min_jerk((f - t_hover_end) as f64 / (t_pre - t_hover_end) as f64);
+        let mut iso = lerp_iso(&reach_from, &pre_iso, s);
+        iso.translation.vector.z += arc * 4.0 * s * (1.0 - s);
+        (iso, lerp_vec(&open, &preshape, s))
+    };
+    let reach_clearance = |arc: f64| -> f64 {
+        (t_hover_end..t_pre)
+            .map(|f| {
+                let (iso, art) = reach(f, arc);
+                grasp::clearance(hand_r, target_kind, &obj0, &pose_of(&iso, art))
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let arc = if reach_clearance(0.0) >= 0.0 {
+        0.0
+    } else {
+        (1..=15).map(|k| 0.02 * k as f64).find(|&a| reach_clearance(a) >= 0.005).unwrap_or(0.3)
+    };
     let t_touch = t_pre + sec(0.4);
     let t_transition = t_touch + sec(0.25);
     let t_lift_end = t_transition + sec(0.6);
@@ -279,9 +304,7 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         } else if f < t_hover_end {
             (hover, open.clone())
         } else if f < t_pre {
-            let s = min_jerk((f - t_hover_end) as f64 / (t_pre - t_hover_end) as f64);
-            let from = if hesitation { &hover } else { &rest_r };
-            (lerp_iso(from, &pre_iso, s), lerp_vec(&open, &preshape, s))
+            reach(f, arc)
         } else if f < t_touch {
             let s = min_jerk((f - t_pre) as f64 / (t_touch - t_pre) as f64);
             (lerp_iso(&pre_iso, &grasp_iso, s), preshape.clone())
@@ -578,6 +601,36 @@ fn render_episode(
 mod tests {
     use super::*;
     use hoiprior_core::frames::iso_from_pose;
+
+    #[test]
+    fn reaches_stay_outside_the_target() {
+        // Seed 11 draws mugs grasped by the handle on the far side (episodes 0 and 15), whose
+        // straight reach went through the mug; the others reach straight.
+        let cfg = SynthConfig { render: false, ..Default::default() };
+        let hand = open_hand_cached(Side::Right);
+        for (seed, index) in (0..20).map(|i| (11, i)).chain((0..8).map(|i| (7, i))) {
+            let t = generate(seed, index, &cfg).truth;
+            let kind = ObjectKind::from_uid(&t.target).expect("a synthetic uid");
+            let object = iso_from_pose(&t.object_poses[&t.target][0]);
+            let [touch, _] = t.dwells["right"][0];
+            let worst = (0..touch)
+                .map(|f| {
+                    let p = &t.hand_poses["right"][f];
+                    let pose =
+                        HandPose { global: p.global.into(), translation: p.translation.into(), articulation: p.articulation.clone() };
+                    (grasp::clearance(hand, kind, &object, &pose), f)
+                })
+                .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+            assert!(
+                worst.0 > 0.0,
+                "{}: the hand is {:.2} mm inside {} at frame {} of the approach",
+                t.id,
+                -1e3 * worst.0,
+                t.target,
+                worst.1
+            );
+        }
+    }
 
     #[test]
     fn episodes_are_deterministic_and_physically_consistent() {

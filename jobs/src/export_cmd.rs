@@ -80,6 +80,8 @@ pub struct PropagateEval {
     pub worst_motion_error_mm: f64,
     pub worst_rotation_error_deg: f64,
     pub worst_approach_penetration_cm: f64,
+    /// The true hand's own deepest approach penetration, worst episode (the reference).
+    pub worst_true_approach_penetration_cm: f64,
     /// Episodes whose approach stays within 0.3 cm, and whose true contacts are all in contact
     /// at the transition.
     pub approach_within_3mm: usize,
@@ -122,6 +124,7 @@ pub fn eval(dir: &Path, s: &Settings) -> Result<PropagateEval> {
         worst_motion_error_mm: worst(&|s| s.motion_error_max_mm),
         worst_rotation_error_deg: worst(&|s| s.rotation_error_max_deg),
         worst_approach_penetration_cm: worst(&|s| s.max_approach_penetration_cm),
+        worst_true_approach_penetration_cm: worst(&|s| s.true_approach_penetration_cm),
         approach_within_3mm: rows.iter().filter(|(_, s)| s.max_approach_penetration_cm <= 0.3).count(),
         contacts_kept: rows.iter().filter(|(_, s)| s.true_contacts.iter().all(|c| s.contacts_at_transition.contains(c))).count(),
         release_within_3_frames: rows.iter().filter(|(_, s)| s.release_error_frames.abs() <= 3).count(),
@@ -132,10 +135,10 @@ pub fn eval(dir: &Path, s: &Settings) -> Result<PropagateEval> {
 
 pub fn print_eval(e: &PropagateEval) {
     println!("propagate on {} synthetic episodes (true grasp aligned, object riding on the hand)", e.episodes);
-    println!("episode          object mm mean/max  rot deg mean/max  motion max mm  transition mm  release  approach pen cm");
+    println!("episode          object mm mean/max  rot deg mean/max  motion max mm  transition mm  release  approach pen cm (true hand)");
     for (id, s) in &e.rows {
         println!(
-            "{:16} {:6.2} / {:6.2}     {:5.2} / {:5.2}     {:6.2}         {:6.2}        {:+4}     {:.3}",
+            "{:16} {:6.2} / {:6.2}     {:5.2} / {:5.2}     {:6.2}         {:6.2}        {:+4}     {:.3} ({:.3})",
             id,
             s.object_error_mean_mm,
             s.object_error_max_mm,
@@ -144,7 +147,8 @@ pub fn print_eval(e: &PropagateEval) {
             s.motion_error_max_mm,
             s.transition_error_mm,
             s.release_error_frames,
-            s.max_approach_penetration_cm
+            s.max_approach_penetration_cm,
+            s.true_approach_penetration_cm
         );
     }
     println!(
@@ -157,10 +161,11 @@ pub fn print_eval(e: &PropagateEval) {
         e.transition_error_mm
     );
     println!(
-        "worst: motion {:.2} mm, rotation {:.2}°, approach penetration {:.3} cm; approach ≤ 0.3 cm {}/{}, true contacts kept {}/{}, release within 3 frames {}/{}",
+        "worst: motion {:.2} mm, rotation {:.2}°, approach penetration {:.3} cm (true hand {:.3} cm); approach ≤ 0.3 cm {}/{}, true contacts kept {}/{}, release within 3 frames {}/{}",
         e.worst_motion_error_mm,
         e.worst_rotation_error_deg,
         e.worst_approach_penetration_cm,
+        e.worst_true_approach_penetration_cm,
         e.approach_within_3mm,
         e.episodes,
         e.contacts_kept,

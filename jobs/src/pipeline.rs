@@ -28,11 +28,13 @@ pub enum Objects {
 /// object along directions the contacts leave open.
 pub const SOURCE_POSE_PRIOR_M: f64 = 0.01;
 /// `align`'s `offset_weight` for those poses when the config leaves the default (0.01): a 1 mm
-/// offset costs as much as a 1 mm contact residual, so the hand correction, not the object,
-/// takes up the tracking error. Measured with the true object as input on 8 synthetic episodes:
-/// `align`'s transition error 9.4 mm (neither) → 5.8 mm (the search prior) → 1.45 mm (both),
-/// true contacts kept on all 8.
-pub const SOURCE_POSE_OFFSET_WEIGHT: f64 = 1.0;
+/// offset costs three times a 1 mm contact residual, so the hand correction, not the object,
+/// takes up the tracking error, while contacts that demand it can still move the object by a
+/// millimetre or so. Measured with the true object as input (`hoi eval propagate`, 20 synthetic
+/// episodes of seed 3): `align`'s transition error 0.26 mm at 3.0, 0.03 mm at 10; at 1.0 it
+/// had been 1.53 mm on seed 11 (a mug held by its hook grasp moved 4.7 mm: its fingerpads are
+/// attracted although none truly touches). True contacts kept on all 20 at each weight.
+pub const SOURCE_POSE_OFFSET_WEIGHT: f64 = 3.0;
 
 /// The align config for `objects`: for the episode's own poses, [`SOURCE_POSE_PRIOR_M`] and
 /// [`SOURCE_POSE_OFFSET_WEIGHT`] where the config leaves those fields at their defaults.
@@ -449,6 +451,25 @@ pub fn propagate_truth(
         .collect();
     let (lo, hi) = g.mesh.bbox().ok_or_else(|| bad("empty object mesh".into()))?;
     let centre = (nalgebra::Vector3::from(lo) + nalgebra::Vector3::from(hi)) / 2.0;
-    let score = hoiprior_propagate::eval::score(&out, &poses, release, &truth.contact_fingerpads, centre);
+    let mut score = hoiprior_propagate::eval::score(&out, &poses, release, &truth.contact_fingerpads, centre);
+    // The reference: how deep the true hand itself goes into the true object over the same
+    // approach frames (a generator that passed the hand through the object would show here).
+    let solid = hoiprior_core::metrics::Solid::new(&g.mesh, Isometry3::identity()).map_err(|e| bad(format!("object mesh: {e}")))?;
+    let true_hand = truth.hand_poses.get("right").ok_or_else(|| bad("truth has no right-hand poses".into()))?;
+    let mut deepest = 0.0f64;
+    for f in out.window_start..frame.min(true_hand.len()).min(poses.len()) {
+        let p = &true_hand[f];
+        let pose = hoiprior_core::hand::HandPose {
+            global: p.global.into(),
+            translation: p.translation.into(),
+            articulation: p.articulation.clone(),
+        };
+        let inv = poses[f].inverse();
+        let verts: Vec<nalgebra::Vector3<f64>> = right.vertices(&pose).iter().map(|v| (inv * nalgebra::Point3::from(*v)).coords).collect();
+        let m = hoiprior_core::metrics::hand_object(&verts, right.faces(), right.fingerpads(), &solid, &cfg.metrics)
+            .map_err(|e| bad(format!("true hand: {e}")))?;
+        deepest = deepest.max(m.penetration_depth_m);
+    }
+    score.true_approach_penetration_cm = 100.0 * deepest;
     Ok((score, out.report(ep, &cfg, key)))
 }

@@ -28,6 +28,9 @@ pub struct Score {
     pub release_error_frames: i64,
     /// Deepest approach penetration (cm).
     pub max_approach_penetration_cm: f64,
+    /// The same for the true hand over the same frames (cm; set by the caller, which has the
+    /// true hand poses; 0 until then).
+    pub true_approach_penetration_cm: f64,
     /// Truly touching fingerpads in contact at the transition.
     pub true_contacts: Vec<String>,
     pub contacts_at_transition: Vec<String>,
@@ -68,6 +71,7 @@ pub fn score(out: &Output, truth: &[Isometry3<f64>], true_release: usize, true_c
         after_error_max_mm: 1e3 * max(&after),
         release_error_frames: out.release as i64 - true_release as i64,
         max_approach_penetration_cm: 100.0 * approach,
+        true_approach_penetration_cm: 0.0,
         true_contacts: true_contacts.to_vec(),
         contacts_at_transition: out.frames[g].metrics.fingerpads_in_contact.clone(),
     }

@@ -44,7 +44,7 @@ use serde::{Deserialize, Serialize};
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "propagate";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.1.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -70,8 +70,11 @@ pub struct Config {
     /// Grasp-window length in frames, ending at the transition (FlowHOI: 50); the correction
     /// fades in over it.
     pub window_frames: usize,
-    /// Half-width of the local quadratic regression of the hand's rigid motion (s).
+    /// Half-widths of the local polynomial regression of the hand's rigid motion (s): of its
+    /// translation and of its rotation; and the polynomial's degree (2 to 6).
     pub motion_window_s: f64,
+    pub rotation_window_s: f64,
+    pub motion_order: usize,
     /// Geman–McClure scale of the rigid fit's keypoint weights.
     pub robust_scale_m: f64,
     /// Weight of the palm keypoints relative to the finger keypoints in the rigid fit.
@@ -96,8 +99,10 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             window_frames: 50,
-            motion_window_s: 0.2,
-            robust_scale_m: 0.01,
+            motion_window_s: 0.1,
+            rotation_window_s: 0.2,
+            motion_order: 2,
+            robust_scale_m: 0.03,
             palm_weight: 2.0,
             release_distance_m: 0.01,
             release_frames: 3,
@@ -116,9 +121,15 @@ impl Config {
         if self.window_frames == 0 {
             return bad("window_frames must be at least 1");
         }
-        for (name, v) in
-            [("motion_window_s", self.motion_window_s), ("fade_out_s", self.fade_out_s), ("repair_threshold_m", self.repair_threshold_m)]
-        {
+        if !(2..=6).contains(&self.motion_order) {
+            return bad(&format!("motion_order must be 2 to 6 (got {})", self.motion_order));
+        }
+        for (name, v) in [
+            ("motion_window_s", self.motion_window_s),
+            ("rotation_window_s", self.rotation_window_s),
+            ("fade_out_s", self.fade_out_s),
+            ("repair_threshold_m", self.repair_threshold_m),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(&format!("{name} must be a finite number ≥ 0 (got {v})"));
             }
@@ -266,38 +277,49 @@ fn robust_fit(
     Some((t, res))
 }
 
-/// Local quadratic regression (Savitzky–Golay) of rigid transforms: at each frame of `lo..hi`,
-/// a quadratic in time is fitted by least squares to the transforms within `half` frames
-/// (those of `fits` that exist, also after `hi`) and evaluated at the frame. Each transform
-/// is parametrized about `pivot` (its image, and its rotation relative to the centre frame's as
-/// a rotation vector), so a rotation far from the world origin does not leak into the
-/// translation. Unbiased for motions up to cubic in time, unlike a Gaussian, which flattens
-/// every acceleration.
-fn regress_motion(fits: &[Option<Isometry3<f64>>], lo: usize, hi: usize, half: usize, pivot: &Point3<f64>) -> Vec<Option<Isometry3<f64>>> {
+/// Local polynomial regression (Savitzky–Golay) of rigid transforms: at each frame of `lo..hi`,
+/// a polynomial of degree `order` in time is fitted by least squares to the transforms within
+/// `half` frames (those of `fits` that exist, also after `hi`) and evaluated at the frame. Each
+/// transform is parametrized about `pivot` (its image, and its rotation relative to the centre
+/// frame's as a rotation vector), so a rotation far from the world origin does not leak into
+/// the translation. Where the window is symmetric an even degree is also exact for the next odd
+/// one: degree 4 follows a minimum-jerk (quintic) stroke without bias, degree 2 flattens its
+/// fourth-order term, and a Gaussian every acceleration. Hand-written: a few lines of normal
+/// equations on nalgebra, with missing fits simply left out of the sums.
+fn regress_motion(
+    fits: &[Option<Isometry3<f64>>],
+    lo: usize,
+    hi: usize,
+    half: usize,
+    order: usize,
+    pivot: &Point3<f64>,
+) -> Vec<Option<Isometry3<f64>>> {
     let n = fits.len();
+    let terms = order + 1;
     let mut out = vec![None; n];
     for f in lo..hi {
         let Some(centre) = fits[f].or_else(|| (1..=half).find_map(|d| fits.get(f + d).copied().flatten().or(fits[f.saturating_sub(d)])))
         else {
             continue;
         };
-        // Rows: [1, dt, dt²] → 6 coordinates (pivot image, rotation vector about the centre).
-        let mut ata = nalgebra::Matrix3::<f64>::zeros();
-        let mut atb = nalgebra::Matrix3x6::<f64>::zeros();
+        // Rows: [1, τ, τ², …] with τ = dt / half (conditioning) → 6 coordinates (pivot image,
+        // rotation vector about the centre).
+        let mut ata = nalgebra::DMatrix::<f64>::zeros(terms, terms);
+        let mut atb = nalgebra::DMatrix::<f64>::zeros(terms, 6);
         let mut count = 0;
         for s in f.saturating_sub(half)..(f + half + 1).min(n) {
             let Some(t) = fits[s] else { continue };
-            let dt = s as f64 - f as f64;
-            let row = Vector3::new(1.0, dt, dt * dt);
+            let tau = (s as f64 - f as f64) / half as f64;
+            let row = nalgebra::DVector::<f64>::from_iterator(terms, (0..terms).map(|k| tau.powi(k as i32)));
             let p = (t * pivot).coords;
             let r = (t.rotation * centre.rotation.inverse()).scaled_axis();
-            let y = nalgebra::Vector6::new(p.x, p.y, p.z, r.x, r.y, r.z);
-            ata += row * row.transpose();
-            atb += row * y.transpose();
+            let y = nalgebra::RowDVector::<f64>::from_row_slice(&[p.x, p.y, p.z, r.x, r.y, r.z]);
+            ata += &row * row.transpose();
+            atb += &row * y;
             count += 1;
         }
-        // Fewer than 3 samples: no quadratic; keep the transform as it is.
-        let coef = if count >= 3 { ata.try_inverse().map(|inv| inv * atb) } else { None };
+        // Fewer samples than terms: no fit; keep the transform as it is.
+        let coef = if count >= terms { ata.try_inverse().map(|inv| inv * atb) } else { None };
         out[f] = Some(match coef {
             Some(c) => {
                 let rot = UnitQuaternion::from_scaled_axis(Vector3::new(c[(0, 3)], c[(0, 4)], c[(0, 5)])) * centre.rotation;
@@ -438,6 +460,8 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
         base[k] = if PALM.contains(&k) { cfg.palm_weight } else { 1.0 };
     }
     let half = ((cfg.motion_window_s * ep.meta.fps).round() as usize).max(1);
+    let half_r = ((cfg.rotation_window_s * ep.meta.fps).round() as usize).max(1);
+    let wide = half.max(half_r);
     let mut palm_only = [0.0; NUM_KEYPOINTS];
     for k in PALM {
         palm_only[k] = 1.0;
@@ -445,7 +469,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
     // Rigid fits of every keypoint (robust: fingers still closing just before the transition,
     // or shifting during manipulation, lose weight).
     let mut raw: Vec<Option<(Isometry3<f64>, [f64; NUM_KEYPOINTS])>> = vec![None; n];
-    for f in g.frame.saturating_sub(half)..n {
+    for f in g.frame.saturating_sub(wide)..n {
         raw[f] = robust_fit(&src, &tracked(f), &base, cfg.robust_scale_m);
     }
     let Some((anchor, _)) = raw[g.frame] else {
@@ -468,7 +492,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             if v.len() < 3 { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
         })
         .collect();
-    let mut early: Vec<f64> = drift[g.frame..(g.frame + half + 1).min(n)].iter().copied().filter(|d| d.is_finite()).collect();
+    let mut early: Vec<f64> = drift[g.frame..(g.frame + wide + 1).min(n)].iter().copied().filter(|d| d.is_finite()).collect();
     early.sort_by(f64::total_cmp);
     let level = early.get(early.len() / 2).copied().unwrap_or(0.0);
     let mut release = n;
@@ -491,14 +515,29 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
     }
     let release_source = if release < n { "detected" } else { "end" };
     // After the release the fingers open: the palm alone carries the regression's last window.
-    for f in release..n.min(release + half + 1) {
+    for f in release..n.min(release + wide + 1) {
         raw[f] = robust_fit(&src, &tracked(f), &palm_only, cfg.robust_scale_m);
     }
     // Motion relative to the transition: the regressed fits (missing ones held), anchored at the
     // regressed fit of the transition frame.
     let pivot = Point3::from(src.iter().sum::<Vector3<f64>>() / NUM_KEYPOINTS as f64);
     let fits_only: Vec<Option<Isometry3<f64>>> = raw.iter().map(|r| r.map(|(t, _)| t)).collect();
-    let regressed = regress_motion(&fits_only, g.frame.saturating_sub(half), release, half, &pivot);
+    // Translation (the pivot's path) and rotation regressed over their own windows: the
+    // pivot's path bends with the carry's accelerations (a short window), while a single fit's
+    // rotation is noisy (about 1° from 2 mm keypoint noise; a longer window).
+    let lo = g.frame.saturating_sub(wide);
+    let path = regress_motion(&fits_only, lo, release, half, cfg.motion_order, &pivot);
+    let turn = regress_motion(&fits_only, lo, release, half_r, cfg.motion_order, &pivot);
+    let regressed: Vec<Option<Isometry3<f64>>> = path
+        .iter()
+        .zip(&turn)
+        .map(|(p, r)| match (p, r) {
+            (Some(p), Some(r)) => {
+                Some(Isometry3::from_parts(Translation3::from((p * pivot).coords - r.rotation * pivot.coords), r.rotation))
+            }
+            _ => *p,
+        })
+        .collect();
     let anchor = regressed[g.frame].unwrap_or(anchor);
     let mut motion: Vec<Isometry3<f64>> = vec![Isometry3::identity(); n];
     let mut last = Isometry3::identity();
@@ -759,13 +798,38 @@ mod tests {
             Isometry3::from_parts(Translation3::from(pivot.coords + d - r * pivot.coords), r)
         };
         let fits: Vec<Option<Isometry3<f64>>> = (0..40).map(|f| (f != 17).then(|| motion(f as f64))).collect();
-        let out = regress_motion(&fits, 5, 35, 4, &pivot);
+        let out = regress_motion(&fits, 5, 35, 4, 2, &pivot);
         for f in 5..35 {
             let (a, b) = (out[f].unwrap(), motion(f as f64));
             let e = ((a * pivot) - (b * pivot)).norm();
             // Rotation residual of the small-angle parametrization only.
             assert!(e < 5e-5 && a.rotation.angle_to(&b.rotation) < 1e-3, "frame {f}: {e}");
         }
+    }
+
+    #[test]
+    fn quartic_regression_follows_a_minimum_jerk_stroke() {
+        // A minimum-jerk lift (a quintic in time) with a turning rotation: the even degree 4 is
+        // exact for it where the window is symmetric, while degree 2 flattens its peak
+        // accelerations.
+        let pivot = Point3::new(0.4, -0.1, 0.8);
+        let stroke = |t: f64| {
+            let s = (t / 40.0).clamp(0.0, 1.0);
+            s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        };
+        let motion = |t: f64| {
+            let r = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.35 * stroke(t));
+            let d = Vector3::new(0.02 * stroke(t), 0.0, 0.12 * stroke(t));
+            Isometry3::from_parts(Translation3::from(pivot.coords + d - r * pivot.coords), r)
+        };
+        let fits: Vec<Option<Isometry3<f64>>> = (0..41).map(|f| Some(motion(f as f64))).collect();
+        let worst = |order: usize| {
+            let out = regress_motion(&fits, 8, 33, 8, order, &pivot);
+            (8..33).map(|f| ((out[f].unwrap() * pivot) - (motion(f as f64) * pivot)).norm()).fold(0.0, f64::max)
+        };
+        let (quadratic, quartic) = (worst(2), worst(4));
+        assert!(quartic < 2e-5, "degree 4: {quartic}");
+        assert!(quadratic > 10.0 * quartic, "degree 2 should be biased: {quadratic} vs {quartic}");
     }
 
     #[test]
