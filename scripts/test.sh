@@ -9,6 +9,9 @@ cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "==> generated schemas are current"
 cargo run --quiet -p hoiprior-schemas --bin gen-schemas -- --check
 echo "==> cargo test"
+# Snapshots are found from this checkout, also when the shared target directory holds test
+# binaries built from a clone at another path (insta would look under that clone).
+export INSTA_WORKSPACE_ROOT="$PWD"
 cargo test --workspace
 echo "==> pytest"
 python -m pytest -q python/tests
