@@ -88,6 +88,29 @@ impl Solid {
         Solid::build(&mesh, Isometry3::identity(), false)
     }
 
+    /// Moves the vertices of a solid made by [`Solid::from_world`] to `vertices` (same count,
+    /// same triangles): parry refits its BVH in place and recomputes the pseudo-normals,
+    /// instead of building the topology and the tree again. The answers are those of a fresh
+    /// [`Solid::from_world`] on the same vertices (the tree's shape only changes the search
+    /// order; tested).
+    pub fn set_world_vertices(&mut self, vertices: &[Vector3<f64>]) -> Result<(), CoreError> {
+        if vertices.len() != self.mesh.vertices().len() || self.world_from_mesh != Isometry3::identity() {
+            return Err(CoreError::Mesh {
+                format: "solid",
+                reason: format!("cannot move {} vertices of a {}-vertex world solid", vertices.len(), self.mesh.vertices().len()),
+            });
+        }
+        let verts: Vec<PVec> = vertices.iter().map(|v| PVec::new(v.x as f32, v.y as f32, v.z as f32)).collect();
+        self.mesh.set_vertices(&verts);
+        let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+        for v in vertices {
+            lo = lo.inf(v);
+            hi = hi.sup(v);
+        }
+        (self.lo, self.hi) = (lo, hi);
+        Ok(())
+    }
+
     /// Whether the mesh is closed (every edge shared by exactly two triangles): the sign of
     /// the distance is exact then.
     pub fn watertight(&self) -> bool {
@@ -316,6 +339,30 @@ pub fn overlap_box(vertices: &[Vector3<f64>], sd: &[f64], pitch: f64) -> (Vector
     (lo - grow, hi + grow)
 }
 
+// The last posed hand solid of this thread, with its triangles: the next frame of the same
+// hand model only moves its vertices ([`Solid::set_world_vertices`]).
+thread_local! {
+    static HAND_SOLID: std::cell::RefCell<Option<(Vec<[u32; 3]>, Solid)>> = const { std::cell::RefCell::new(None) };
+}
+
+/// `f` on the solid of the posed hand (`vertices`, `triangles`, world frame). Frames of one hand
+/// model (the same triangles as the call before on this thread) refit the solid built for the
+/// first one; a BVH refit and the pseudo-normals cost a fraction of building the mesh topology
+/// and the tree (the align bench times both in one run). Another model builds a new one.
+pub fn with_hand_solid<R>(vertices: &[Vector3<f64>], triangles: &[[u32; 3]], f: impl FnOnce(&Solid) -> R) -> Result<R, CoreError> {
+    HAND_SOLID.with(|cell| {
+        let mut cached = cell.borrow_mut();
+        let reuse = matches!(&*cached, Some((t, s)) if t.as_slice() == triangles && s.mesh.vertices().len() == vertices.len());
+        if reuse {
+            let (_, solid) = cached.as_mut().expect("checked");
+            solid.set_world_vertices(vertices)?;
+        } else {
+            *cached = Some((triangles.to_vec(), Solid::from_world(vertices, triangles)?));
+        }
+        Ok(f(&cached.as_ref().expect("set").1))
+    })
+}
+
 /// The metrics of one frame: hand `vertices` (world) with its `triangles` and named
 /// `fingerpads` (vertex ids) against `object`.
 pub fn hand_object(
@@ -331,9 +378,8 @@ pub fn hand_object(
     let touching = sd.iter().filter(|d| **d <= cfg.contact_threshold_m).count();
     // The overlap lies around the hand vertices inside the object ([`overlap_box`]).
     let volume = if penetration > 0.0 {
-        let hand = Solid::from_world(vertices, triangles)?;
         let (lo, hi) = overlap_box(vertices, &sd, cfg.voxel_pitch_m);
-        intersection_volume_in(&hand, object, cfg.voxel_pitch_m, lo, hi)
+        with_hand_solid(vertices, triangles, |hand| intersection_volume_in(hand, object, cfg.voxel_pitch_m, lo, hi))?
     } else {
         0.0
     };
@@ -391,6 +437,46 @@ mod tests {
 
     fn cube(half: f64, at: Vector3<f64>) -> Solid {
         solid_of(|p| sdf::rounded_box(p, &Vector3::zeros(), &Vector3::repeat(half), 1e-4), [-half - 0.01; 3], [half + 0.01; 3], 0.002, at)
+    }
+
+    #[test]
+    fn a_refitted_solid_answers_like_a_fresh_one() {
+        // A ball meshed once, then deformed (stretched, bent, moved) as a posed hand would be:
+        // the refitted solid and one built from scratch on the same vertices give the same
+        // signed distances and containment everywhere.
+        let (v, t) = marching_tetrahedra(|p| p.norm() - 0.03, Vector3::repeat(-0.035), Vector3::repeat(0.035), 0.004);
+        let bend = |p: &Vector3<f64>, k: f64| Vector3::new(1.3 * p.x + 0.1, p.y + k * p.x * p.x, p.z - 0.02);
+        let mut refit = Solid::from_world(&v, &t).unwrap();
+        for k in [2.0, 8.0] {
+            let moved: Vec<Vector3<f64>> = v.iter().map(|p| bend(p, k)).collect();
+            refit.set_world_vertices(&moved).unwrap();
+            let fresh = Solid::from_world(&moved, &t).unwrap();
+            assert_eq!(refit.bbox(), fresh.bbox());
+            let mut inside = 0;
+            for i in 0..12 {
+                for j in 0..12 {
+                    for l in 0..12 {
+                        let p = Vector3::new(0.05, 0.0, -0.02) + Vector3::new(i as f64 - 5.5, j as f64 - 5.5, l as f64 - 5.5) * 0.0075;
+                        let (a, b) = (refit.query(&p), fresh.query(&p));
+                        assert!((a.distance - b.distance).abs() < 1e-6, "{p:?}: {} vs {}", a.distance, b.distance);
+                        assert_eq!(refit.contains(&p), fresh.contains(&p), "{p:?}");
+                        inside += usize::from(fresh.contains(&p));
+                    }
+                }
+            }
+            assert!(inside > 100, "the grid crosses the solid ({inside} inside)");
+        }
+        // Another vertex count is refused.
+        assert!(refit.set_world_vertices(&v[..10]).is_err());
+        // Through the cache: the metrics of two poses equal those of fresh solids.
+        let object = ball(0.02, Vector3::new(0.1, 0.0, -0.02));
+        for k in [2.0, 8.0, 2.0] {
+            let moved: Vec<Vector3<f64>> = v.iter().map(|p| bend(p, k)).collect();
+            let cached = with_hand_solid(&moved, &t, |h| intersection_volume(h, &object, 0.003)).unwrap();
+            let fresh = intersection_volume(&Solid::from_world(&moved, &t).unwrap(), &object, 0.003);
+            assert_eq!(cached, fresh);
+            assert!(fresh > 0.0);
+        }
     }
 
     #[test]

@@ -165,10 +165,14 @@ fn main() {
     let object = Solid::new(&ball, nalgebra::Isometry3::identity()).unwrap();
     let mcfg = MetricsConfig::default();
     let reps = 200;
+    // Frames alternate between this pose and a slightly flexed one, so the hand solid cached
+    // by `hand_object` is refitted to new vertices every frame, as along a sequence.
+    let flexed = mano.vertices(&HandPose { articulation: vec![0.32; mano.num_articulation()], ..pose.clone() });
     let t0 = Instant::now();
     let mut m = None;
-    for _ in 0..reps {
-        m = Some(hand_object(&verts, mano.faces(), &pads, &object, &mcfg).unwrap());
+    for i in 0..reps {
+        let v = if i % 2 == 0 { &flexed } else { &verts };
+        m = Some(hand_object(v, mano.faces(), &pads, &object, &mcfg).unwrap());
     }
     let per = t0.elapsed().as_secs_f64() / reps as f64;
     let m = m.unwrap();
@@ -182,11 +186,20 @@ fn main() {
         std::hint::black_box(Solid::from_world(&verts, mano.faces()).unwrap());
     }
     let per_build = t0.elapsed().as_secs_f64() / reps as f64;
+    let mut refit = Solid::from_world(&verts, mano.faces()).unwrap();
+    let t0 = Instant::now();
+    for i in 0..reps {
+        refit.set_world_vertices(if i % 2 == 0 { &flexed } else { &verts }).unwrap();
+        std::hint::black_box(&refit);
+    }
+    let per_refit = t0.elapsed().as_secs_f64() / reps as f64;
     println!(
-        "  of which: signed distances {:.3} ms, building the hand solid {:.3} ms, the rest (volume) {:.3} ms",
+        "  of which: signed distances {:.3} ms, refitting the hand solid {:.3} ms (building it anew: {:.3} ms, {:.1}x), the rest (volume) {:.3} ms",
         1e3 * per_sd,
+        1e3 * per_refit,
         1e3 * per_build,
-        1e3 * (per - per_sd - per_build)
+        per_build / per_refit,
+        1e3 * (per - per_sd - per_refit)
     );
     // The volume's octree against its variants, in this run: blocks of up to N voxels that
     // the block test cannot decide are counted voxel by voxel (N = 1: the octree down to single
