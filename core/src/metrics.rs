@@ -246,8 +246,9 @@ pub fn intersection_volume_in(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<f64>
 }
 
 /// [`intersection_volume_in`] with blocks of at most `direct_block` voxels counted voxel by
-/// voxel (1: the octree down to single voxels). The count is the same for every value; the
-/// benchmark compares the times.
+/// voxel (1: the octree down to single voxels). On proper solids the count is the same for
+/// every value (the benchmark compares the times); on a self-intersecting one (a flexed hand
+/// model) the block tests undercount and larger values stay nearer the voxel-by-voxel count.
 pub fn intersection_volume_blocks(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<f64>, hi: Vector3<f64>, direct_block: u64) -> f64 {
     let (alo, ahi) = a.bbox();
     let (blo, bhi) = b.bbox();
@@ -437,6 +438,37 @@ mod tests {
 
     fn cube(half: f64, at: Vector3<f64>) -> Solid {
         solid_of(|p| sdf::rounded_box(p, &Vector3::zeros(), &Vector3::repeat(half), 1e-4), [-half - 0.01; 3], [half + 0.01; 3], 0.002, at)
+    }
+
+    #[test]
+    fn the_default_octree_counts_like_brute_force_on_a_self_intersecting_hand() {
+        // The flexed open hand intersects itself at its bent joints: its pseudo-normal sign is
+        // then not that of one solid away from the surface, and block tests that trust the
+        // centre's distance for a whole block undercount. The octree down to single voxels
+        // does (measured: 13.6 against 15.75 cm³ at flex 0.9); the default, which counts
+        // blocks of up to 64 voxels voxel by voxel, matches the voxel-by-voxel count.
+        let h = crate::hand::open::open_hand_cached(hoiprior_schemas::Side::Right);
+        use crate::hand::HandModel;
+        let mut undercounted = 0;
+        for flex in [0.6, 0.9] {
+            let pose = crate::hand::HandPose {
+                global: Vector3::zeros(),
+                translation: Vector3::zeros(),
+                articulation: vec![flex; h.num_articulation()],
+            };
+            let v = h.vertices(&pose);
+            let c = v.iter().sum::<Vector3<f64>>() / v.len() as f64;
+            let hand = Solid::from_world(&v, h.faces()).unwrap();
+            for dz in [0.0, 0.02] {
+                let object = ball(0.03, c + Vector3::new(0.0, 0.0, dz));
+                let sd = signed_distances(&object, &v, 0.01);
+                let (lo, hi) = overlap_box(&v, &sd, 0.005);
+                let brute = intersection_volume_blocks(&hand, &object, 0.005, lo, hi, u64::MAX);
+                assert_eq!(intersection_volume_in(&hand, &object, 0.005, lo, hi), brute, "flex {flex}, dz {dz}");
+                undercounted += usize::from(intersection_volume_blocks(&hand, &object, 0.005, lo, hi, 1) < brute);
+            }
+        }
+        assert!(undercounted > 0, "the single-voxel octree should show the self-intersection");
     }
 
     #[test]
