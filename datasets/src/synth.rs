@@ -101,6 +101,13 @@ pub struct TruthHandPose {
     pub keypoints: Vec<[f64; 3]>,
 }
 
+impl TruthHandPose {
+    /// The pose parameters as a [`HandPose`] of the hand model (keypoints left out).
+    pub fn pose(&self) -> HandPose {
+        HandPose { global: self.global.into(), translation: self.translation.into(), articulation: self.articulation.clone() }
+    }
+}
+
 /// A generated episode.
 #[derive(Debug, Clone)]
 pub struct SynthEpisode {
@@ -614,12 +621,7 @@ mod tests {
             let object = iso_from_pose(&t.object_poses[&t.target][0]);
             let [touch, _] = t.dwells["right"][0];
             let worst = (0..touch)
-                .map(|f| {
-                    let p = &t.hand_poses["right"][f];
-                    let pose =
-                        HandPose { global: p.global.into(), translation: p.translation.into(), articulation: p.articulation.clone() };
-                    (grasp::clearance(hand, kind, &object, &pose), f)
-                })
+                .map(|f| (grasp::clearance(hand, kind, &object, &t.hand_poses["right"][f].pose()), f))
                 .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
             assert!(
                 worst.0 > 0.0,

@@ -4,7 +4,6 @@ use anyhow::{Context, Result, bail};
 use hoiprior_align::Config;
 use hoiprior_align::eval::{EvalRow, evaluate, perturbation};
 use hoiprior_core::frames::iso_from_pose;
-use hoiprior_core::hand::HandPose;
 use hoiprior_core::hand::ik::{IkConfig, fit};
 use hoiprior_core::rng::Lcg;
 use hoiprior_datasets::load_episode;
@@ -120,12 +119,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, seed: u64) -> Result<Al
             for a in noisy.articulation.iter_mut() {
                 *a += rng.gauss(POSE_NOISE_RAD);
             }
-            let tp = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?;
-            let true_pose = HandPose {
-                global: Vector3::from(tp.global),
-                translation: Vector3::from(tp.translation),
-                articulation: tp.articulation.clone(),
-            };
+            let true_pose = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?.pose();
             let kind = ObjectKind::from_uid(&t.target).with_context(|| format!("unknown target {}", t.target))?;
             let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
             let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);

@@ -458,14 +458,9 @@ pub fn propagate_truth(
     let true_hand = truth.hand_poses.get("right").ok_or_else(|| bad("truth has no right-hand poses".into()))?;
     let mut deepest = 0.0f64;
     for f in out.window_start..frame.min(true_hand.len()).min(poses.len()) {
-        let p = &true_hand[f];
-        let pose = hoiprior_core::hand::HandPose {
-            global: p.global.into(),
-            translation: p.translation.into(),
-            articulation: p.articulation.clone(),
-        };
         let inv = poses[f].inverse();
-        let verts: Vec<nalgebra::Vector3<f64>> = right.vertices(&pose).iter().map(|v| (inv * nalgebra::Point3::from(*v)).coords).collect();
+        let verts: Vec<nalgebra::Vector3<f64>> =
+            right.vertices(&true_hand[f].pose()).iter().map(|v| (inv * nalgebra::Point3::from(*v)).coords).collect();
         let m = hoiprior_core::metrics::hand_object(&verts, right.faces(), right.fingerpads(), &solid, &cfg.metrics)
             .map_err(|e| bad(format!("true hand: {e}")))?;
         deepest = deepest.max(m.penetration_depth_m);

@@ -27,10 +27,7 @@ fn grasp(ep: &SynthEpisode) -> (usize, HandPose, HandPose, TriMesh, Isometry3<f6
     let frame = t.transitions["right"][0];
     let hand = open_hand_cached(Side::Right);
     let ik = fit(hand, &hoiprior_align::targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default());
-    let tp = &t.hand_poses["right"][frame];
-    let true_pose =
-        HandPose { global: Vector3::from(tp.global), translation: Vector3::from(tp.translation), articulation: tp.articulation.clone() };
-    (frame, ik.pose, true_pose, kind(ep).mesh(), iso_from_pose(&t.object_poses[&t.target][frame]))
+    (frame, ik.pose, t.hand_poses["right"][frame].pose(), kind(ep).mesh(), iso_from_pose(&t.object_poses[&t.target][frame]))
 }
 
 #[test]
