@@ -212,13 +212,27 @@ pub struct HandObjectMetrics {
 /// and farther than `band` from the surface; otherwise the exact hit (inside points at any
 /// depth). Cheap for far points (bounding box, then a BVH traversal that prunes at `band`).
 pub fn query_band(object: &Solid, p: &Vector3<f64>, band: f64) -> Option<SdfHit> {
+    query_band_bound(object, p, band).ok()
+}
+
+/// [`query_band`], saying when there is no hit what the query learnt: a lower bound on the
+/// (positive) signed distance at `p` — the distance to the bounding box, or the exact distance
+/// of the full projection made to rule out the inside. Searches that move the points a known
+/// length use it to skip queries whose answer is already decided (the signed distance is
+/// 1-Lipschitz).
+pub fn query_band_bound(object: &Solid, p: &Vector3<f64>, band: f64) -> Result<SdfHit, f64> {
     let (lo, hi) = object.bbox();
-    if (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm() > band {
-        return None;
+    let outside = (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm();
+    if outside > band {
+        return Err(outside);
+    }
+    if let Some(h) = object.query_within(p, band) {
+        return Ok(h);
     }
     // Not within the band: only a point inside matters, and one full projection gives both
     // the side and the depth.
-    object.query_within(p, band).or_else(|| Some(object.query(p)).filter(|h| h.distance < 0.0))
+    let h = object.query(p);
+    if h.distance < 0.0 { Ok(h) } else { Err(h.distance.max(outside)) }
 }
 
 /// Signed distances of `points` to `object` (m): exact within `band` of the surface and for

@@ -15,7 +15,7 @@
 
 use hoiprior_align::eval::perturbation;
 use hoiprior_align::solve::Problem;
-use hoiprior_align::{Config, align_grasp, targets};
+use hoiprior_align::{Config, align_grasp, coarse_offset, coarse_offset_reference, targets};
 use hoiprior_core::frames::iso_from_pose;
 use hoiprior_core::hand::ik::{IkConfig, fit};
 use hoiprior_core::hand::mano::{ManoOptions, mano_hand, synthetic_data};
@@ -59,6 +59,8 @@ fn main() {
     let cfg: Config = std::env::var("ALIGN_CONFIG").ok().map(|s| hoiprior_align::config_from_json(&s).unwrap()).unwrap_or_default();
     let hand = open_hand_cached(Side::Right);
     let (mut t_lm, mut t_adam, mut lm_costs, mut adam_costs, mut reached, mut adam_iters) = (0.0, 0.0, 0.0, 0.0, 0, 0);
+    let (mut t_search, mut t_reference, mut same) = (0.0, 0.0, 0);
+    let mut phases = [0.0; 4];
     for i in 0..n {
         let ep = generate(3, i, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
         let t = &ep.truth;
@@ -103,6 +105,14 @@ fn main() {
                 1e3 * tv
             );
         }
+        // The coarse offset search against its reference (every query made), same run.
+        let t1 = Instant::now();
+        let found = coarse_offset(&cfg, &problem, Vector3::zeros());
+        t_search += t1.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let (_, reference) = coarse_offset_reference(&cfg, &problem, Vector3::zeros());
+        t_reference += t1.elapsed().as_secs_f64();
+        same += usize::from(found == reference);
         let t0 = Instant::now();
         let (it, c) = adam(&problem, problem.start(Vector3::zeros()), r.cost_after, 250);
         let ad = t0.elapsed().as_secs_f64();
@@ -119,6 +129,9 @@ fn main() {
             if c <= r.cost_after { "" } else { " (did not reach LM's cost)" }
         );
         t_lm += lm;
+        for (p, v) in phases.iter_mut().zip([r.timing.setup, r.timing.search, r.timing.prealign, r.timing.solve]) {
+            *p += v;
+        }
         t_adam += ad;
         lm_costs += r.cost_after;
         adam_costs += c;
@@ -134,6 +147,19 @@ fn main() {
         adam_costs / nf,
         adam_iters as f64 / nf,
         t_adam / t_lm
+    );
+    println!(
+        "  LM's parts per grasp: set-up {:.2} ms, coarse search {:.2} ms, pre-alignment and fingerpad choice {:.2} ms, full solve {:.2} ms",
+        1e3 * phases[0] / nf,
+        1e3 * phases[1] / nf,
+        1e3 * phases[2] / nf,
+        1e3 * phases[3] / nf
+    );
+    println!(
+        "coarse offset search: {:.2} ms per grasp, its reference with every query made {:.2} ms ({:.1}x); the same offset on {same} of {n}",
+        1e3 * t_search / nf,
+        1e3 * t_reference / nf,
+        t_reference / t_search
     );
     println!(
         "{{\"bench\":\"align\",\"grasps\":{n},\"lm_ms\":{:.3},\"adam_ms\":{:.3},\"lm_cost\":{:.6e},\"adam_cost\":{:.6e},\"adam_reached\":{reached},\"speedup\":{:.2}}}",

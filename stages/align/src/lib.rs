@@ -31,7 +31,7 @@ use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::ik::{IkConfig, IkTargets, fit};
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object, query_band};
+use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object, query_band, query_band_bound};
 use hoiprior_core::stage::{Reporter, RunKey, Warn};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use hoiprior_schemas::align::{AlignReport, AlignedGrasp, GraspMetrics};
@@ -238,6 +238,19 @@ pub struct GraspResult {
     pub aligned: bool,
     /// Time spent choosing fingerpads and solving (s), without the before/after metrics.
     pub solve_seconds: f64,
+    /// Where that time went.
+    pub timing: SolveTiming,
+}
+
+/// The parts of [`GraspResult::solve_seconds`] (s): the problem's set-up (posing the hand,
+/// choosing the penetration candidates), the coarse offset search, the translation-only
+/// pre-alignment with the fingerpad choice, and the full solve.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct SolveTiming {
+    pub setup: f64,
+    pub search: f64,
+    pub prealign: f64,
+    pub solve: f64,
 }
 
 /// Stage output.
@@ -268,10 +281,219 @@ fn pad_distances(
         .collect()
 }
 
-/// How well the hand, fixed at its IK pose, grips the object moved by `t`: the fingerpads'
-/// Geman–McClure weights (1 touching, → 0 far) minus a penetration penalty (every penetrating
-/// solver vertex costs its depth in units of `grip_penetration_scale_m`).
-fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
+/// The coarse offset search: how well the hand, fixed at its IK pose, grips the object moved
+/// by `t` (the grip score: the fingerpads' Geman–McClure weights, 1 touching, → 0 far, minus a
+/// penetration penalty: every penetrating solver vertex costs its depth in units of
+/// `grip_penetration_scale_m`), over a 3 × 3 × 3 grid (±`coarse_step_m` around the start),
+/// refined by a second grid at half the step around the winner.
+///
+/// Scores are exact, but most of their queries are skipped (the search's cost was 54 scores ×
+/// ~300 distance queries). Each point keeps a lower bound on its signed distance at the last
+/// offset it was queried at; the signed distance is 1-Lipschitz, so at an offset `Δ` away the
+/// bound less `|Δ|` still holds. A vertex it proves outside cannot penetrate, one it proves
+/// beyond the fingerpad band or no nearer than its pad's best so far cannot change the pad's
+/// distance: those queries are not made. A score that falls to the best so far stops (the
+/// penalties only lower it). The winner is the one the plain search picks.
+struct GripSearch<'a, 'b> {
+    cfg: &'a Config,
+    problem: &'a Problem<'b>,
+    t0: Vector3<f64>,
+    /// Per fingerpad, its vertices; then the penetration vertices (every 4th solver vertex:
+    /// the score ranks offsets, it does not need every vertex).
+    pads: Vec<Vec<u32>>,
+    penetration: Vec<u32>,
+    /// Per point (pads' vertices first, in order, then the penetration vertices): the offset
+    /// of its last query, a lower bound on its signed distance there and an upper bound on the
+    /// distance's magnitude (infinite when only a lower bound is known).
+    known: Vec<(Vector3<f64>, f64, f64)>,
+    /// Queries made and skipped (for the tests).
+    queries: usize,
+    skipped: usize,
+}
+
+/// Lipschitz bounds are only trusted with this margin (the meshes are f32).
+const BOUND_MARGIN_M: f64 = 1e-6;
+
+impl<'a, 'b> GripSearch<'a, 'b> {
+    fn new(cfg: &'a Config, problem: &'a Problem<'b>, t0: Vector3<f64>) -> Self {
+        let pads: Vec<Vec<u32>> = problem.pads.values().cloned().collect();
+        let penetration: Vec<u32> = problem.candidates.iter().copied().step_by(4).collect();
+        let n = pads.iter().map(Vec::len).sum::<usize>() + penetration.len();
+        GripSearch { cfg, problem, t0, pads, penetration, known: vec![(t0, f64::NEG_INFINITY, f64::INFINITY); n], queries: 0, skipped: 0 }
+    }
+
+    /// Point `k` (vertex `v`) at offset `t`: `Ok` with its signed distance, or `Err` with a
+    /// lower bound of it when that bound decides `decided` (no query made) or the query finds
+    /// the point outside and beyond `band`. A point whose distance was known exactly before
+    /// is queried with the search radius bounded by that distance plus the move (it cannot
+    /// be farther): the same closest point, found sooner.
+    fn point(&mut self, k: usize, v: u32, t: &Vector3<f64>, band: f64, decided: impl Fn(f64) -> bool) -> Result<f64, f64> {
+        let (at, lo, hi) = self.known[k];
+        let step = (t - at).norm();
+        let bound = lo - step - BOUND_MARGIN_M;
+        if decided(bound) {
+            self.skipped += 1;
+            return Err(bound);
+        }
+        self.queries += 1;
+        let p = self.problem.ik_vertices[v as usize] - t;
+        let reach = hi + step + BOUND_MARGIN_M;
+        if reach.is_finite()
+            && let Some(h) = self.problem.object.query_within(&p, reach)
+            && (h.distance < 0.0 || h.distance <= band)
+        {
+            self.known[k] = (*t, h.distance, h.distance.abs());
+            return Ok(h.distance);
+        }
+        match query_band_bound(self.problem.object, &p, band) {
+            Ok(h) => {
+                self.known[k] = (*t, h.distance, h.distance.abs());
+                Ok(h.distance)
+            }
+            Err(lb) => {
+                self.known[k] = (*t, lb, f64::INFINITY);
+                Err(lb)
+            }
+        }
+    }
+
+    /// The grip score's prior and fingerpad part at `t` (an upper bound of the score: the
+    /// penetration part is never positive).
+    fn pad_part(&mut self, t: &Vector3<f64>) -> f64 {
+        let cfg = self.cfg;
+        let far = 2.0 * cfg.max_contact_distance_m;
+        let mut score = if cfg.coarse_prior_m > 0.0 { -((t - self.t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 };
+        let mut base = 0;
+        for p in 0..self.pads.len() {
+            let n = self.pads[p].len();
+            if n == 0 {
+                score += geman_mcclure(f64::INFINITY, cfg.robust_scale_m);
+                continue;
+            }
+            // The seed: the vertex the bounds predict nearest, queried in full (band `far`).
+            let predicted = |k: usize| self.known[k].1 - (t - self.known[k].0).norm();
+            let c = (0..n).min_by(|&a, &b| predicted(base + a).total_cmp(&predicted(base + b)).then(a.cmp(&b))).expect("n > 0");
+            let vc = self.pads[p][c];
+            let pc = self.problem.ik_vertices[vc as usize] - t;
+            // A vertex beyond the band reads `far`, so the pad's distance is at most `far`.
+            let (dc, mut d) = match self.point(base + c, vc, t, far, |_| false) {
+                Ok(dist) => (dist, dist.min(far)),
+                Err(lb) => (lb, far),
+            };
+            for j in 0..n {
+                if j == c {
+                    continue;
+                }
+                let v = self.pads[p][j];
+                let pj = self.problem.ik_vertices[v as usize] - t;
+                // Bounds from the seed (`r` away) and from the vertex's own last query.
+                let r = (pj - pc).norm();
+                let (at, lo, _) = self.known[base + j];
+                let lb = (dc - r).max(lo - (t - at).norm()) - BOUND_MARGIN_M;
+                if lb >= d {
+                    self.skipped += 1;
+                    continue;
+                }
+                // Only a vertex nearer than `d` (or inside deeper than it can be, `−lb`)
+                // changes the pad's distance: the search radius is bounded by both. No surface
+                // within it: the vertex is outside and farther than `d`.
+                let radius = d.max(0.0).max(-lb) + BOUND_MARGIN_M;
+                self.queries += 1;
+                match self.problem.object.query_within(&pj, radius) {
+                    Some(h) => {
+                        self.known[base + j] = (*t, h.distance, h.distance.abs());
+                        d = d.min(h.distance);
+                    }
+                    None => self.known[base + j] = (*t, radius - BOUND_MARGIN_M, f64::INFINITY),
+                }
+            }
+            base += n;
+            score += geman_mcclure(d, cfg.robust_scale_m);
+        }
+        score
+    }
+
+    /// The grip score at `t` from its `pad_part`, or `None` when it cannot exceed `beat`. The
+    /// penetration vertices are taken deepest-first by their bounds, so a losing offset stops
+    /// after few queries; once the bounds prove the rest outside, they are skipped.
+    fn with_penetration(&mut self, t: &Vector3<f64>, pad_part: f64, beat: f64) -> Option<f64> {
+        let k0: usize = self.pads.iter().map(Vec::len).sum();
+        let mut order: Vec<(f64, usize)> = (0..self.penetration.len())
+            .map(|j| {
+                let (at, lo, _) = self.known[k0 + j];
+                (lo - (t - at).norm(), j)
+            })
+            .collect();
+        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut score = pad_part;
+        for (n, &(_, j)) in order.iter().enumerate() {
+            let v = self.penetration[j];
+            match self.point(k0 + j, v, t, 0.0, |lb| lb > 0.0) {
+                Ok(dist) if dist < 0.0 => {
+                    score += 4.0 * dist / self.cfg.grip_penetration_scale_m;
+                    if score <= beat {
+                        return None;
+                    }
+                }
+                Ok(_) => {}
+                Err(lb) if lb > 0.0 && n + 1 < order.len() && order[n + 1].0 - BOUND_MARGIN_M > 0.0 => {
+                    // Sorted by bound: every later vertex is proven outside too.
+                    self.skipped += order.len() - n - 1;
+                    break;
+                }
+                Err(_) => {}
+            }
+        }
+        Some(score)
+    }
+
+    /// The best offset of the two grids. Per grid the fingerpad parts (upper bounds of the
+    /// scores) come first; an offset whose bound cannot beat the best so far is not scored.
+    fn run(&mut self) -> Vector3<f64> {
+        let t0 = self.t0;
+        let part = self.pad_part(&t0);
+        let mut best = (self.with_penetration(&t0, part, f64::NEG_INFINITY).expect("no bound to beat"), t0);
+        let mut center = t0;
+        for step in [self.cfg.coarse_step_m, 0.5 * self.cfg.coarse_step_m].into_iter().take(self.cfg.coarse_levels) {
+            if step <= 0.0 {
+                break;
+            }
+            let mut offsets = Vec::with_capacity(26);
+            for i in -1..=1 {
+                for j in -1..=1 {
+                    for k in -1..=1 {
+                        if (i, j, k) != (0, 0, 0) {
+                            offsets.push(center + Vector3::new(i as f64, j as f64, k as f64) * step);
+                        }
+                    }
+                }
+            }
+            // In the plain search's order, so that ties (flat faces give them) go the same way.
+            let parts: Vec<f64> = offsets.iter().map(|t| self.pad_part(t)).collect();
+            for (n, part) in parts.into_iter().enumerate() {
+                if part <= best.0 + 1e-9 {
+                    continue;
+                }
+                if let Some(s) = self.with_penetration(&offsets[n], part, best.0 + 1e-9)
+                    && s > best.0 + 1e-9
+                {
+                    best = (s, offsets[n]);
+                }
+            }
+            center = best.1;
+        }
+        best.1
+    }
+}
+
+/// The coarse offset search (see [`GripSearch`]): the offset the hand, fixed at the IK pose,
+/// grips best.
+pub fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vector3<f64> {
+    GripSearch::new(cfg, problem, t0).run()
+}
+
+/// The grip score as defined, every query made.
+fn reference_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
     let far = 2.0 * cfg.max_contact_distance_m;
     let mut score = if cfg.coarse_prior_m > 0.0 { -((t - t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 };
     for ids in problem.pads.values() {
@@ -281,7 +503,6 @@ fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector
             .fold(f64::INFINITY, f64::min);
         score += geman_mcclure(d, cfg.robust_scale_m);
     }
-    // Every 4th solver vertex: the score ranks offsets, it does not need every vertex.
     for &i in problem.candidates.iter().step_by(4) {
         if let Some(h) = query_band(problem.object, &(problem.ik_vertices[i as usize] - t), 0.0)
             && h.distance < 0.0
@@ -292,15 +513,13 @@ fn grip_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector
     score
 }
 
-/// The best offset of a 3 × 3 × 3 grid (±`coarse_step_m` around `t0`), refined by a second
-/// grid at half the step around the winner.
-fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vector3<f64> {
-    let mut best = (grip_score(cfg, problem, &t0, &t0), t0);
+/// The coarse offset search as defined, every query made: the reference [`coarse_offset`]
+/// must match (unit test) and the benchmark times it against. Returns the best score and its
+/// offset.
+pub fn coarse_offset_reference(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> (f64, Vector3<f64>) {
+    let mut best = (reference_score(cfg, problem, &t0, &t0), t0);
     let mut center = t0;
     for step in [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m].into_iter().take(cfg.coarse_levels) {
-        if step <= 0.0 {
-            break;
-        }
         for i in -1..=1 {
             for j in -1..=1 {
                 for k in -1..=1 {
@@ -308,7 +527,7 @@ fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vecto
                         continue;
                     }
                     let t = center + Vector3::new(i as f64, j as f64, k as f64) * step;
-                    let s = grip_score(cfg, problem, &t, &t0);
+                    let s = reference_score(cfg, problem, &t, &t0);
                     if s > best.0 + 1e-9 {
                         best = (s, t);
                     }
@@ -317,7 +536,7 @@ fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vecto
         }
         center = best.1;
     }
-    best.1
+    best
 }
 
 /// Align one grasp: `ik_pose` is the IK fit of `model` at the grasp, `object` the object as
@@ -353,8 +572,11 @@ pub fn align_grasp(
     // robust weights on every fingerpad (IRLS).
     let mut t = t0;
     let mut iterations = 0;
+    let mut timing = SolveTiming { setup: started.elapsed().as_secs_f64() - metric_seconds, ..Default::default() };
+    let phase = std::time::Instant::now();
     if fixed_offset.is_none() {
         t = coarse_offset(cfg, &problem, t0);
+        timing.search = phase.elapsed().as_secs_f64();
         for _ in 0..cfg.prealign_rounds {
             let d = pad_distances(&pads_thin, at_ik, object, &t);
             problem.attracted = d
@@ -383,6 +605,7 @@ pub fn align_grasp(
     problem.translation_only = false;
     let cost_of = |p: &Problem<'_>, t: Vector3<f64>| p.cost(&p.start(t));
     if chosen.is_empty() {
+        timing.prealign = phase.elapsed().as_secs_f64() - timing.search;
         problem.attracted = Vec::new();
         let cost = cost_of(&problem, t0);
         return Ok(GraspResult {
@@ -401,6 +624,7 @@ pub fn align_grasp(
             keypoint_change_m: 0.0,
             aligned: false,
             solve_seconds: started.elapsed().as_secs_f64() - metric_seconds,
+            timing,
         });
     }
     chosen.sort_by(|a, b| a.0.cmp(&b.0));
@@ -408,6 +632,7 @@ pub fn align_grasp(
     let cost_before = cost_of(&problem, t0);
 
     // Full solve from deterministic starts; keep the lowest cost.
+    timing.prealign = phase.elapsed().as_secs_f64() - timing.search;
     let starts: Vec<Vector3<f64>> = [t, t0, (t + t0) * 0.5].into_iter().take(cfg.restarts).collect();
     let mut best: Option<(usize, solve::Solved)> = None;
     for (i, s0) in starts.iter().enumerate() {
@@ -421,6 +646,7 @@ pub fn align_grasp(
     let pose = pose_of(&s.z);
     let offset = offset_of(&s.z);
     let solve_seconds = started.elapsed().as_secs_f64() - metric_seconds;
+    timing.solve = phase.elapsed().as_secs_f64() - timing.search - timing.prealign;
     let after = metrics(&pose, &offset)?;
     let pd = pad_distances(&pads_thin, |ids| model.vertices_of(&pose, ids), object, &offset);
     let attracted: Vec<String> = problem.attracted.iter().map(|a| a.0.clone()).collect();
@@ -444,6 +670,7 @@ pub fn align_grasp(
         keypoint_change_m,
         aligned: true,
         solve_seconds,
+        timing,
     })
 }
 
@@ -690,4 +917,50 @@ pub fn episode_grasp(episode: &Episode, meshes: &[(String, TriMesh)], hand: Side
         }
     }
     best.map(|(_, g)| g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::perturbation;
+    use hoiprior_core::frames::iso_from_pose;
+    use hoiprior_core::hand::open::open_hand_cached;
+    use hoiprior_datasets::objects::ObjectKind;
+    use hoiprior_datasets::synth::{SynthConfig, generate};
+
+    #[test]
+    fn the_pruned_grip_search_picks_what_the_plain_search_picks() {
+        let hand = open_hand_cached(Side::Right);
+        let (mut made, mut skipped, mut plain) = (0, 0, 0);
+        for (i, prior) in [(0usize, 0.0), (1, 0.0), (2, 0.0), (3, 0.01), (5, 0.0), (6, 0.0)] {
+            let cfg = Config { coarse_prior_m: prior, ..Config::default() };
+            let ep = generate(3, i, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
+            let t = &ep.truth;
+            let frame = t.transitions["right"][0];
+            let ik = fit(hand, &targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default()).pose;
+            let kind = ObjectKind::from_uid(&t.target).unwrap();
+            let pose = Translation3::from(perturbation(i as u64, 0.03)) * iso_from_pose(&t.object_poses[&t.target][frame]);
+            let object = Solid::new(&kind.mesh(), pose).unwrap();
+            let problem = Problem::new(&cfg, hand, &ik, &object, None);
+            let (best, reference) = coarse_offset_reference(&cfg, &problem, Vector3::zeros());
+            let mut search = GripSearch::new(&cfg, &problem, Vector3::zeros());
+            let pruned = search.run();
+            assert_eq!(pruned, reference, "grasp {i} ({}): the winners differ", kind.name());
+            let mut fresh = GripSearch::new(&cfg, &problem, Vector3::zeros());
+            let part = fresh.pad_part(&pruned);
+            let again = fresh.with_penetration(&pruned, part, f64::NEG_INFINITY).unwrap();
+            assert!((again - best).abs() < 1e-12, "grasp {i}: the winner's score {again} differs from {best}");
+            let stride = problem.ik_vertices.len().div_ceil(cfg.max_solver_vertices);
+            let near: Vec<u32> = (0..problem.ik_vertices.len() as u32)
+                .step_by(stride)
+                .filter(|&v| query_band(&object, &problem.ik_vertices[v as usize], cfg.candidate_distance_m).is_some())
+                .collect();
+            assert_eq!(problem.candidates, near, "grasp {i}: the penetration candidates differ");
+            made += search.queries;
+            skipped += search.skipped;
+            plain += 53 * (search.pads.iter().map(Vec::len).sum::<usize>() + search.penetration.len());
+        }
+        // The point of the pruning: a fraction of the plain search's queries are made.
+        assert!(2 * made < plain, "{made} queries made of the plain search's {plain} ({skipped} skipped by their bounds)");
+    }
 }

@@ -17,7 +17,7 @@
 
 use crate::Config;
 use hoiprior_core::hand::{HandModel, HandPose};
-use hoiprior_core::metrics::{Solid, query_band};
+use hoiprior_core::metrics::{Solid, query_band, query_band_bound};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
 use std::collections::BTreeMap;
@@ -99,6 +99,40 @@ impl Normal {
     }
 }
 
+/// Every `stride`-th vertex within `band` of `object` moved by `t` (inside at any depth
+/// counts): the vertices `query_band` finds. Exact, with fewer queries: the signed distance is
+/// 1-Lipschitz, so a vertex `r` from the last one queried, whose signed distance was `d`, lies
+/// within `d + r` and beyond `d − r`; a vertex those bounds decide is not queried. Neighbouring
+/// indices are mostly neighbouring vertices, so most of a finger far from the object or on it
+/// is decided by its first queried vertex.
+pub fn near_vertices(object: &Solid, verts: &[Vector3<f64>], stride: usize, t: Vector3<f64>, band: f64) -> Vec<u32> {
+    // The meshes are f32: bounds are trusted with this margin.
+    const MARGIN: f64 = 1e-6;
+    let mut last: Option<(Vector3<f64>, f64, f64)> = None;
+    let mut out = Vec::new();
+    for i in (0..verts.len()).step_by(stride.max(1)) {
+        let p = verts[i] - t;
+        if let Some((q, lo, hi)) = last {
+            let r = (p - q).norm();
+            if hi + r <= band - MARGIN {
+                out.push(i as u32);
+                continue;
+            }
+            if lo - r > band + MARGIN {
+                continue;
+            }
+        }
+        match query_band_bound(object, &p, band) {
+            Ok(h) => {
+                out.push(i as u32);
+                last = Some((p, h.distance, h.distance));
+            }
+            Err(lo) => last = Some((p, lo, f64::INFINITY)),
+        }
+    }
+    out
+}
+
 impl<'a> Problem<'a> {
     /// The problem at `ik_pose` against `object` with nothing attracted yet: penetration
     /// candidates are an even subsample (at most `max_solver_vertices`) of the vertices within
@@ -113,10 +147,7 @@ impl<'a> Problem<'a> {
         let t0 = fixed_offset.unwrap_or_else(Vector3::zeros);
         let verts0 = model.vertices(ik_pose);
         let stride = verts0.len().div_ceil(cfg.max_solver_vertices.max(1)).max(1);
-        let candidates: Vec<u32> = (0..verts0.len() as u32)
-            .step_by(stride)
-            .filter(|&i| query_band(object, &(verts0[i as usize] - t0), cfg.candidate_distance_m).is_some())
-            .collect();
+        let candidates = near_vertices(object, &verts0, stride, t0, cfg.candidate_distance_m);
         let pads = model
             .fingerpads()
             .iter()
