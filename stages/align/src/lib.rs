@@ -39,7 +39,7 @@ use hoiprior_schemas::stage::{Severity, StageWarning};
 use hoiprior_schemas::{Episode, HandFrame, SCHEMA_VERSION, Side};
 use nalgebra::{Isometry3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
-use solve::{Problem, offset_of, pose_of};
+use solve::{BOUND_MARGIN_M, Problem, offset_of, pose_of};
 use std::collections::BTreeMap;
 
 /// Stage name (warnings, run keys).
@@ -310,9 +310,6 @@ struct GripSearch<'a, 'b> {
     queries: usize,
     skipped: usize,
 }
-
-/// Lipschitz bounds are only trusted with this margin (the meshes are f32).
-const BOUND_MARGIN_M: f64 = 1e-6;
 
 impl<'a, 'b> GripSearch<'a, 'b> {
     fn new(cfg: &'a Config, problem: &'a Problem<'b>, t0: Vector3<f64>) -> Self {

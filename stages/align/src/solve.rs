@@ -20,6 +20,7 @@ use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::metrics::{Solid, query_band, query_band_bound};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 
 /// The problem for one grasp.
@@ -42,6 +43,12 @@ pub struct Problem<'a> {
     pub ik_vertices: Vec<Vector3<f64>>,
     /// The model's fingerpads, thinned like the candidates.
     pub pads: BTreeMap<String, Vec<u32>>,
+    /// Per candidate, where it was last queried (object offset applied) and a lower bound on
+    /// its signed distance there: the signed distance is 1-Lipschitz, so a candidate that has
+    /// moved less than that bound since is still outside and is not queried again. Solver
+    /// steps are millimetres, so most of the hand is decided this way after the first
+    /// evaluation. Exact: the penetrating vertices are the ones a query of each would find.
+    known: RefCell<Vec<(Vector3<f64>, f64)>>,
 }
 
 impl std::fmt::Debug for Problem<'_> {
@@ -99,6 +106,9 @@ impl Normal {
     }
 }
 
+/// The meshes are f32: Lipschitz bounds on their signed distances are trusted with this margin.
+pub const BOUND_MARGIN_M: f64 = 1e-6;
+
 /// Every `stride`-th vertex within `band` of `object` moved by `t` (inside at any depth
 /// counts): the vertices `query_band` finds. Exact, with fewer queries: the signed distance is
 /// 1-Lipschitz, so a vertex `r` from the last one queried, whose signed distance was `d`, lies
@@ -106,29 +116,39 @@ impl Normal {
 /// indices are mostly neighbouring vertices, so most of a finger far from the object or on it
 /// is decided by its first queried vertex.
 pub fn near_vertices(object: &Solid, verts: &[Vector3<f64>], stride: usize, t: Vector3<f64>, band: f64) -> Vec<u32> {
-    // The meshes are f32: bounds are trusted with this margin.
-    const MARGIN: f64 = 1e-6;
-    let mut last: Option<(Vector3<f64>, f64, f64)> = None;
+    // The last few queried points with their signed distance bounds (lower, upper).
+    const REFS: usize = 16;
+    let mut refs: Vec<(Vector3<f64>, f64, f64)> = Vec::with_capacity(REFS);
     let mut out = Vec::new();
+    let mut queried = 0;
     for i in (0..verts.len()).step_by(stride.max(1)) {
         let p = verts[i] - t;
-        if let Some((q, lo, hi)) = last {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (q, l, h) in &refs {
             let r = (p - q).norm();
-            if hi + r <= band - MARGIN {
-                out.push(i as u32);
-                continue;
-            }
-            if lo - r > band + MARGIN {
-                continue;
-            }
+            lo = lo.max(l - r);
+            hi = hi.min(h + r);
         }
-        match query_band_bound(object, &p, band) {
+        if hi <= band - BOUND_MARGIN_M {
+            out.push(i as u32);
+            continue;
+        }
+        if lo > band + BOUND_MARGIN_M {
+            continue;
+        }
+        let known = match query_band_bound(object, &p, band) {
             Ok(h) => {
                 out.push(i as u32);
-                last = Some((p, h.distance, h.distance));
+                (p, h.distance, h.distance)
             }
-            Err(lo) => last = Some((p, lo, f64::INFINITY)),
+            Err(lo) => (p, lo, f64::INFINITY),
+        };
+        if refs.len() < REFS {
+            refs.push(known);
+        } else {
+            refs[queried % REFS] = known;
         }
+        queried += 1;
     }
     out
 }
@@ -165,6 +185,7 @@ impl<'a> Problem<'a> {
             attracted: Vec::new(),
             translation_only: true,
             fix_offset: fixed_offset.is_some(),
+            known: RefCell::new(vec![(Vector3::zeros(), f64::NEG_INFINITY); candidates.len()]),
             candidates,
             ik_vertices: verts0,
             pads,
@@ -274,13 +295,24 @@ impl<'a> Problem<'a> {
 
         // Penetration of every candidate vertex.
         let mut pen: Vec<(usize, hoiprior_core::metrics::SdfHit)> = Vec::new();
+        let mut known = self.known.borrow_mut();
         for (i, p) in cv.iter().enumerate() {
-            if let Some(h) = query_band(self.object, &(p - t), 0.0)
-                && h.distance < 0.0
-            {
-                pen.push((i, h));
+            let q = p - t;
+            let (at, lo) = known[i];
+            if lo - (q - at).norm() > BOUND_MARGIN_M {
+                continue;
+            }
+            match query_band_bound(self.object, &q, 0.0) {
+                Ok(h) => {
+                    known[i] = (q, h.distance);
+                    if h.distance < 0.0 {
+                        pen.push((i, h));
+                    }
+                }
+                Err(lo) => known[i] = (q, lo),
             }
         }
+        drop(known);
         if !pen.is_empty() {
             let ids: Vec<u32> = pen.iter().map(|(i, _)| self.candidates[*i]).collect();
             let jv = if hand_jac { self.model.vertices_jacobian(&pose, &ids).1 } else { DMatrix::zeros(0, 0) };
