@@ -235,6 +235,42 @@ pub fn query_band_bound(object: &Solid, p: &Vector3<f64>, band: f64) -> Result<S
     if h.distance < 0.0 { Ok(h) } else { Err(h.distance.max(outside)) }
 }
 
+/// Lipschitz bounds on the signed distance of f32 meshes are trusted with this margin (m).
+pub const BOUND_MARGIN_M: f64 = 1e-6;
+
+/// The point of `points` with the smallest signed distance to `object` (the first of equals),
+/// with its exact hit; `None` for no points. One full projection for the first point `p₀`;
+/// every other point `p` can only be nearer than the best so far `d` or inside deeper than
+/// `−(d₀ − |p − p₀|)` (the signed distance is 1-Lipschitz; a point outside the bounding box
+/// cannot be inside at all), so its query is bounded by that radius (cheap where no surface is
+/// that close) or skipped when the bound already loses.
+/// How a fingerpad's distance is found (metrics, the solver's contact term).
+pub fn nearest(object: &Solid, points: &[Vector3<f64>]) -> Option<(usize, SdfHit)> {
+    let first = points.first()?;
+    let h0 = object.query(first);
+    let d0 = h0.distance;
+    let mut best = (0, h0);
+    let (lo, hi) = object.bbox();
+    for (i, p) in points.iter().enumerate().skip(1) {
+        let d = best.1.distance;
+        // A point outside the bounding box is outside by at least its distance to the box.
+        let outside = (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm();
+        let lipschitz = d0 - (p - first).norm();
+        let lb = if outside > 0.0 { lipschitz.max(outside) } else { lipschitz };
+        if lb - BOUND_MARGIN_M >= d {
+            continue;
+        }
+        let depth = if outside > 0.0 { 0.0 } else { -lipschitz + BOUND_MARGIN_M };
+        let radius = d.max(0.0).max(depth) + BOUND_MARGIN_M;
+        if let Some(h) = object.query_within(p, radius)
+            && h.distance < d
+        {
+            best = (i, h);
+        }
+    }
+    Some(best)
+}
+
 /// Signed distances of `points` to `object` (m): exact within `band` of the surface and for
 /// every point inside; points farther outside than `band` read `band` (a lower bound), which is
 /// all contact and penetration need and is several times cheaper on a big mesh.
@@ -404,17 +440,8 @@ pub fn hand_object(
         let mut d = ids.iter().filter_map(|&i| sd.get(i as usize)).copied().fold(f64::INFINITY, f64::min);
         if d >= band {
             // Beyond the band the distances are lower bounds: the exact minimum for the report.
-            // Every one of these vertices is outside (inside ones are exact already), so each
-            // query after the first only has to look nearer than the best so far: a BVH
-            // traversal that prunes at that distance instead of a full projection.
-            let mut best = f64::INFINITY;
-            for v in ids.iter().filter_map(|&i| vertices.get(i as usize)) {
-                let hit = if best.is_finite() { object.query_within(v, best) } else { Some(object.query(v)) };
-                if let Some(h) = hit {
-                    best = best.min(h.distance);
-                }
-            }
-            d = best;
+            let pts: Vec<Vector3<f64>> = ids.iter().filter_map(|&i| vertices.get(i as usize).copied()).collect();
+            d = nearest(object, &pts).map_or(f64::INFINITY, |(_, h)| h.distance);
         }
         if d.is_finite() {
             if d <= cfg.contact_threshold_m {
@@ -452,6 +479,31 @@ mod tests {
 
     fn cube(half: f64, at: Vector3<f64>) -> Solid {
         solid_of(|p| sdf::rounded_box(p, &Vector3::zeros(), &Vector3::repeat(half), 1e-4), [-half - 0.01; 3], [half + 0.01; 3], 0.002, at)
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        /// `nearest` finds the point a full projection of every point finds, inside or out,
+        /// and `query_band_bound`'s lower bound holds.
+        #[test]
+        fn nearest_matches_every_point_projected(
+            centre in proptest::array::uniform3(-0.03f64..0.03),
+            spread in 0.001f64..0.04,
+            offsets in proptest::collection::vec(proptest::array::uniform3(-1.0f64..1.0), 1..24),
+        ) {
+            let object = cube(0.02, Vector3::zeros());
+            let points: Vec<Vector3<f64>> = offsets.iter().map(|o| Vector3::from(centre) + Vector3::from(*o) * spread).collect();
+            let (i, h) = nearest(&object, &points).unwrap();
+            let brute = points.iter().map(|p| object.query(p).distance).fold(f64::INFINITY, f64::min);
+            proptest::prop_assert!((h.distance - brute).abs() < 1e-6, "nearest {} (point {i}) against {brute}", h.distance);
+            for p in &points {
+                let exact = object.query(p).distance;
+                match query_band_bound(&object, p, 0.005) {
+                    Ok(h) => proptest::prop_assert!((h.distance - exact).abs() < 1e-6),
+                    Err(lb) => proptest::prop_assert!(exact > 0.005 - 1e-6 && lb <= exact + 1e-6, "bound {lb} over {exact}"),
+                }
+            }
+        }
     }
 
     #[test]

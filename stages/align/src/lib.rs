@@ -31,7 +31,7 @@ use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::ik::{IkConfig, IkTargets, fit};
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object, query_band, query_band_bound};
+use hoiprior_core::metrics::{BOUND_MARGIN_M, HandObjectMetrics, MetricsConfig, Solid, hand_object, nearest, query_band, query_band_bound};
 use hoiprior_core::stage::{Reporter, RunKey, Warn};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use hoiprior_schemas::align::{AlignReport, AlignedGrasp, GraspMetrics};
@@ -39,7 +39,7 @@ use hoiprior_schemas::stage::{Severity, StageWarning};
 use hoiprior_schemas::{Episode, HandFrame, SCHEMA_VERSION, Side};
 use nalgebra::{Isometry3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
-use solve::{BOUND_MARGIN_M, Problem, offset_of, pose_of};
+use solve::{Problem, offset_of, pose_of};
 use std::collections::BTreeMap;
 
 /// Stage name (warnings, run keys).
@@ -275,7 +275,8 @@ fn pad_distances(
 ) -> Vec<(String, Vec<u32>, f64)> {
     pads.iter()
         .map(|(name, ids)| {
-            let d = positions(ids).iter().map(|v| object.query(&(v - t)).distance).fold(f64::INFINITY, f64::min);
+            let moved: Vec<Vector3<f64>> = positions(ids).iter().map(|v| v - t).collect();
+            let d = nearest(object, &moved).map_or(f64::INFINITY, |(_, h)| h.distance);
             (name.clone(), ids.clone(), d)
         })
         .collect()

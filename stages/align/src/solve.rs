@@ -17,7 +17,7 @@
 
 use crate::Config;
 use hoiprior_core::hand::{HandModel, HandPose};
-use hoiprior_core::metrics::{Solid, query_band, query_band_bound};
+use hoiprior_core::metrics::{BOUND_MARGIN_M, Solid, nearest, query_band_bound};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
 use std::cell::RefCell;
@@ -105,9 +105,6 @@ impl Normal {
         }
     }
 }
-
-/// The meshes are f32: Lipschitz bounds on their signed distances are trusted with this margin.
-pub const BOUND_MARGIN_M: f64 = 1e-6;
 
 /// Every `stride`-th vertex within `band` of `object` moved by `t` (inside at any depth
 /// counts): the vertices `query_band` finds. Exact, with fewer queries: the signed distance is
@@ -265,22 +262,8 @@ impl<'a> Problem<'a> {
         let pj = if hand_jac { self.model.vertices_jacobian(&pose, &pad_ids).1 } else { DMatrix::zeros(0, 0) };
         let mut k = 0;
         for (_, ids, weight) in &self.attracted {
-            let mut best: Option<(usize, hoiprior_core::metrics::SdfHit)> = None;
-            for i in 0..ids.len() {
-                // Only vertices nearer than the best so far can win: the bounded query prunes.
-                let bound = best.as_ref().map_or(f64::INFINITY, |(_, b)| b.distance.max(0.0) + 1e-9);
-                let h = if bound.is_finite() {
-                    self.object.query_within(&(pv[k + i] - t), bound)
-                } else {
-                    Some(self.object.query(&(pv[k + i] - t)))
-                };
-                if let Some(h) = h
-                    && best.as_ref().is_none_or(|(_, b)| h.distance < b.distance)
-                {
-                    best = Some((k + i, h));
-                }
-            }
-            if let Some((i, h)) = best {
+            let moved: Vec<Vector3<f64>> = pv[k..k + ids.len()].iter().map(|p| p - t).collect();
+            if let Some((i, h)) = nearest(self.object, &moved).map(|(i, h)| (k + i, h)) {
                 let w = cfg.contact_weight * weight;
                 let r = w * h.distance;
                 if with_jac {
