@@ -45,7 +45,7 @@ use std::collections::BTreeMap;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "align";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.0.1";
 
 const WARN: Warn = Warn { stage: NAME };
 
