@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -45,17 +46,29 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-un
     pytest.importorskip("ray")
     ray_bin = Path(sys.executable).parent / "ray"
     port = free_port()
+    # Ray (2.5x on) starts clusters with token authentication: the head and every client (the
+    # test's driver, `hoi run`'s) read the token from RAY_AUTH_TOKEN_PATH, a file of this test.
+    token = tmp_path_factory.mktemp("ray") / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    saved = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     # A short temp dir: Ray's unix sockets live under it.
     temp = Path("/tmp") / f"hoiray{port}"
     start = [str(ray_bin), "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
              "--disable-usage-stats", f"--temp-dir={temp}"]
-    subprocess.run(start, check=True, env=env, capture_output=True, timeout=180)
+    started = subprocess.run(start, env=env, capture_output=True, text=True, timeout=180)
+    if started.returncode != 0:
+        pytest.fail(f"ray start failed ({started.returncode}):\n{started.stdout}\n{started.stderr}")
     try:
         yield f"127.0.0.1:{port}"
     finally:
         subprocess.run([str(ray_bin), "stop", "--force"], env=env, capture_output=True, timeout=120)
         shutil.rmtree(temp, ignore_errors=True)
+        if saved is None:
+            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN_PATH"] = saved
 
 
 def test_local_executor_from_python(tmp_path: Path) -> None:
