@@ -122,6 +122,12 @@ impl Solid {
         (self.lo, self.hi)
     }
 
+    /// Distance from `p` to the world bounding box (0 inside it): a lower bound on the signed
+    /// distance of a point outside the box.
+    pub fn box_distance(&self, p: &Vector3<f64>) -> f64 {
+        (self.lo - p).sup(&(p - self.hi)).map(|v| v.max(0.0)).norm()
+    }
+
     pub fn world_from_mesh(&self) -> &Isometry3<f64> {
         &self.world_from_mesh
     }
@@ -221,8 +227,7 @@ pub fn query_band(object: &Solid, p: &Vector3<f64>, band: f64) -> Option<SdfHit>
 /// length use it to skip queries whose answer is already decided (the signed distance is
 /// 1-Lipschitz).
 pub fn query_band_bound(object: &Solid, p: &Vector3<f64>, band: f64) -> Result<SdfHit, f64> {
-    let (lo, hi) = object.bbox();
-    let outside = (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm();
+    let outside = object.box_distance(p);
     if outside > band {
         return Err(outside);
     }
@@ -250,11 +255,10 @@ pub fn nearest(object: &Solid, points: &[Vector3<f64>]) -> Option<(usize, SdfHit
     let h0 = object.query(first);
     let d0 = h0.distance;
     let mut best = (0, h0);
-    let (lo, hi) = object.bbox();
     for (i, p) in points.iter().enumerate().skip(1) {
         let d = best.1.distance;
         // A point outside the bounding box is outside by at least its distance to the box.
-        let outside = (lo - p).sup(&(p - hi)).map(|v| v.max(0.0)).norm();
+        let outside = object.box_distance(p);
         let lipschitz = d0 - (p - first).norm();
         let lb = if outside > 0.0 { lipschitz.max(outside) } else { lipschitz };
         if lb - BOUND_MARGIN_M >= d {

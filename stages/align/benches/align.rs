@@ -13,20 +13,16 @@
 //!
 //! Run: `cargo bench -p hoiprior-align --bench align [-- GRASPS]` (default 12).
 
-use hoiprior_align::eval::perturbation;
+use hoiprior_align::eval::perturbed_grasp;
 use hoiprior_align::solve::Problem;
-use hoiprior_align::{Config, align_grasp, coarse_offset, coarse_offset_reference, targets};
-use hoiprior_core::frames::iso_from_pose;
-use hoiprior_core::hand::ik::{IkConfig, fit};
+use hoiprior_align::{Config, align_grasp, coarse_offset, coarse_offset_reference};
 use hoiprior_core::hand::mano::{ManoOptions, mano_hand, synthetic_data};
 use hoiprior_core::hand::open::open_hand_cached;
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::{TriMesh, marching_tetrahedra};
 use hoiprior_core::metrics::{MetricsConfig, Solid, hand_object};
-use hoiprior_datasets::objects::ObjectKind;
-use hoiprior_datasets::synth::{SynthConfig, generate};
 use hoiprior_schemas::Side;
-use nalgebra::{DVector, Translation3, Vector3};
+use nalgebra::{DVector, Vector3};
 use std::time::Instant;
 
 fn adam(problem: &Problem<'_>, start: DVector<f64>, target: f64, max_iter: usize) -> (usize, f64) {
@@ -62,13 +58,7 @@ fn main() {
     let (mut t_search, mut t_reference, mut same) = (0.0, 0.0, 0);
     let mut phases = [0.0; 4];
     for i in 0..n {
-        let ep = generate(3, i, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
-        let t = &ep.truth;
-        let frame = t.transitions["right"][0];
-        let ik = fit(hand, &targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default()).pose;
-        let kind = ObjectKind::from_uid(&t.target).unwrap();
-        let pose = Translation3::from(perturbation(i as u64, 0.03)) * iso_from_pose(&t.object_poses[&t.target][frame]);
-        let object = Solid::new(&kind.mesh(), pose).unwrap();
+        let (ik, kind, object) = perturbed_grasp(hand, 3, i, 0.03);
         let t0 = Instant::now();
         let r = align_grasp(&cfg, hand, &ik, &object, None).unwrap();
         let total = t0.elapsed().as_secs_f64();

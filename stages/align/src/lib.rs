@@ -282,6 +282,32 @@ fn pad_distances(
         .collect()
 }
 
+/// The coarse search's step per level (the grid, then one at half the step), while positive.
+fn search_steps(cfg: &Config) -> impl Iterator<Item = f64> {
+    [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m].into_iter().take(cfg.coarse_levels).take_while(|&s| s > 0.0)
+}
+
+/// The 26 offsets of a 3 × 3 × 3 grid of `step` around `center` (not the centre), in a fixed
+/// order: ties go to the first.
+fn grid_offsets(center: Vector3<f64>, step: f64) -> Vec<Vector3<f64>> {
+    let mut out = Vec::with_capacity(26);
+    for i in -1..=1 {
+        for j in -1..=1 {
+            for k in -1..=1 {
+                if (i, j, k) != (0, 0, 0) {
+                    out.push(center + Vector3::new(i as f64, j as f64, k as f64) * step);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The search's quadratic prior on the offset from the given pose (`coarse_prior_m`; 0: none).
+fn offset_prior(cfg: &Config, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
+    if cfg.coarse_prior_m > 0.0 { -((t - t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 }
+}
+
 /// The coarse offset search: how well the hand, fixed at its IK pose, grips the object moved
 /// by `t` (the grip score: the fingerpads' Geman–McClure weights, 1 touching, → 0 far, minus a
 /// penetration penalty: every penetrating solver vertex costs its depth in units of
@@ -360,7 +386,7 @@ impl<'a, 'b> GripSearch<'a, 'b> {
     fn pad_part(&mut self, t: &Vector3<f64>) -> f64 {
         let cfg = self.cfg;
         let far = 2.0 * cfg.max_contact_distance_m;
-        let mut score = if cfg.coarse_prior_m > 0.0 { -((t - self.t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 };
+        let mut score = offset_prior(cfg, t, &self.t0);
         let mut base = 0;
         for p in 0..self.pads.len() {
             let n = self.pads[p].len();
@@ -452,20 +478,8 @@ impl<'a, 'b> GripSearch<'a, 'b> {
         let part = self.pad_part(&t0);
         let mut best = (self.with_penetration(&t0, part, f64::NEG_INFINITY).expect("no bound to beat"), t0);
         let mut center = t0;
-        for step in [self.cfg.coarse_step_m, 0.5 * self.cfg.coarse_step_m].into_iter().take(self.cfg.coarse_levels) {
-            if step <= 0.0 {
-                break;
-            }
-            let mut offsets = Vec::with_capacity(26);
-            for i in -1..=1 {
-                for j in -1..=1 {
-                    for k in -1..=1 {
-                        if (i, j, k) != (0, 0, 0) {
-                            offsets.push(center + Vector3::new(i as f64, j as f64, k as f64) * step);
-                        }
-                    }
-                }
-            }
+        for step in search_steps(self.cfg) {
+            let offsets = grid_offsets(center, step);
             // In the plain search's order, so that ties (flat faces give them) go the same way.
             let parts: Vec<f64> = offsets.iter().map(|t| self.pad_part(t)).collect();
             for (n, part) in parts.into_iter().enumerate() {
@@ -493,7 +507,7 @@ pub fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> V
 /// The grip score as defined, every query made.
 fn reference_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
     let far = 2.0 * cfg.max_contact_distance_m;
-    let mut score = if cfg.coarse_prior_m > 0.0 { -((t - t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 };
+    let mut score = offset_prior(cfg, t, t0);
     for ids in problem.pads.values() {
         let d = ids
             .iter()
@@ -517,19 +531,11 @@ fn reference_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &V
 pub fn coarse_offset_reference(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> (f64, Vector3<f64>) {
     let mut best = (reference_score(cfg, problem, &t0, &t0), t0);
     let mut center = t0;
-    for step in [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m].into_iter().take(cfg.coarse_levels) {
-        for i in -1..=1 {
-            for j in -1..=1 {
-                for k in -1..=1 {
-                    if (i, j, k) == (0, 0, 0) {
-                        continue;
-                    }
-                    let t = center + Vector3::new(i as f64, j as f64, k as f64) * step;
-                    let s = reference_score(cfg, problem, &t, &t0);
-                    if s > best.0 + 1e-9 {
-                        best = (s, t);
-                    }
-                }
+    for step in search_steps(cfg) {
+        for t in grid_offsets(center, step) {
+            let s = reference_score(cfg, problem, &t, &t0);
+            if s > best.0 + 1e-9 {
+                best = (s, t);
             }
         }
         center = best.1;
@@ -920,11 +926,8 @@ pub fn episode_grasp(episode: &Episode, meshes: &[(String, TriMesh)], hand: Side
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::perturbation;
-    use hoiprior_core::frames::iso_from_pose;
+    use crate::eval::perturbed_grasp;
     use hoiprior_core::hand::open::open_hand_cached;
-    use hoiprior_datasets::objects::ObjectKind;
-    use hoiprior_datasets::synth::{SynthConfig, generate};
 
     #[test]
     fn the_pruned_grip_search_picks_what_the_plain_search_picks() {
@@ -932,13 +935,7 @@ mod tests {
         let (mut made, mut skipped, mut plain) = (0, 0, 0);
         for (i, prior) in [(0usize, 0.0), (1, 0.0), (2, 0.0), (3, 0.01), (5, 0.0), (6, 0.0)] {
             let cfg = Config { coarse_prior_m: prior, ..Config::default() };
-            let ep = generate(3, i, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
-            let t = &ep.truth;
-            let frame = t.transitions["right"][0];
-            let ik = fit(hand, &targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default()).pose;
-            let kind = ObjectKind::from_uid(&t.target).unwrap();
-            let pose = Translation3::from(perturbation(i as u64, 0.03)) * iso_from_pose(&t.object_poses[&t.target][frame]);
-            let object = Solid::new(&kind.mesh(), pose).unwrap();
+            let (ik, kind, object) = perturbed_grasp(hand, 3, i, 0.03);
             let problem = Problem::new(&cfg, hand, &ik, &object, None);
             let (best, reference) = coarse_offset_reference(&cfg, &problem, Vector3::zeros());
             let mut search = GripSearch::new(&cfg, &problem, Vector3::zeros());
