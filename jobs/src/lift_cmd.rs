@@ -123,6 +123,15 @@ pub struct EvalRow {
     pub scores: ShapeScores,
     /// Distance of the reconstructed solid's centroid from the true one's (m).
     pub position_error_m: f64,
+    /// Extent of the reconstructed mesh in its object frame (z: height above the support
+    /// plane) and of the true mesh in its own (m).
+    pub extent_m: [f64; 3],
+    pub true_extent_m: [f64; 3],
+    /// Fused object points against the true surface: signed distance quantiles 5 / 50 / 95 %
+    /// (m, negative inside) and the fraction more than 1 cm off (the depth and mask's errors,
+    /// before any completion).
+    pub points_signed_m: [f64; 3],
+    pub points_far: f64,
     pub warnings: Vec<String>,
 }
 
@@ -187,6 +196,12 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
             let recon = Placed::new(&obj.mesh, obj.world_from_object).context("reconstructed mesh is empty")?;
             let pts: Vec<Vector3<f64>> = obj.points.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
             let scores = compare(&recon, &truth_mesh, &pts, 0.005, 6000);
+            let mut signed: Vec<f64> =
+                pts.iter().map(|p| truth_mesh.distance(p) * if truth_mesh.contains(p) { -1.0 } else { 1.0 }).collect();
+            signed.sort_by(f64::total_cmp);
+            let q = |f: f64| signed.get(((signed.len().max(1) - 1) as f64 * f) as usize).copied().unwrap_or(f64::NAN);
+            let points_signed_m = [q(0.05), q(0.5), q(0.95)];
+            let points_far = signed.iter().filter(|d| d.abs() > 0.01).count() as f64 / signed.len().max(1) as f64;
             Ok(EvalRow {
                 episode: t.id.clone(),
                 object: kind.name().to_string(),
@@ -197,6 +212,10 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
                     ObjectKind::Mug | ObjectKind::Bottle | ObjectKind::Can | ObjectKind::Bowl | ObjectKind::Ball | ObjectKind::Cylinder
                 ),
                 position_error_m: scores.center_error_m,
+                extent_m: obj.record.quality.extent_m,
+                points_signed_m,
+                points_far,
+                true_extent_m: kind.mesh().bbox().map_or([0.0; 3], |(lo, hi)| [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]),
                 scores,
                 warnings: out.warnings.iter().map(|w| w.code.clone()).collect(),
             })

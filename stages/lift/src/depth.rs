@@ -22,7 +22,9 @@ use serde::{Deserialize, Serialize};
 pub struct MvsConfig {
     /// Depth hypotheses (planes), uniform in inverse depth.
     pub planes: usize,
-    /// Half size of the matching window (pixels; the window is 2r + 1 wide).
+    /// Half size of the matching window (pixels; the window is 2r + 1 wide); 0 = the same
+    /// angle at every resolution: 4 px at a 288 px focal length (the synthetic 320×240
+    /// video), 8 px at 576 (640×480), 10 px at EgoDex's 736.
     pub window: usize,
     /// Aggregated ZNCC a match needs.
     pub min_score: f32,
@@ -47,7 +49,7 @@ impl Default for MvsConfig {
     fn default() -> Self {
         MvsConfig {
             planes: 192,
-            window: 4,
+            window: 0,
             min_score: 0.85,
             min_texture: 0.02,
             sources: 4,
@@ -56,6 +58,13 @@ impl Default for MvsConfig {
             min_margin: 0.0,
             depth_margin_m: 0.3,
         }
+    }
+}
+
+impl MvsConfig {
+    /// The window's half size in pixels for focal length `fx` (pixels).
+    pub fn window_px(&self, fx: f64) -> usize {
+        if self.window > 0 { self.window } else { ((4.0 * fx / 288.0).round() as usize).max(2) }
     }
 }
 
@@ -156,7 +165,7 @@ pub fn plane_sweep(
 ) -> Depth {
     let (w, h) = (k.width, k.height);
     let mut out = Depth { width: w, height: h, data: vec![0.0; w * h] };
-    let r = cfg.window;
+    let r = cfg.window_px(k.fx);
     let [u0, v0, u1, v1] = [roi[0].max(r), roi[1].max(r), roi[2].min(w.saturating_sub(r)), roi[3].min(h.saturating_sub(r))];
     if sources.is_empty() || u1 <= u0 || v1 <= v0 || cfg.planes < 3 || z_near <= 0.0 || z_far <= z_near {
         return out;
@@ -279,6 +288,17 @@ mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
 
+    /// The automatic window keeps its angle across resolutions; an explicit one is kept.
+    #[test]
+    fn the_automatic_window_scales_with_the_focal_length() {
+        let auto = MvsConfig::default();
+        assert_eq!(auto.window_px(288.0), 4);
+        assert_eq!(auto.window_px(576.0), 8);
+        assert_eq!(auto.window_px(736.6), 10);
+        assert_eq!(auto.window_px(60.0), 2);
+        assert_eq!(MvsConfig { window: 6, ..MvsConfig::default() }.window_px(576.0), 6);
+    }
+
     /// A textured plane at depth `z` seen by cameras 5 cm apart (96 px wide: 1 px of disparity
     /// is 14 cm of depth here, so millimetres mean sub-pixel matching): the sweep recovers `z`.
     #[test]
@@ -306,7 +326,7 @@ mod tests {
             cams.iter().enumerate().map(|(i, c)| GrayView { frame: i, world_from_camera: *c, gray: render(c) }).collect();
         let sources = pick_sources(&views[0], &views, &Vector3::new(0.0, 0.0, z), 2, 0.02, 0.1);
         assert_eq!(sources.len(), 2);
-        let d = plane_sweep(&k, &views[0], &sources, [10, 10, 86, 62], 0.5, 1.3, &MvsConfig::default());
+        let d = plane_sweep(&k, &views[0], &sources, [10, 10, 86, 62], 0.5, 1.3, &MvsConfig { window: 4, ..MvsConfig::default() });
         let vals: Vec<f32> = d.data.iter().copied().filter(|v| *v > 0.0).collect();
         assert!(vals.len() > 1500, "{} matched pixels", vals.len());
         let mut err: Vec<f64> = vals.iter().map(|v| (*v as f64 - z).abs()).collect();

@@ -62,7 +62,7 @@ pub use depth::MvsConfig;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "lift";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.1.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -738,7 +738,7 @@ fn lift_one(
         match chosen {
             Some(c) => (c.0, c.1, c.2, c.3, None, false),
             None => {
-                let r = reconstruct(cfg, k, &observed, &points, &support, noise, times);
+                let r = reconstruct(cfg, k, &observed, &points, depth_source != "channel", &support, noise, times);
                 (r.0, r.1, r.2, format!("object-{}-{frame}", side.as_str()), r.3, r.4)
             }
         }
@@ -849,11 +849,13 @@ fn observed_fraction(mesh: &TriMesh, world_from_object: &Isometry3<f64>, points:
 
 /// TSDF fusion + completion: mesh (object frame), `T_world_from_object`, method, symmetry
 /// residual, symmetric.
+#[allow(clippy::too_many_arguments)]
 fn reconstruct(
     cfg: &Config,
     k: &Pinhole,
     views: &[ObservedView],
     points: &[Vector3<f64>],
+    estimated: bool,
     support: &Plane,
     noise: f64,
     times: &mut StepTimes,
@@ -913,8 +915,17 @@ fn reconstruct(
         }
         Completion::Auto => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
     };
-    let field = tsdf::complete(&vol, prior);
-    let mut mesh = tsdf::extract(&vol, &field);
+    // Estimated depth (several millimetres of noise with long tails): the surface of
+    // revolution from the observed points' median radii; the TSDF profile otherwise (it keeps
+    // what is not symmetric, such as a mug's handle, where the depth is good).
+    let lathe = match prior {
+        tsdf::Prior::Revolve { cx, cy } if estimated => tsdf::lathe(&above, cx, cy, 0.004, cfg.voxel_m),
+        _ => None,
+    };
+    let mut mesh = match lathe {
+        Some(m) => m,
+        None => tsdf::extract(&vol, &tsdf::complete(&vol, prior)),
+    };
     // Symmetric objects: put the object frame's origin on the axis.
     if let tsdf::Prior::Revolve { cx, cy } = prior {
         for v in &mut mesh.vertices {

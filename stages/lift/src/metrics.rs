@@ -94,6 +94,8 @@ pub struct ShapeScores {
     pub observed_coverage: f64,
     /// Distance between the two solids' centroids (m): the object's position error.
     pub center_error_m: f64,
+    /// Reconstructed centroid minus true centroid (world, m; z up): which way it is off.
+    pub center_offset_m: [f64; 3],
 }
 
 /// Compare `recon` against `truth` (both placed); `observed` are the fused points (world).
@@ -159,7 +161,8 @@ pub fn compare(recon: &Placed, truth: &Placed, observed: &[Vector3<f64>], tau: f
             }
         }
     }
-    let center_error_m = if n_t > 0 && n_r > 0 { (sum_r / n_r as f64 - sum_t / n_t as f64).norm() } else { f64::INFINITY };
+    let offset = if n_t > 0 && n_r > 0 { sum_r / n_r as f64 - sum_t / n_t as f64 } else { Vector3::repeat(f64::INFINITY) };
+    let center_error_m = offset.norm();
     ShapeScores {
         accuracy_m: mean(&rd),
         completeness_m: mean(&td),
@@ -169,6 +172,7 @@ pub fn compare(recon: &Placed, truth: &Placed, observed: &[Vector3<f64>], tau: f
         volume_iou: if union > 0 { inter as f64 / union as f64 } else { 0.0 },
         observed_coverage,
         center_error_m,
+        center_offset_m: [offset.x, offset.y, offset.z],
     }
 }
 

@@ -201,6 +201,76 @@ pub fn fit_axis(points: &[Vector3<f64>], slice: f64, inlier_tol: f64) -> Option<
     Some(AxisFit { cx, cy, median_residual: res[res.len() / 2], inlier_fraction: inliers, arc, max_radius })
 }
 
+/// A solid of revolution about the vertical axis through (`cx`, `cy`) (object frame, z up
+/// from the support plane) whose radius at each height is the **median** distance of the
+/// observed surface `points` there (slices of `slice` m; heights without points take the
+/// radius of the nearest height with them), from the plane up to the points' 99th-percentile
+/// height, meshed at `voxel`. For noisy estimated depth: the median ignores the depth's
+/// tails, where the angle-averaged TSDF profile of [`complete`] grows with them. `None` with
+/// too few points.
+pub fn lathe(points: &[Vector3<f64>], cx: f64, cy: f64, slice: f64, voxel: f64) -> Option<hoiprior_core::mesh::TriMesh> {
+    if points.len() < 20 {
+        return None;
+    }
+    let mut zs: Vec<f64> = points.iter().map(|p| p.z).collect();
+    zs.sort_by(f64::total_cmp);
+    let top = zs[(zs.len() - 1) * 99 / 100];
+    if top <= slice {
+        return None;
+    }
+    let ns = (top / slice).ceil() as usize;
+    let mut radii: Vec<Vec<f64>> = vec![Vec::new(); ns];
+    for p in points {
+        if p.z >= 0.0 && p.z < top {
+            radii[((p.z / slice) as usize).min(ns - 1)].push(((p.x - cx).powi(2) + (p.y - cy).powi(2)).sqrt());
+        }
+    }
+    let med: Vec<Option<f64>> = radii
+        .iter_mut()
+        .map(|r| {
+            (r.len() >= 5).then(|| {
+                r.sort_by(f64::total_cmp);
+                r[r.len() / 2]
+            })
+        })
+        .collect();
+    let known: Vec<usize> = (0..ns).filter(|&k| med[k].is_some()).collect();
+    if known.is_empty() {
+        return None;
+    }
+    // Fill gaps from the nearest known slice (ties: the lower one), then a 3-slice median.
+    let filled: Vec<f64> = (0..ns)
+        .map(|k| {
+            let j = *known.iter().min_by_key(|&&j| (j as i64 - k as i64).unsigned_abs()).expect("non-empty");
+            med[j].expect("known")
+        })
+        .collect();
+    let profile: Vec<f64> = (0..ns)
+        .map(|k| {
+            let mut w = [filled[k.saturating_sub(1)], filled[k], filled[(k + 1).min(ns - 1)]];
+            w.sort_by(f64::total_cmp);
+            w[1]
+        })
+        .collect();
+    let rmax = profile.iter().copied().fold(0.0, f64::max);
+    let radius_at = |z: f64| -> f64 {
+        let x = (z / slice - 0.5).clamp(0.0, (ns - 1) as f64);
+        let (k, f) = (x.floor() as usize, x - x.floor());
+        let k1 = (k + 1).min(ns - 1);
+        profile[k] * (1.0 - f) + profile[k1] * f
+    };
+    let field = |p: &Vector3<f64>| -> f64 {
+        let r = ((p.x - cx).powi(2) + (p.y - cy).powi(2)).sqrt();
+        (r - radius_at(p.z)).max(-p.z).max(p.z - top)
+    };
+    let m = rmax + 2.0 * voxel;
+    let lo = Vector3::new(cx - m, cy - m, -2.0 * voxel);
+    let hi = Vector3::new(cx + m, cy + m, top + 2.0 * voxel);
+    let (verts, tris) = hoiprior_core::mesh::marching_tetrahedra(field, lo, hi, voxel);
+    let mesh = largest_component(&verts, &tris);
+    (!mesh.triangles.is_empty()).then_some(mesh)
+}
+
 /// The closed field (m, negative inside) of the volume under `prior`. The outermost voxel layer
 /// is outside, so the extracted surface is closed.
 pub fn complete(vol: &Volume, prior: Prior) -> Vec<f32> {
@@ -379,6 +449,27 @@ pub fn largest_component(verts: &[Vector3<f64>], tris: &[[u32; 3]]) -> hoiprior_
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Noisy points on the seen third of a cylinder (radius 3 cm, 10 cm tall), a tenth of
+    /// them 2 cm off (stereo's tails): the lathe keeps the median radius and the height.
+    #[test]
+    fn the_lathe_takes_the_median_radius_of_noisy_points() {
+        let mut rng = hoiprior_core::rng::Lcg::new(5);
+        let pts: Vec<Vector3<f64>> = (0..3000)
+            .map(|i| {
+                let a = std::f64::consts::PI * (0.3 + 0.6 * rng.uniform());
+                let r = 0.03 + rng.gauss(0.003) + if i % 10 == 0 { 0.02 } else { 0.0 };
+                Vector3::new(r * a.cos(), r * a.sin(), 0.005 + 0.095 * rng.uniform())
+            })
+            .collect();
+        let mesh = lathe(&pts, 0.0, 0.0, 0.004, 0.002).expect("a solid");
+        assert!(mesh.is_watertight());
+        let (lo, hi) = mesh.bbox().unwrap();
+        let (w, h) = (hi[0] - lo[0], hi[2] - lo[2]);
+        assert!((w - 0.06).abs() < 0.004, "width {w}");
+        assert!((h - 0.1).abs() < 0.005, "height {h}");
+        assert!(lathe(&pts[..10], 0.0, 0.0, 0.004, 0.002).is_none());
+    }
 
     #[test]
     fn axis_fit_finds_a_cylinder_and_rejects_a_box() {
