@@ -892,7 +892,7 @@ fn reconstruct(
         local.iter().filter(|p| p.z > cfg.plane_tolerance_m.max(3.0 * noise)).copied().step_by((local.len() / 20_000).max(1)).collect();
     let sym_tol = cfg.symmetry_tolerance_m.max(noise);
     let fit = tsdf::fit_axis(&above, 0.005, 4.0 * sym_tol);
-    let symmetric = fit.is_some_and(|f| {
+    let mut symmetric = fit.is_some_and(|f| {
         f.median_residual < sym_tol
             && f.inlier_fraction >= cfg.symmetry_min_inliers
             && f.max_radius < cfg.roi_radius_m
@@ -902,7 +902,7 @@ fn reconstruct(
             && f.cy > lo.y
             && f.cy < hi.y
     });
-    let (prior, method) = match cfg.completion {
+    let (mut prior, mut method) = match cfg.completion {
         Completion::None => (tsdf::Prior::None, ShapeMethod::Tsdf),
         Completion::Extrude => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
         Completion::Revolve => match fit {
@@ -922,6 +922,27 @@ fn reconstruct(
         tsdf::Prior::Revolve { cx, cy } if estimated => tsdf::lathe(&above, cx, cy, 0.004, cfg.voxel_m),
         _ => None,
     };
+    // A surface of revolution much wider than the object looks across the line of sight
+    // (where the depth's errors barely move a point) is not the object: an axis fitted to a
+    // box's corner. With `auto`, such an object is extruded instead.
+    let lathe = lathe.filter(|m| {
+        let cams = views.iter().map(|v| (object_from_world * v.world_from_camera).translation.vector).sum::<Vector3<f64>>()
+            / views.len().max(1) as f64;
+        let c = above.iter().sum::<Vector3<f64>>() / above.len().max(1) as f64;
+        let Some(view) = (c - cams).xy().try_normalize(1e-9) else { return true };
+        let across = nalgebra::Vector2::new(-view.y, view.x);
+        let mut lateral: Vec<f64> = above.iter().map(|p| p.xy().dot(&across)).collect();
+        lateral.sort_by(f64::total_cmp);
+        let span = lateral[(lateral.len() - 1) * 98 / 100] - lateral[(lateral.len() - 1) * 2 / 100];
+        let width = m.bbox().map_or(0.0, |(lo, hi)| hi[0] - lo[0]);
+        let plausible = width <= 1.25 * span + 0.01;
+        if !plausible && cfg.completion == Completion::Auto {
+            prior = tsdf::Prior::Extrude;
+            method = ShapeMethod::TsdfExtrude;
+            symmetric = false;
+        }
+        plausible
+    });
     let mut mesh = match lathe {
         Some(m) => m,
         None => tsdf::extract(&vol, &tsdf::complete(&vol, prior)),
