@@ -935,7 +935,7 @@ fn reconstruct(
         lateral.sort_by(f64::total_cmp);
         let span = lateral[(lateral.len() - 1) * 98 / 100] - lateral[(lateral.len() - 1) * 2 / 100];
         let width = m.bbox().map_or(0.0, |(lo, hi)| hi[0] - lo[0]);
-        let plausible = width <= 1.25 * span + 0.01;
+        let plausible = width <= 1.5 * span + 0.01;
         if !plausible && cfg.completion == Completion::Auto {
             prior = tsdf::Prior::Extrude;
             method = ShapeMethod::TsdfExtrude;
