@@ -196,8 +196,7 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
             let recon = Placed::new(&obj.mesh, obj.world_from_object).context("reconstructed mesh is empty")?;
             let pts: Vec<Vector3<f64>> = obj.points.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
             let scores = compare(&recon, &truth_mesh, &pts, 0.005, 6000);
-            let mut signed: Vec<f64> =
-                pts.iter().map(|p| truth_mesh.distance(p) * if truth_mesh.contains(p) { -1.0 } else { 1.0 }).collect();
+            let mut signed: Vec<f64> = pts.iter().map(|p| truth_mesh.signed_distance(p)).collect();
             signed.sort_by(f64::total_cmp);
             let q = |f: f64| signed.get(((signed.len().max(1) - 1) as f64 * f) as usize).copied().unwrap_or(f64::NAN);
             let points_signed_m = [q(0.05), q(0.5), q(0.95)];

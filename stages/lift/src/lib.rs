@@ -918,14 +918,14 @@ fn reconstruct(
     // Estimated depth (several millimetres of noise with long tails): the surface of
     // revolution from the observed points' median radii; the TSDF profile otherwise (it keeps
     // what is not symmetric, such as a mug's handle, where the depth is good).
-    let lathe = match prior {
+    let built = match prior {
         tsdf::Prior::Revolve { cx, cy } if estimated => tsdf::lathe(&above, cx, cy, 0.004, cfg.voxel_m),
         _ => None,
     };
     // A surface of revolution much wider than the object looks across the line of sight
     // (where the depth's errors barely move a point) is not the object: an axis fitted to a
     // box's corner. With `auto`, such an object is extruded instead.
-    let lathe = lathe.filter(|m| {
+    let plausible = |m: &TriMesh| {
         let cams = views.iter().map(|v| (object_from_world * v.world_from_camera).translation.vector).sum::<Vector3<f64>>()
             / views.len().max(1) as f64;
         let c = above.iter().sum::<Vector3<f64>>() / above.len().max(1) as f64;
@@ -934,15 +934,19 @@ fn reconstruct(
         let mut lateral: Vec<f64> = above.iter().map(|p| p.xy().dot(&across)).collect();
         lateral.sort_by(f64::total_cmp);
         let span = lateral[(lateral.len() - 1) * 98 / 100] - lateral[(lateral.len() - 1) * 2 / 100];
-        let width = m.bbox().map_or(0.0, |(lo, hi)| hi[0] - lo[0]);
-        let plausible = width <= 1.5 * span + 0.01;
-        if !plausible && cfg.completion == Completion::Auto {
-            prior = tsdf::Prior::Extrude;
-            method = ShapeMethod::TsdfExtrude;
-            symmetric = false;
+        m.bbox().map_or(0.0, |(lo, hi)| hi[0] - lo[0]) <= 1.5 * span + 0.01
+    };
+    let lathe = match built {
+        Some(m) if !plausible(&m) => {
+            if cfg.completion == Completion::Auto {
+                prior = tsdf::Prior::Extrude;
+                method = ShapeMethod::TsdfExtrude;
+                symmetric = false;
+            }
+            None
         }
-        plausible
-    });
+        other => other,
+    };
     let mut mesh = match lathe {
         Some(m) => m,
         None => tsdf::extract(&vol, &tsdf::complete(&vol, prior)),

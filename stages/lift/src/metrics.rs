@@ -32,6 +32,11 @@ impl Placed {
         self.solid.query(p).distance.abs()
     }
 
+    /// Signed distance from world point `p` to the surface (m, negative inside): one query.
+    pub fn signed_distance(&self, p: &Vector3<f64>) -> f64 {
+        self.solid.signed_distance(p)
+    }
+
     /// Whether world point `p` is inside the (closed, outward-oriented) mesh.
     pub fn contains(&self, p: &Vector3<f64>) -> bool {
         self.solid.contains(p)
