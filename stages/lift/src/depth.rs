@@ -43,6 +43,10 @@ pub struct MvsConfig {
     pub min_margin: f32,
     /// Depth hypotheses span the fingertip depths ± this (m).
     pub depth_margin_m: f64,
+    /// The intensity matched: `"value"` (the largest of R, G, B: a saturated object keeps its
+    /// texture's full contrast) or `"luma"` (Rec. 601 grey, which dilutes a red or blue
+    /// object's texture to a third).
+    pub channel: String,
 }
 
 impl Default for MvsConfig {
@@ -57,6 +61,7 @@ impl Default for MvsConfig {
             max_baseline_m: 0.06,
             min_margin: 0.0,
             depth_margin_m: 0.3,
+            channel: "value".into(),
         }
     }
 }

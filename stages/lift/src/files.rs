@@ -1,6 +1,6 @@
 //! The stage on episode files (the I/O edge `hoi lift` and the Python package share): load an
 //! episode with its pixels and catalog meshes, run, and write `summary.json`, the meshes (PLY,
-//! object frame), the fused points (PLY, world) and the masks (PNG). Every file is written to a
+//! object frame), the fused points (PLY, world), the masks (PNG) and the fused depth (16-bit PNG, mm). Every file is written to a
 //! temporary name and renamed into place.
 
 use crate::{Config, Input, LiftError, LiftedObject, Output};
@@ -55,9 +55,13 @@ fn write_object(dir: &Path, o: &LiftedObject) -> Result<String, LiftError> {
     write_atomic(&dir.join(format!("{stem}.points.ply")), points_ply(&o.points).as_bytes())?;
     let masks = dir.join(format!("{stem}.masks"));
     std::fs::create_dir_all(&masks).map_err(|e| LiftError::Frames { path: masks.clone(), reason: format!("cannot create: {e}") })?;
-    for (f, m) in &o.masks {
+    let depths = dir.join(format!("{stem}.depth"));
+    std::fs::create_dir_all(&depths).map_err(|e| LiftError::Frames { path: depths.clone(), reason: format!("cannot create: {e}") })?;
+    let (w, h) = (o.width as u32, o.height as u32);
+    for ((f, m), d) in o.masks.iter().zip(&o.depths) {
         let img: Vec<u8> = m.iter().map(|v| v.saturating_mul(255)).collect();
-        write_atomic(&masks.join(format!("{f:06}.png")), &hoiprior_datasets::render::png8(o.width as u32, o.height as u32, 1, &img))?;
+        write_atomic(&masks.join(format!("{f:06}.png")), &hoiprior_datasets::render::png8(w, h, 1, &img))?;
+        write_atomic(&depths.join(format!("{f:06}.png")), &hoiprior_datasets::render::png_depth_mm(w, h, d))?;
     }
     Ok(mesh_name)
 }

@@ -18,6 +18,11 @@ impl Rgb {
     pub fn gray(&self) -> Vec<f32> {
         self.data.chunks_exact(3).map(|p| (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0).collect()
     }
+
+    /// HSV value in [0, 1]: the largest channel of each pixel.
+    pub fn value(&self) -> Vec<f32> {
+        self.data.chunks_exact(3).map(|p| p[0].max(p[1]).max(p[2]) as f32 / 255.0).collect()
+    }
 }
 
 /// Metric depth along the camera z axis (m); 0 where unknown.
@@ -110,4 +115,21 @@ pub fn decode_video(path: &Path, width: usize, height: usize, first: usize, last
         });
     }
     Ok(frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The value channel keeps a saturated colour's contrast, which luma dilutes.
+    #[test]
+    fn value_keeps_the_contrast_of_a_saturated_colour() {
+        // Two red pixels of different brightness, and a grey one.
+        let img = Rgb { width: 3, height: 1, data: vec![200, 20, 20, 100, 10, 10, 90, 90, 90] };
+        let v = img.value();
+        let l = img.gray();
+        assert!((v[0] - 200.0 / 255.0).abs() < 1e-6 && (v[1] - 100.0 / 255.0).abs() < 1e-6);
+        assert!((v[2] - l[2]).abs() < 1e-6, "grey: value and luma agree");
+        assert!((v[0] - v[1]) > 2.5 * (l[0] - l[1]), "red: value contrast {} against luma {}", v[0] - v[1], l[0] - l[1]);
+    }
 }

@@ -62,7 +62,7 @@ pub use depth::MvsConfig;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "lift";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.1.0";
+pub const VERSION: &str = "1.2.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -122,7 +122,9 @@ pub struct Config {
     pub completion: Completion,
     /// Interpreter for Python providers.
     pub python: String,
-    /// Frames this long before the transition are fused (s); the object is static there.
+    /// Frames this long before the transition are fused (s); the object must be static there.
+    /// Long enough to reach frames before the hand arrives: an object the hand hovers over
+    /// for the last second is seen unoccluded only earlier.
     pub window_s: f64,
     /// Number of frames fused (evenly spaced over the window, ending at the transition).
     pub views: usize,
@@ -168,6 +170,14 @@ pub struct Config {
     pub min_consistent_views: usize,
     /// ... within this fraction of the depth.
     pub consistency_tolerance: f64,
+    /// ... and a pixel that more than this many times as many other frames see past (their
+    /// depth at its point's pixel farther, beyond `consistency_tolerance`) as agree with it
+    /// floats in front of the scene: stereo smeared next to the moving hand (0 = no test).
+    pub max_free_space_ratio: f64,
+    /// Estimated depth: object pixels within this many pixels of a non-object pixel with depth
+    /// are dropped (window matching smears the object's depth over the background next to
+    /// its silhouette, by up to the window's half size; 0 = keep them).
+    pub edge_erosion_px: usize,
     /// Multi-view stereo settings.
     pub mvs: MvsConfig,
     /// RANSAC seed (deterministic outputs).
@@ -182,7 +192,7 @@ impl Default for Config {
             mesh: "auto".into(),
             completion: Completion::Auto,
             python: "python3".into(),
-            window_s: 1.5,
+            window_s: 3.0,
             views: 10,
             voxel_m: 0.002,
             truncation_voxels: 4.0,
@@ -204,6 +214,8 @@ impl Default for Config {
             min_hand_distance_m: 0.1,
             min_consistent_views: 3,
             consistency_tolerance: 0.005,
+            max_free_space_ratio: 1.0,
+            edge_erosion_px: 2,
             mvs: MvsConfig::default(),
             seed: 1,
         }
@@ -230,6 +242,9 @@ impl Config {
             if !(v.is_finite() && v > 0.0) {
                 return Err(LiftError::Config(format!("{name} must be a positive number, got {v}")));
             }
+        }
+        if !["value", "luma"].contains(&self.mvs.channel.as_str()) {
+            return Err(LiftError::Config(format!("mvs.channel must be \"value\" or \"luma\", got {:?}", self.mvs.channel)));
         }
         if self.views < 1 {
             return Err(LiftError::Config("views must be at least 1".into()));
@@ -285,6 +300,9 @@ pub struct LiftedObject {
     pub points: Vec<[f32; 3]>,
     /// Object masks of the fused frames (`1` = object), with their frame index.
     pub masks: Vec<(usize, Vec<u8>)>,
+    /// Metric depth of the fused frames (m along the optical axis, 0 = none), as fused (after
+    /// the consistency filter for estimated depth), in the order of `masks`.
+    pub depths: Vec<Vec<f32>>,
     pub width: usize,
     pub height: usize,
 }
@@ -526,7 +544,7 @@ fn lift_one(
         ));
     }
     if cfg.min_consistent_views > 0 && prov.depth.name() != "channel" && depths.len() > cfg.min_consistent_views {
-        consistency_filter(k, &mut depths, cfg.min_consistent_views, cfg.consistency_tolerance);
+        consistency_filter(k, &mut depths, cfg.min_consistent_views, cfg.consistency_tolerance, cfg.max_free_space_ratio);
     }
     let depth_points: usize = depths.iter().map(|d| d.2.valid()).sum();
     times.depth_s += t0.elapsed().as_secs_f64();
@@ -591,14 +609,18 @@ fn lift_one(
     let prompts = Prompts { fingertips: tips.clone(), center, support, plane_tolerance };
 
     // Masks.
+    let estimated = prov.depth.name() != "channel";
     let mut observed: Vec<ObservedView> = Vec::with_capacity(depths.len());
     let mut counts = Vec::with_capacity(depths.len());
     for (f, pose, d) in depths {
         let bones = bones_at(f);
         let req = MaskRequest { frame: f, k, world_from_camera: pose, depth: &d, prompts: &prompts, hand_bones: &bones };
-        let m = prov.mask.mask(&req, input.frames)?;
+        let mut m = prov.mask.mask(&req, input.frames)?;
         if m.len() != k.width * k.height {
             return Err(LiftError::Provider { provider: prov.mask.name(), reason: format!("frame {f}: mask has {} pixels", m.len()) });
+        }
+        if estimated && cfg.edge_erosion_px > 0 {
+            erode_at_depth_edges(&mut m, &d, cfg.edge_erosion_px);
         }
         counts.push(m.iter().zip(&d.data).filter(|(m, z)| **m == 1 && **z > 0.0).count());
         observed.push(ObservedView { frame: f, world_from_camera: pose, depth: d, mask: m });
@@ -789,6 +811,7 @@ fn lift_one(
         mesh,
         world_from_object,
         points: points.iter().step_by(step).map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
+        depths: observed.iter().map(|v| v.depth.data.clone()).collect(),
         masks: observed.into_iter().map(|v| (v.frame, v.mask)).collect(),
         width: k.width,
         height: k.height,
@@ -799,8 +822,32 @@ fn lift_one(
 /// projected into the other fused frames, agrees with their depth within `tol` (relative) in
 /// at least `min_views` of them. The object is static before the grasp, so mismatches are
 /// stereo outliers (or the moving hand, which the mask drops anyway).
-fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::Depth)], min_views: usize, tol: f64) {
+/// Drop object pixels within `e` pixels (square neighbourhood) of a pixel that has depth and is
+/// not the object: the silhouette, where window matching smears depth. Holes in the depth do
+/// not erode.
+fn erode_at_depth_edges(mask: &mut [u8], depth: &image::Depth, e: usize) {
+    let (w, h) = (depth.width, depth.height);
+    let edge: Vec<bool> = (0..w * h).map(|i| mask[i] != 1 && depth.data[i] > 0.0).collect();
+    let src = mask.to_vec();
+    for v in 0..h {
+        for u in 0..w {
+            if src[v * w + u] != 1 {
+                continue;
+            }
+            let near =
+                (v.saturating_sub(e)..(v + e + 1).min(h)).any(|y| (u.saturating_sub(e)..(u + e + 1).min(w)).any(|x| edge[y * w + x]));
+            if near {
+                mask[v * w + u] = 0;
+            }
+        }
+    }
+}
+
+/// Keep a pixel of estimated depth when at least `min_views` other frames agree with it and
+/// (with `free_ratio` > 0) no more than `free_ratio` times as many see past it.
+fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::Depth)], min_views: usize, tol: f64, free_ratio: f64) {
     let snapshot: Vec<(Isometry3<f64>, image::Depth)> = depths.iter().map(|d| (d.1.inverse(), d.2.clone())).collect();
+    let others: Vec<(Isometry3<f64>, &image::Depth)> = snapshot.iter().map(|(inv, d)| (*inv, d)).collect();
     for (i, (_, pose, d)) in depths.iter_mut().enumerate() {
         for v in 0..k.height {
             for u in 0..k.width {
@@ -809,25 +856,35 @@ fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::
                     continue;
                 }
                 let x = *pose * pt(&k.unproject(u, v, z));
-                let mut agree = 0;
-                for (j, (inv, other)) in snapshot.iter().enumerate() {
-                    if j == i {
-                        continue;
-                    }
-                    let c = (inv * x).coords;
-                    if let Some((pu, pv)) = k.project(&c).and_then(|(a, b)| k.pixel(a, b)) {
-                        let dz = other.data[pv * k.width + pu] as f64;
-                        if dz > 0.0 && (dz - c.z).abs() < tol * c.z {
-                            agree += 1;
-                        }
-                    }
-                }
-                if agree < min_views {
+                let (agree, past) = depth_votes(k, &others, &x, tol, Some(i));
+                if agree < min_views || (free_ratio > 0.0 && past as f64 > free_ratio * agree as f64) {
                     d.data[v * k.width + u] = 0.0;
                 }
             }
         }
     }
+}
+
+/// How many of the depth maps (`(camera_from_world, depth)`, all but `skip`) see the world
+/// point `x` (their depth at its pixel within `tol` × its depth), and how many see past it
+/// (farther by more than that).
+fn depth_votes(k: &Pinhole, depths: &[(Isometry3<f64>, &image::Depth)], x: &Point3<f64>, tol: f64, skip: Option<usize>) -> (usize, usize) {
+    let (mut agree, mut past) = (0, 0);
+    for (j, (inv, other)) in depths.iter().enumerate() {
+        if Some(j) == skip {
+            continue;
+        }
+        let c = (inv * x).coords;
+        if let Some((pu, pv)) = k.project(&c).and_then(|(a, b)| k.pixel(a, b)) {
+            let dz = other.data[pv * k.width + pu] as f64;
+            if dz > 0.0 && (dz - c.z).abs() < tol * c.z {
+                agree += 1;
+            } else if dz > c.z * (1.0 + tol) {
+                past += 1;
+            }
+        }
+    }
+    (agree, past)
 }
 
 /// Fraction of mesh vertices within `tol` of an observed point.
@@ -961,4 +1018,72 @@ fn reconstruct(
     }
     times.meshing_s += t0.elapsed().as_secs_f64();
     (mesh, world_from_object, method, fit.map(|f| f.median_residual), symmetric)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn k() -> Pinhole {
+        Pinhole { width: 40, height: 30, fx: 40.0, fy: 40.0, cx: 20.0, cy: 15.0 }
+    }
+
+    /// Silhouette pixels next to background depth are dropped; pixels next to a depth hole
+    /// are not.
+    #[test]
+    fn erosion_takes_the_silhouette_next_to_depth_not_next_to_holes() {
+        let k = k();
+        let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
+        let mut mask = vec![0u8; k.width * k.height];
+        for v in 10..20 {
+            for u in 10..20 {
+                mask[v * k.width + u] = 1;
+            }
+        }
+        // A hole in the depth to the object's left.
+        for v in 0..k.height {
+            for u in 0..10 {
+                depth.data[v * k.width + u] = 0.0;
+            }
+        }
+        erode_at_depth_edges(&mut mask, &depth, 2);
+        let at = |u: usize, v: usize| mask[v * k.width + u];
+        assert_eq!(at(10, 15), 1, "next to the hole: kept");
+        assert_eq!(at(12, 12), 1, "two pixels in from the top: kept");
+        assert_eq!(at(12, 11), 0, "one pixel in from the top: dropped");
+        assert_eq!(at(18, 15), 0, "next to the right edge: dropped");
+        assert_eq!(at(17, 15), 1);
+        assert_eq!(mask.iter().filter(|m| **m == 1).count(), 6 * 8);
+    }
+
+    /// A pixel the other frames see past is dropped with a free-space ratio, kept without.
+    #[test]
+    fn the_consistency_filter_drops_points_the_other_frames_see_past() {
+        let k = k();
+        let frames = |float: bool| -> Vec<(usize, Isometry3<f64>, image::Depth)> {
+            (0..6)
+                .map(|i| {
+                    let pose = Isometry3::translation(0.01 * i as f64, 0.0, 0.0);
+                    let mut d = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
+                    // Frame 0 and 1 see a speck floating at 0.5 m in the middle; the others see
+                    // the wall at 1 m behind it.
+                    if float && i < 2 {
+                        for v in 14..17 {
+                            for u in 19..22 {
+                                d.data[v * k.width + u] = 0.5;
+                            }
+                        }
+                    }
+                    (i, pose, d)
+                })
+                .collect()
+        };
+        let mut with = frames(true);
+        consistency_filter(&k, &mut with, 1, 0.005, 1.0);
+        assert_eq!(with[0].2.data[15 * k.width + 20], 0.0, "seen past by 4, seen by 1: dropped");
+        assert!(with[3].2.data[15 * k.width + 20] > 0.0, "the wall is kept");
+        let mut without = frames(true);
+        consistency_filter(&k, &mut without, 1, 0.005, 0.0);
+        assert_eq!(without[0].2.data[15 * k.width + 20], 0.5, "no visibility test: kept");
+    }
 }

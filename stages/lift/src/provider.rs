@@ -110,7 +110,8 @@ impl MvsDepth {
     fn view(&mut self, frame: usize, pose: Isometry3<f64>, frames: &mut dyn FrameSource) -> Result<Option<&GrayView>, LiftError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = self.views.entry(frame) {
             let Some(rgb) = frames.rgb(frame)? else { return Ok(None) };
-            slot.insert(GrayView { frame, world_from_camera: pose, gray: rgb.gray() });
+            let gray = if self.cfg.channel == "luma" { rgb.gray() } else { rgb.value() };
+            slot.insert(GrayView { frame, world_from_camera: pose, gray });
         }
         Ok(self.views.get(&frame))
     }
