@@ -8,7 +8,8 @@
 //!   tracks), its pixels through a [`source::FrameSource`], the transitions to lift (hand,
 //!   frame; from the `transitions` stage), and optional catalog meshes.
 //! * Output ([`Output`]): per transition a [`LiftedObject`]: mesh in the object frame,
-//!   `T_world_from_object` at the transition, the masks and fused points (QA artifacts), and
+//!   `T_world_from_object` at the transition, the masks, fused depth maps and fused points (QA
+//!   artifacts), and
 //!   the quality figures of [`hoiprior_schemas::lift::LiftQuality`]; warnings (hand occludes too
 //!   much, too few depth points, mesh not closed, ...) go to the [`Reporter`].
 //! * Does not: fit hands to the object (that is `align`), track the object after the grasp
@@ -17,9 +18,11 @@
 //! Steps, each behind a provider ([`provider`]):
 //! 1. depth per fused frame — the recording's depth channel; else multi-view stereo from the
 //!    head's motion ([`depth`], metric through the camera poses, checked against the fingertips
-//!    at the grasp, which lie on the object); else a clear per-episode error;
+//!    at the grasp, which lie on the object; kept where other frames agree with it and do not
+//!    see past it); else a clear per-episode error;
 //! 2. support plane by RANSAC, then the object mask by region growing from the fingertips
-//!    ([`mask`]);
+//!    ([`mask`]), eroded at depth edges when the depth is estimated (stereo smears the object's
+//!    depth over the background beside its silhouette);
 //! 3. mesh — a catalog mesh registered by ICP when one fits ([`register`]), else TSDF fusion of
 //!    the masked depth with a shape prior for the unseen side ([`tsdf`]: revolve for
 //!    rotationally symmetric objects, extrude toward the support plane otherwise).
