@@ -1,7 +1,7 @@
 //! The stage on episode files (the I/O edge `hoi lift` and the Python package share): load an
 //! episode with its pixels and catalog meshes, run, and write `summary.json`, the meshes (PLY,
-//! object frame), the fused points (PLY, world), the masks (PNG) and the fused depth (16-bit PNG, mm). Every file is written to a
-//! temporary name and renamed into place.
+//! object frame), the fused points (PLY, world), the masks (PNG) and the fused depth (16-bit
+//! PNG, mm). Every file is written to a temporary name and renamed into place.
 
 use crate::{Config, Input, LiftError, LiftedObject, Output};
 use hoiprior_core::mesh::TriMesh;

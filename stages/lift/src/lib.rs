@@ -487,13 +487,15 @@ fn lift_one(
     if window.is_empty() {
         return Err(episode_err(format!("no camera pose in frames {first}..={frame}")));
     }
+    // Depth estimated from the pixels (stereo, a learned provider) rather than recorded.
+    let estimated = prov.depth.name() != "channel";
     // Estimated depth is unreliable on the moving hand, whose pixels can land near the object:
     // fuse only frames where the hand is still away from where it will grasp (when enough are).
     let bones_at = |f: usize| -> Vec<(Vector3<f64>, Vector3<f64>)> {
         Side::BOTH.iter().flat_map(|s| ep.hand(*s).get(f).map(|h| hand_segments(h, cfg.min_confidence)).unwrap_or_default()).collect()
     };
     let mut fusable = window.clone();
-    if cfg.min_hand_distance_m > 0.0 && prov.depth.name() != "channel" {
+    if cfg.min_hand_distance_m > 0.0 && estimated {
         let away: Vec<(usize, Isometry3<f64>)> = window
             .iter()
             .copied()
@@ -546,7 +548,7 @@ fn lift_one(
             Some(frame),
         ));
     }
-    if cfg.min_consistent_views > 0 && prov.depth.name() != "channel" && depths.len() > cfg.min_consistent_views {
+    if cfg.min_consistent_views > 0 && estimated && depths.len() > cfg.min_consistent_views {
         consistency_filter(k, &mut depths, cfg.min_consistent_views, cfg.consistency_tolerance, cfg.max_free_space_ratio);
     }
     let depth_points: usize = depths.iter().map(|d| d.2.valid()).sum();
@@ -612,7 +614,6 @@ fn lift_one(
     let prompts = Prompts { fingertips: tips.clone(), center, support, plane_tolerance };
 
     // Masks.
-    let estimated = prov.depth.name() != "channel";
     let mut observed: Vec<ObservedView> = Vec::with_capacity(depths.len());
     let mut counts = Vec::with_capacity(depths.len());
     for (f, pose, d) in depths {
@@ -763,7 +764,7 @@ fn lift_one(
         match chosen {
             Some(c) => (c.0, c.1, c.2, c.3, None, false),
             None => {
-                let r = reconstruct(cfg, k, &observed, &points, depth_source != "channel", &support, noise, times);
+                let r = reconstruct(cfg, k, &observed, &points, estimated, &support, noise, times);
                 (r.0, r.1, r.2, format!("object-{}-{frame}", side.as_str()), r.3, r.4)
             }
         }
@@ -809,22 +810,19 @@ fn lift_one(
         frames: observed.iter().map(|v| v.frame).collect(),
     };
     let step = (points.len() / 20_000).max(1);
+    let (masks, depths) = observed.into_iter().map(|v| ((v.frame, v.mask), v.depth.data)).unzip();
     Ok(LiftedObject {
         record,
         mesh,
         world_from_object,
         points: points.iter().step_by(step).map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
-        depths: observed.iter().map(|v| v.depth.data.clone()).collect(),
-        masks: observed.into_iter().map(|v| (v.frame, v.mask)).collect(),
+        masks,
+        depths,
         width: k.width,
         height: k.height,
     })
 }
 
-/// Multi-view consistency (as in COLMAP's fusion): a depth pixel is kept when its point,
-/// projected into the other fused frames, agrees with their depth within `tol` (relative) in
-/// at least `min_views` of them. The object is static before the grasp, so mismatches are
-/// stereo outliers (or the moving hand, which the mask drops anyway).
 /// Drop object pixels within `e` pixels (square neighbourhood) of a pixel that has depth and is
 /// not the object: the silhouette, where window matching smears depth. Holes in the depth do
 /// not erode.
@@ -846,11 +844,13 @@ fn erode_at_depth_edges(mask: &mut [u8], depth: &image::Depth, e: usize) {
     }
 }
 
-/// Keep a pixel of estimated depth when at least `min_views` other frames agree with it and
-/// (with `free_ratio` > 0) no more than `free_ratio` times as many see past it.
+/// Multi-view consistency (as in COLMAP's fusion): a depth pixel is kept when its point,
+/// projected into the other fused frames, agrees with their depth within `tol` (relative) in
+/// at least `min_views` of them and (with `free_ratio` > 0) no more than `free_ratio` times as
+/// many see past it. The object is static before the grasp, so mismatches are stereo outliers
+/// (or the moving hand, which the mask drops anyway).
 fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::Depth)], min_views: usize, tol: f64, free_ratio: f64) {
     let snapshot: Vec<(Isometry3<f64>, image::Depth)> = depths.iter().map(|d| (d.1.inverse(), d.2.clone())).collect();
-    let others: Vec<(Isometry3<f64>, &image::Depth)> = snapshot.iter().map(|(inv, d)| (*inv, d)).collect();
     for (i, (_, pose, d)) in depths.iter_mut().enumerate() {
         for v in 0..k.height {
             for u in 0..k.width {
@@ -859,7 +859,7 @@ fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::
                     continue;
                 }
                 let x = *pose * pt(&k.unproject(u, v, z));
-                let (agree, past) = depth_votes(k, &others, &x, tol, Some(i));
+                let (agree, past) = depth_votes(k, &snapshot, &x, tol, i);
                 if agree < min_views || (free_ratio > 0.0 && past as f64 > free_ratio * agree as f64) {
                     d.data[v * k.width + u] = 0.0;
                 }
@@ -868,13 +868,13 @@ fn consistency_filter(k: &Pinhole, depths: &mut [(usize, Isometry3<f64>, image::
     }
 }
 
-/// How many of the depth maps (`(camera_from_world, depth)`, all but `skip`) see the world
-/// point `x` (their depth at its pixel within `tol` × its depth), and how many see past it
-/// (farther by more than that).
-fn depth_votes(k: &Pinhole, depths: &[(Isometry3<f64>, &image::Depth)], x: &Point3<f64>, tol: f64, skip: Option<usize>) -> (usize, usize) {
+/// How many of the depth maps (`(camera_from_world, depth)`, all but the `skip`th) see the
+/// world point `x` (their depth at its pixel within `tol` × its depth), and how many see past
+/// it (farther by more than that).
+fn depth_votes(k: &Pinhole, depths: &[(Isometry3<f64>, image::Depth)], x: &Point3<f64>, tol: f64, skip: usize) -> (usize, usize) {
     let (mut agree, mut past) = (0, 0);
     for (j, (inv, other)) in depths.iter().enumerate() {
-        if Some(j) == skip {
+        if j == skip {
             continue;
         }
         let c = (inv * x).coords;
