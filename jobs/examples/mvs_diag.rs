@@ -39,10 +39,20 @@ fn main() {
             .iter()
             .filter_map(|&i| ep.hand(hoiprior_schemas::Side::Right)[frame].keypoints[i].map(Vector3::from))
             .collect();
+        let hand_bones: std::collections::BTreeMap<usize, hoiprior_lift::geometry::Bones> = window
+            .iter()
+            .map(|(f, _)| {
+                let bones = hoiprior_schemas::Side::BOTH
+                    .iter()
+                    .flat_map(|s| ep.hand(*s).get(*f).map(|h| hoiprior_lift::geometry::hand_segments(h, 0.3)).unwrap_or_default())
+                    .collect();
+                (*f, bones)
+            })
+            .collect();
         let mut mvs = MvsDepth::new(cfg.clone());
         let (mut e_obj, mut e_cov, mut e_err, mut e_sgn) = (0, 0, Vec::new(), Vec::new());
         for &(f, pose) in window.iter().step_by(step) {
-            let req = DepthRequest { frame: f, k: &k, world_from_camera: pose, window: &window, anchors: &tips };
+            let req = DepthRequest { frame: f, k: &k, world_from_camera: pose, window: &window, anchors: &tips, hand_bones: &hand_bones };
             let Ok(d) = mvs.depth(&req, frames.as_mut()) else { continue };
             let ch = frames.depth(f).unwrap().unwrap();
             for v in 0..k.height {

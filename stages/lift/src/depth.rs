@@ -47,6 +47,9 @@ pub struct MvsConfig {
     /// texture's full contrast) or `"luma"` (Rec. 601 grey, which dilutes a red or blue
     /// object's texture to a third).
     pub channel: String,
+    /// A source pixel within this of a tracked hand bone (its projected capsule) shows the
+    /// hand, not the scene: that source is left out of the pixel's score (0: off).
+    pub hand_radius_m: f64,
 }
 
 impl Default for MvsConfig {
@@ -62,6 +65,7 @@ impl Default for MvsConfig {
             min_margin: 0.0,
             depth_margin_m: 0.3,
             channel: "value".into(),
+            hand_radius_m: 0.02,
         }
     }
 }
@@ -73,12 +77,46 @@ impl MvsConfig {
     }
 }
 
-/// A view for matching: grey image (0–1) and `T_world_from_camera`.
+/// A view for matching: grey image (0–1), `T_world_from_camera`, and where the tracked hands
+/// are in it (1 = hand; empty = not known).
 #[derive(Debug, Clone)]
 pub struct GrayView {
     pub frame: usize,
     pub world_from_camera: Isometry3<f64>,
     pub gray: Vec<f32>,
+    pub hand: Vec<u8>,
+}
+
+/// Pixels covered by the capsules of radius `radius` around the hand `bones` (world), seen
+/// from `world_from_camera`: each bone is sampled every 2 mm and a disc of the capsule's
+/// projected radius painted at each sample. Hand-written: a few hundred discs per frame.
+pub fn hand_pixels(k: &Pinhole, world_from_camera: &Isometry3<f64>, bones: &[(Vector3<f64>, Vector3<f64>)], radius: f64) -> Vec<u8> {
+    let (w, h) = (k.width, k.height);
+    let mut out = vec![0u8; w * h];
+    let inv = world_from_camera.inverse();
+    for (a, b) in bones {
+        let n = (((b - a).norm() / 0.002).ceil() as usize).max(1);
+        for i in 0..=n {
+            let x = a + (b - a) * (i as f64 / n as f64);
+            let c = (inv * nalgebra::Point3::from(x)).coords;
+            if c.z < 0.05 {
+                continue;
+            }
+            let Some((u, v)) = k.project(&c) else { continue };
+            let r = k.fx * radius / c.z;
+            let (y0, y1) = ((v - r).floor().max(0.0) as usize, ((v + r).ceil().max(0.0) as usize).min(h));
+            let (x0, x1) = ((u - r).floor().max(0.0) as usize, ((u + r).ceil().max(0.0) as usize).min(w));
+            for y in y0..y1 {
+                for xx in x0..x1 {
+                    let (du, dv) = (xx as f64 + 0.5 - u, y as f64 + 0.5 - v);
+                    if du * du + dv * dv <= r * r {
+                        out[y * w + xx] = 1;
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Summed-area table with one row and column of zeros in front.
@@ -199,10 +237,10 @@ pub fn plane_sweep(
     let inv_near = 1.0 / z_near;
     let inv_far = 1.0 / z_far;
     let inv_of = |p: usize| inv_far + (inv_near - inv_far) * p as f64 / (cfg.planes - 1) as f64;
-    let keep = sources.len().div_ceil(2);
     let mut volume = vec![f32::NEG_INFINITY; cfg.planes * rw * rh];
     let mut warped = vec![0.0f64; gw * gh];
     let mut valid = vec![0.0f64; gw * gh];
+    let mut hand_hit = vec![0.0f64; gw * gh];
     let mut per_source = vec![0.0f32; sources.len() * rw * rh];
     for p in 0..cfg.planes {
         let z = 1.0 / inv_of(p);
@@ -210,15 +248,20 @@ pub fn plane_sweep(
             let s_from_ref = s.world_from_camera.inverse() * reference.world_from_camera;
             let rot = s_from_ref.rotation.to_rotation_matrix().into_inner();
             let t = s_from_ref.translation.vector;
+            hand_hit.fill(0.0);
             for gy in 0..gh {
                 for gx in 0..gw {
                     let (u, v) = (gx0 + gx, gy0 + gy);
                     let ray = Vector3::new((u as f64 + 0.5 - k.cx) / k.fx, (v as f64 + 0.5 - k.cy) / k.fy, 1.0);
                     let q = rot * (ray * z) + t;
                     let i = gy * gw + gx;
-                    match k.project(&q).and_then(|(x, y)| bilinear(&s.gray, w, h, x, y)) {
-                        Some(val) => {
+                    match k.project(&q).and_then(|(x, y)| bilinear(&s.gray, w, h, x, y).map(|v| (v, x, y))) {
+                        Some((val, x, y)) => {
                             warped[i] = val as f64;
+                            let on_hand = !s.hand.is_empty() && s.hand[(y as usize).min(h - 1) * w + (x as usize).min(w - 1)] == 1;
+                            if on_hand {
+                                hand_hit[i] = 1.0;
+                            }
                             valid[i] = 1.0;
                         }
                         None => {
@@ -228,6 +271,7 @@ pub fn plane_sweep(
                     }
                 }
             }
+            let ih = Integral::new(gw, gh, |i| hand_hit[i]);
             let iw = Integral::new(gw, gh, |i| warped[i]);
             let iw2 = Integral::new(gw, gh, |i| warped[i] * warped[i]);
             let irw = Integral::new(gw, gh, |i| warped[i] * refg[i]);
@@ -236,7 +280,10 @@ pub fn plane_sweep(
                 for x in 0..rw {
                     let (a, b, c, d) = win(x + r, y + r);
                     let j = y * rw + x;
-                    let score = if iv.sum(a, b, c, d) < area - 0.5 || ref_std[j] < cfg.min_texture as f64 {
+                    let score = if ih.sum(a, b, c, d) > 0.5 {
+                        // The window lands on the hand in this source: no say.
+                        f32::NAN
+                    } else if iv.sum(a, b, c, d) < area - 0.5 || ref_std[j] < cfg.min_texture as f64 {
                         -1.0
                     } else {
                         let mw = iw.sum(a, b, c, d) / area;
@@ -248,13 +295,17 @@ pub fn plane_sweep(
                 }
             }
         }
-        // Robust aggregation: mean of the better half of the sources.
-        let mut scores = vec![0.0f32; sources.len()];
+        // Robust aggregation: mean of the better half of the sources that see the scene there
+        // (not the hand).
+        let mut scores = Vec::with_capacity(sources.len());
         for j in 0..rw * rh {
-            for si in 0..sources.len() {
-                scores[si] = per_source[si * rw * rh + j];
+            scores.clear();
+            scores.extend((0..sources.len()).map(|si| per_source[si * rw * rh + j]).filter(|s| !s.is_nan()));
+            if scores.is_empty() {
+                continue;
             }
             scores.sort_by(|a, b| b.total_cmp(a));
+            let keep = scores.len().div_ceil(2);
             volume[p * rw * rh + j] = scores[..keep].iter().sum::<f32>() / keep as f32;
         }
     }
@@ -328,7 +379,7 @@ mod tests {
             .map(|&x| Isometry3::from_parts(Translation3::new(x, 0.01 * x, 0.0), UnitQuaternion::identity()))
             .collect();
         let views: Vec<GrayView> =
-            cams.iter().enumerate().map(|(i, c)| GrayView { frame: i, world_from_camera: *c, gray: render(c) }).collect();
+            cams.iter().enumerate().map(|(i, c)| GrayView { frame: i, world_from_camera: *c, gray: render(c), hand: Vec::new() }).collect();
         let sources = pick_sources(&views[0], &views, &Vector3::new(0.0, 0.0, z), 2, 0.02, 0.1);
         assert_eq!(sources.len(), 2);
         let d = plane_sweep(&k, &views[0], &sources, [10, 10, 86, 62], 0.5, 1.3, &MvsConfig { window: 4, ..MvsConfig::default() });
@@ -339,5 +390,31 @@ mod tests {
         let median = err[err.len() / 2];
         let within = err.iter().filter(|e| **e < 0.01).count() as f64 / err.len() as f64;
         assert!(median < 0.006 && within > 0.9, "median depth error {median} m, {within} within 1 cm");
+
+        // Two more sources show a hand (noise) over the middle of the plane. Told where the
+        // hand is, the sweep leaves them out there; not told, they outvote the good source.
+        let hand_cam = |x: f64| Isometry3::from_parts(Translation3::new(x, 0.03, 0.0), UnitQuaternion::identity());
+        let bone = (Vector3::new(-0.05, 0.0, 0.4), Vector3::new(0.05, 0.0, 0.4));
+        let mut rng = hoiprior_core::rng::Lcg::new(3);
+        let handed = |c: Isometry3<f64>, i: usize, told: bool, rng: &mut hoiprior_core::rng::Lcg| {
+            let hand = hand_pixels(&k, &c, &[bone], 0.03);
+            let mut gray = render(&c);
+            for (g, h) in gray.iter_mut().zip(&hand) {
+                if *h == 1 {
+                    *g = rng.uniform() as f32;
+                }
+            }
+            GrayView { frame: i, world_from_camera: c, gray, hand: if told { hand } else { Vec::new() } }
+        };
+        let covered = hand_pixels(&k, &cams[0], &[bone], 0.03);
+        assert!(covered[36 * 96 + 48] == 1 && covered[5 * 96 + 5] == 0, "the bone's capsule covers the middle only");
+        let centre = |told: bool, rng: &mut hoiprior_core::rng::Lcg| {
+            let extra = [handed(hand_cam(0.04), 5, told, rng), handed(hand_cam(-0.04), 6, told, rng)];
+            let srcs = vec![&views[1], &extra[0], &extra[1]];
+            let d = plane_sweep(&k, &views[0], &srcs, [30, 26, 66, 46], 0.5, 1.3, &MvsConfig { window: 4, ..MvsConfig::default() });
+            d.data.iter().filter(|v| (**v as f64 - z).abs() < 0.01).count()
+        };
+        let (told, not_told) = (centre(true, &mut rng), centre(false, &mut rng));
+        assert!(told > 500 && not_told < told / 2, "{told} pixels right when told where the hand is, {not_told} when not");
     }
 }

@@ -101,6 +101,9 @@ pub fn fit_plane(points: &[Vector3<f64>]) -> Option<Plane> {
     Some(Plane { n, d: -n.dot(&c) })
 }
 
+/// Hand bones as segments (world, m).
+pub type Bones = Vec<(Vector3<f64>, Vector3<f64>)>;
+
 /// The bones of a tracked hand as capsule segments (parent → child keypoint, world).
 pub fn hand_segments(frame: &HandFrame, min_confidence: f32) -> Vec<(Vector3<f64>, Vector3<f64>)> {
     let ok = |i: usize| frame.keypoints.get(i).copied().flatten().filter(|_| frame.confidence.get(i).is_some_and(|c| *c >= min_confidence));

@@ -57,6 +57,7 @@ use provider::{
 };
 use serde::{Deserialize, Serialize};
 use source::FrameSource;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -145,6 +146,10 @@ pub struct Config {
     pub seed_radius_m: f64,
     /// Region growing joins neighbouring pixels closer than this in 3-D (m).
     pub connect_step_m: f64,
+    /// Colour refinement of the default mask: within the support plane's tolerance band, a
+    /// pixel joins the object when its chromaticity is within this Mahalanobis distance of the
+    /// object's (and nearer to it than to the table's); 0 turns it off.
+    pub colour_distance: f64,
     /// Keypoints below this confidence are ignored.
     pub min_confidence: f32,
     /// Fewer valid depth pixels than this over the fused frames is an error.
@@ -204,6 +209,7 @@ impl Default for Config {
             hand_clearance_m: 0.023,
             seed_radius_m: 0.035,
             connect_step_m: 0.012,
+            colour_distance: 3.0,
             min_confidence: 0.3,
             min_depth_points: 500,
             min_object_points: 200,
@@ -248,6 +254,9 @@ impl Config {
         }
         if !["value", "luma"].contains(&self.mvs.channel.as_str()) {
             return Err(LiftError::Config(format!("mvs.channel must be \"value\" or \"luma\", got {:?}", self.mvs.channel)));
+        }
+        if !(self.colour_distance >= 0.0 && self.colour_distance.is_finite()) {
+            return Err(LiftError::Config(format!("colour_distance must be zero or positive, got {}", self.colour_distance)));
         }
         if self.views < 1 {
             return Err(LiftError::Config("views must be at least 1".into()));
@@ -396,6 +405,7 @@ fn mask_params(cfg: &Config) -> MaskParams {
         hand_clearance: cfg.hand_clearance_m,
         seed_radius: cfg.seed_radius_m,
         connect_step: cfg.connect_step_m,
+        colour_distance: cfg.colour_distance,
     }
 }
 
@@ -522,8 +532,9 @@ fn lift_one(
     let t0 = Instant::now();
     let mut depths = Vec::with_capacity(views.len());
     let mut skipped = Vec::new();
+    let hand_bones: BTreeMap<usize, geometry::Bones> = window.iter().map(|(f, _)| (*f, bones_at(*f))).collect();
     for &(f, pose) in &views {
-        let req = DepthRequest { frame: f, k, world_from_camera: pose, window: &window, anchors: &tips };
+        let req = DepthRequest { frame: f, k, world_from_camera: pose, window: &window, anchors: &tips, hand_bones: &hand_bones };
         match prov.depth.depth(&req, input.frames) {
             Ok(d) if d.width == k.width && d.height == k.height => depths.push((f, pose, d)),
             Ok(d) => {
@@ -615,7 +626,6 @@ fn lift_one(
 
     // Masks.
     let mut observed: Vec<ObservedView> = Vec::with_capacity(depths.len());
-    let mut counts = Vec::with_capacity(depths.len());
     for (f, pose, d) in depths {
         let bones = bones_at(f);
         let req = MaskRequest { frame: f, k, world_from_camera: pose, depth: &d, prompts: &prompts, hand_bones: &bones };
@@ -626,9 +636,11 @@ fn lift_one(
         if estimated && cfg.edge_erosion_px > 0 {
             erode_at_depth_edges(&mut m, &d, cfg.edge_erosion_px);
         }
-        counts.push(m.iter().zip(&d.data).filter(|(m, z)| **m == 1 && **z > 0.0).count());
         observed.push(ObservedView { frame: f, world_from_camera: pose, depth: d, mask: m });
     }
+    fill_flat_object(k, &mut observed, &support, plane_tolerance);
+    let counts: Vec<usize> =
+        observed.iter().map(|v| v.mask.iter().zip(&v.depth.data).filter(|(m, z)| **m == 1 && **z > 0.0).count()).collect();
     times.mask_s += t0.elapsed().as_secs_f64();
     let object_points: usize = counts.iter().sum();
     if object_points < cfg.min_object_points {
@@ -823,6 +835,56 @@ fn lift_one(
     })
 }
 
+/// A flat object (four fifths of its measured mask pixels lower than twice the support plane's
+/// tolerance, as a spatula lying on the table): its mask pixels without depth (the colour
+/// refinement adds them, stereo leaves holes on thin parts such as a handle) get the depth of
+/// the plane raised to the object's median measured height (at most the tolerance), so fusion
+/// sees the object's whole footprint. Other objects are left as they are: a hole on a can's side is not on the plane.
+fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, tolerance: f64) {
+    let mut heights = Vec::new();
+    let mut holes = 0usize;
+    for v in views.iter() {
+        for (i, (&m, &z)) in v.mask.iter().zip(&v.depth.data).enumerate() {
+            if m != 1 {
+                continue;
+            }
+            if z > 0.0 {
+                heights.push(support.distance(&(v.world_from_camera * pt(&k.unproject(i % k.width, i / k.width, z as f64))).coords));
+            } else {
+                holes += 1;
+            }
+        }
+    }
+    if holes == 0 || heights.len() < 20 {
+        return;
+    }
+    heights.sort_by(f64::total_cmp);
+    if heights[heights.len() * 4 / 5] >= 2.0 * tolerance {
+        return;
+    }
+    let top = heights[heights.len() / 2].clamp(0.002, tolerance);
+    let n = support.n;
+    // The ray's point at height `h` above the support plane.
+    let at_height = |origin: &Vector3<f64>, ray: &Vector3<f64>, h: f64| -> Option<Vector3<f64>> {
+        let denom = n.dot(ray);
+        let t = (h - support.distance(origin)) / denom;
+        (denom.abs() > 1e-9 && t > 0.0).then(|| origin + ray * t)
+    };
+    for v in views.iter_mut() {
+        let origin = v.world_from_camera.translation.vector;
+        let to_camera = v.world_from_camera.inverse();
+        for i in 0..v.mask.len() {
+            if v.mask[i] != 1 || v.depth.data[i] > 0.0 {
+                continue;
+            }
+            let ray = v.world_from_camera.rotation * k.unproject(i % k.width, i / k.width, 1.0);
+            if let Some(x) = at_height(&origin, &ray, top) {
+                v.depth.data[i] = (to_camera * pt(&x)).coords.z as f32;
+            }
+        }
+    }
+}
+
 /// Drop object pixels within `e` pixels (square neighbourhood) of a pixel that has depth and is
 /// not the object: the silhouette, where window matching smears depth. Holes in the depth do
 /// not erode.
@@ -952,16 +1014,19 @@ fn reconstruct(
         local.iter().filter(|p| p.z > cfg.plane_tolerance_m.max(3.0 * noise)).copied().step_by((local.len() / 20_000).max(1)).collect();
     let sym_tol = cfg.symmetry_tolerance_m.max(noise);
     let fit = tsdf::fit_axis(&above, 0.005, 4.0 * sym_tol);
-    let mut symmetric = fit.is_some_and(|f| {
-        f.median_residual < sym_tol
-            && f.inlier_fraction >= cfg.symmetry_min_inliers
-            && f.max_radius < cfg.roi_radius_m
-            && f.arc >= std::f64::consts::FRAC_PI_2
-            && f.cx > lo.x
-            && f.cx < hi.x
-            && f.cy > lo.y
-            && f.cy < hi.y
-    });
+    // A flat object (most of its points within the plane's band) is not fitted an axis: the
+    // few points above the band would make a thin spindle of it.
+    let mut symmetric = 2 * above.len() * (local.len() / 20_000).max(1) >= local.len()
+        && fit.is_some_and(|f| {
+            f.median_residual < sym_tol
+                && f.inlier_fraction >= cfg.symmetry_min_inliers
+                && f.max_radius < cfg.roi_radius_m
+                && f.arc >= std::f64::consts::FRAC_PI_2
+                && f.cx > lo.x
+                && f.cx < hi.x
+                && f.cy > lo.y
+                && f.cy < hi.y
+        });
     let (mut prior, mut method) = match cfg.completion {
         Completion::None => (tsdf::Prior::None, ShapeMethod::Tsdf),
         Completion::Extrude => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
@@ -1057,6 +1122,35 @@ mod tests {
         assert_eq!(at(18, 15), 0, "next to the right edge: dropped");
         assert_eq!(at(17, 15), 1);
         assert_eq!(mask.iter().filter(|m| **m == 1).count(), 6 * 8);
+    }
+
+    /// A flat object's mask pixels without depth get the plane's depth at the object's median
+    /// height; a tall object's are left alone.
+    #[test]
+    fn holes_in_a_flat_objects_mask_get_the_planes_depth() {
+        let k = k();
+        let view = |top: f32| {
+            let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
+            let mut mask = vec![0u8; k.width * k.height];
+            for v in 10..20 {
+                for u in 10..30 {
+                    mask[v * k.width + u] = 1;
+                    // The left half measured `top` above the plane (the camera looks along +z
+                    // at a plane 1 m away whose normal points back at it), the right half a hole.
+                    depth.data[v * k.width + u] = if u < 20 { 1.0 - top } else { 0.0 };
+                }
+            }
+            ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }
+        };
+        let plane = Plane { n: -Vector3::z(), d: 1.0 };
+        let mut flat = [view(0.004)];
+        fill_flat_object(&k, &mut flat, &plane, 0.006);
+        let z = flat[0].depth.data[15 * k.width + 25] as f64;
+        assert!((z - 0.996).abs() < 1e-4, "hole filled at the median height: depth {z}");
+        assert_eq!(flat[0].depth.data[5 * k.width + 5], 1.0, "outside the mask: untouched");
+        let mut tall = [view(0.05)];
+        fill_flat_object(&k, &mut tall, &plane, 0.006);
+        assert_eq!(tall[0].depth.data[15 * k.width + 25], 0.0, "a tall object's hole stays a hole");
     }
 
     /// A pixel the other frames see past is dropped with a free-space ratio, kept without.

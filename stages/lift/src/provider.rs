@@ -8,8 +8,8 @@
 //! (DepthAnything3, SAM3, SAM3D) plug in that way; the README has an example.
 
 use crate::LiftError;
-use crate::depth::{GrayView, MvsConfig, pick_sources, plane_sweep};
-use crate::geometry::Pinhole;
+use crate::depth::{GrayView, MvsConfig, hand_pixels, pick_sources, plane_sweep};
+use crate::geometry::{Bones, Pinhole};
 use crate::image::{Depth, Rgb};
 use crate::mask::{MaskParams, Prompts, object_mask};
 use crate::python::{Array, Worker};
@@ -72,6 +72,8 @@ pub struct DepthRequest<'a> {
     pub window: &'a [(usize, Isometry3<f64>)],
     /// Fingertips at the transition (world): where the object is, for depth ranges.
     pub anchors: &'a [Vector3<f64>],
+    /// Bones of both tracked hands (world) at the window's frames, where known.
+    pub hand_bones: &'a BTreeMap<usize, Bones>,
 }
 
 /// Metric depth of one frame.
@@ -107,11 +109,23 @@ impl MvsDepth {
         MvsDepth { cfg, views: BTreeMap::new() }
     }
 
-    fn view(&mut self, frame: usize, pose: Isometry3<f64>, frames: &mut dyn FrameSource) -> Result<Option<&GrayView>, LiftError> {
+    fn view(
+        &mut self,
+        frame: usize,
+        pose: Isometry3<f64>,
+        req: &DepthRequest<'_>,
+        frames: &mut dyn FrameSource,
+    ) -> Result<Option<&GrayView>, LiftError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = self.views.entry(frame) {
             let Some(rgb) = frames.rgb(frame)? else { return Ok(None) };
             let gray = if self.cfg.channel == "luma" { rgb.gray() } else { rgb.value() };
-            slot.insert(GrayView { frame, world_from_camera: pose, gray });
+            let hand = match req.hand_bones.get(&frame) {
+                Some(bones) if self.cfg.hand_radius_m > 0.0 && rgb.width == req.k.width && rgb.height == req.k.height => {
+                    hand_pixels(req.k, &pose, bones, self.cfg.hand_radius_m)
+                }
+                _ => Vec::new(),
+            };
+            slot.insert(GrayView { frame, world_from_camera: pose, gray, hand });
         }
         Ok(self.views.get(&frame))
     }
@@ -124,17 +138,32 @@ impl DepthProvider for MvsDepth {
     fn depth(&mut self, req: &DepthRequest<'_>, frames: &mut dyn FrameSource) -> Result<Depth, LiftError> {
         let desc = frames.describe();
         let reference = self
-            .view(req.frame, req.world_from_camera, frames)?
+            .view(req.frame, req.world_from_camera, req, frames)?
             .cloned()
             .ok_or_else(|| LiftError::Frames { path: desc.into(), reason: format!("frame {} has no image for stereo", req.frame) })?;
         let mut candidates = Vec::new();
         for &(f, pose) in req.window {
-            if let Some(v) = self.view(f, pose, frames)? {
+            if let Some(v) = self.view(f, pose, req, frames)? {
                 candidates.push(v.clone());
             }
         }
         let target = req.anchors.iter().sum::<Vector3<f64>>() / req.anchors.len().max(1) as f64;
-        let sources = pick_sources(&reference, &candidates, &target, self.cfg.sources, self.cfg.min_baseline_m, self.cfg.max_baseline_m);
+        // Sources where the hand hides little of the object come first (the hand approaches
+        // it, so the late frames of the window often cover it); the others fill up.
+        let (clear, covered): (Vec<GrayView>, Vec<GrayView>) =
+            candidates.into_iter().partition(|v| hand_cover(req.k, v, &target, 0.06) < 0.25);
+        let mut sources = pick_sources(&reference, &clear, &target, self.cfg.sources, self.cfg.min_baseline_m, self.cfg.max_baseline_m);
+        if sources.len() < self.cfg.sources {
+            let more = pick_sources(
+                &reference,
+                &covered,
+                &target,
+                self.cfg.sources - sources.len(),
+                self.cfg.min_baseline_m,
+                self.cfg.max_baseline_m,
+            );
+            sources.extend(more);
+        }
         if sources.is_empty() {
             return Err(LiftError::NoDepthAt {
                 provider: "mvs".into(),
@@ -170,6 +199,30 @@ impl DepthProvider for MvsDepth {
     }
 }
 
+/// The fraction of the disc of radius `radius` (m) around `target` (world), seen in `view`,
+/// that its hand mask covers (0 without a mask or when the target is out of view).
+fn hand_cover(k: &Pinhole, view: &GrayView, target: &Vector3<f64>, radius: f64) -> f64 {
+    if view.hand.is_empty() {
+        return 0.0;
+    }
+    let c = (view.world_from_camera.inverse() * Point3::from(*target)).coords;
+    let Some((u, v)) = k.project(&c).filter(|_| c.z > 0.05) else { return 0.0 };
+    let r = k.fx * radius / c.z;
+    let (mut hit, mut all) = (0usize, 0usize);
+    let (y0, y1) = ((v - r).floor().max(0.0) as usize, ((v + r).ceil().max(0.0) as usize).min(k.height));
+    let (x0, x1) = ((u - r).floor().max(0.0) as usize, ((u + r).ceil().max(0.0) as usize).min(k.width));
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let (du, dv) = (x as f64 + 0.5 - u, y as f64 + 0.5 - v);
+            if du * du + dv * dv <= r * r {
+                all += 1;
+                hit += view.hand[y * k.width + x] as usize;
+            }
+        }
+    }
+    hit as f64 / all.max(1) as f64
+}
+
 /// What a mask provider is asked.
 #[derive(Debug)]
 pub struct MaskRequest<'a> {
@@ -188,7 +241,8 @@ pub trait MaskProvider {
     fn mask(&mut self, req: &MaskRequest<'_>, frames: &mut dyn FrameSource) -> Result<Vec<u8>, LiftError>;
 }
 
-/// Depth region growing from the fingertips ([`crate::mask`]).
+/// Depth region growing from the fingertips, refined by colour in the support plane's band
+/// ([`crate::mask`]).
 #[derive(Debug)]
 pub struct DefaultMask(pub MaskParams);
 
@@ -196,8 +250,9 @@ impl MaskProvider for DefaultMask {
     fn name(&self) -> String {
         "default".into()
     }
-    fn mask(&mut self, req: &MaskRequest<'_>, _frames: &mut dyn FrameSource) -> Result<Vec<u8>, LiftError> {
-        Ok(object_mask(req.k, &req.world_from_camera, req.depth, req.prompts, req.hand_bones, &self.0).0)
+    fn mask(&mut self, req: &MaskRequest<'_>, frames: &mut dyn FrameSource) -> Result<Vec<u8>, LiftError> {
+        let rgb = if self.0.colour_distance > 0.0 { frames.rgb(req.frame)? } else { None };
+        Ok(object_mask(req.k, &req.world_from_camera, req.depth, rgb.as_ref(), req.prompts, req.hand_bones, &self.0).0)
     }
 }
 

@@ -278,7 +278,8 @@ pub fn complete(vol: &Volume, prior: Prior) -> Vec<f32> {
     let t = vol.trunc as f32;
     let cells: Vec<Cell> = (0..vol.len()).map(|i| vol.cell(i)).collect();
     let mut field = vec![t; vol.len()];
-    // Column rule (extrude): unknown below an observed inside voxel is inside.
+    // Column rule (extrude): unknown below an observed inside voxel is inside, down to the
+    // support plane.
     let extrude = |field: &mut Vec<f32>, cells: &[Cell]| {
         for j in 0..ny {
             for i in 0..nx {
@@ -296,7 +297,8 @@ pub fn complete(vol: &Volume, prior: Prior) -> Vec<f32> {
                             field[idx] = t;
                             below_surface = false;
                         }
-                        Cell::Unknown => field[idx] = if below_surface { -t } else { t },
+                        // Not below the support plane (the object frame's z = 0).
+                        Cell::Unknown => field[idx] = if below_surface && vol.center(i, j, kk).z >= 0.0 { -t } else { t },
                     }
                 }
             }
@@ -449,6 +451,33 @@ pub fn largest_component(verts: &[Vector3<f64>], tris: &[[u32; 3]]) -> hoiprior_
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The top of a 2 cm block seen from above, extruded: the solid goes down to the support
+    /// plane (z = 0), not into the volume's margin below it.
+    #[test]
+    fn extrusion_stops_at_the_support_plane() {
+        let k = Pinhole { width: 60, height: 60, fx: 150.0, fy: 150.0, cx: 30.0, cy: 30.0 };
+        let down = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let object_from_camera = Isometry3::from_parts(nalgebra::Translation3::new(0.0, 0.0, 0.3), down);
+        let (mut depth, mut mask) = (vec![0.0f32; 3600], vec![0u8; 3600]);
+        for v in 0..60 {
+            for u in 0..60 {
+                let ray = object_from_camera.rotation * k.unproject(u, v, 1.0);
+                let top = object_from_camera.translation.vector + ray * ((0.02 - 0.3) / ray.z);
+                let on = top.x.abs() < 0.015 && top.y.abs() < 0.015;
+                let h = if on { 0.02 } else { 0.0 };
+                let x = object_from_camera.translation.vector + ray * ((h - 0.3) / ray.z);
+                depth[v * 60 + u] = (object_from_camera.inverse() * nalgebra::Point3::from(x)).z as f32;
+                mask[v * 60 + u] = on as u8;
+            }
+        }
+        let mut vol = Volume::new(Vector3::new(-0.03, -0.03, -0.006), Vector3::new(0.03, 0.03, 0.04), 0.002, 0.008);
+        vol.integrate(&k, &object_from_camera.inverse(), &Depth { width: 60, height: 60, data: depth }, &mask);
+        let mesh = extract(&vol, &complete(&vol, Prior::Extrude));
+        let (lo, hi) = mesh.bbox().expect("a solid");
+        assert!(lo[2] > -0.0015 && lo[2] < 0.0015, "bottom at {} m", lo[2]);
+        assert!((hi[2] - 0.02).abs() < 0.003, "top at {} m", hi[2]);
+    }
 
     /// Noisy points on the seen third of a cylinder (radius 3 cm, 10 cm tall), a tenth of
     /// them 2 cm off (stereo's tails): the lathe keeps the median radius and the height.
