@@ -66,7 +66,7 @@ pub use depth::MvsConfig;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "lift";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.2.0";
+pub const VERSION: &str = "1.3.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
