@@ -18,11 +18,13 @@
 //! Steps, each behind a provider ([`provider`]):
 //! 1. depth per fused frame — the recording's depth channel; else multi-view stereo from the
 //!    head's motion ([`depth`], metric through the camera poses, checked against the fingertips
-//!    at the grasp, which lie on the object; kept where other frames agree with it and do not
-//!    see past it); else a clear per-episode error;
-//! 2. support plane by RANSAC, then the object mask by region growing from the fingertips
-//!    ([`mask`]), eroded at depth edges when the depth is estimated (stereo smears the object's
-//!    depth over the background beside its silhouette);
+//!    at the grasp, which lie on the object; sources chosen and scored where the tracked hand
+//!    does not cover the object; kept where other frames agree with it and do not see past
+//!    it); else a clear per-episode error;
+//! 2. support plane by RANSAC, then the object mask by region growing from the fingertips,
+//!    refined by colour where depth cannot decide ([`mask`]), eroded at depth edges when the
+//!    depth is estimated (stereo smears the object's depth over the background beside its
+//!    silhouette); a flat object's mask holes get the plane's depth;
 //! 3. mesh — a catalog mesh registered by ICP when one fits ([`register`]), else TSDF fusion of
 //!    the masked depth with a shape prior for the unseen side ([`tsdf`]: revolve for
 //!    rotationally symmetric objects, extrude toward the support plane otherwise).
@@ -146,9 +148,10 @@ pub struct Config {
     pub seed_radius_m: f64,
     /// Region growing joins neighbouring pixels closer than this in 3-D (m).
     pub connect_step_m: f64,
-    /// Colour refinement of the default mask: within the support plane's tolerance band, a
-    /// pixel joins the object when its chromaticity is within this Mahalanobis distance of the
-    /// object's (and nearer to it than to the table's); 0 turns it off.
+    /// Colour refinement of the default mask: a pixel connected to the object in the image
+    /// joins it when its depth cannot decide (within the support plane's band, or none) and its
+    /// chromaticity is within this Mahalanobis distance of the object's (and nearer to it than
+    /// to the table's); 0 turns it off.
     pub colour_distance: f64,
     /// Keypoints below this confidence are ignored.
     pub min_confidence: f32,
@@ -839,7 +842,8 @@ fn lift_one(
 /// tolerance, as a spatula lying on the table): its mask pixels without depth (the colour
 /// refinement adds them, stereo leaves holes on thin parts such as a handle) get the depth of
 /// the plane raised to the object's median measured height (at most the tolerance), so fusion
-/// sees the object's whole footprint. Other objects are left as they are: a hole on a can's side is not on the plane.
+/// sees the object's whole footprint. Other objects are left as they are: a hole on a can's
+/// side is not on the plane.
 fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, tolerance: f64) {
     let mut heights = Vec::new();
     let mut holes = 0usize;

@@ -6,9 +6,9 @@
 //! fingertips, above the support plane (found once per object by RANSAC), and clear of both
 //! hands; the mask is the set of candidates connected (3-D cells of `connect_step`) to seed
 //! pixels near a fingertip. Distractors, the table and the hand are therefore excluded without
-//! any learned model. Within the support plane's tolerance band, where depth cannot tell the
-//! object from the table, the RGB decides: band pixels with the object's chromaticity join the
-//! mask (see `colour_band`).
+//! any learned model. Where depth cannot tell the object from the table (within the support
+//! plane's tolerance band) or has holes (thin parts under stereo), the RGB decides: pixels of
+//! the object's chromaticity connected to it in the image join the mask (see `ColourTest`).
 
 use crate::depth::hand_pixels;
 use crate::geometry::{Pinhole, Plane, distance_to_segments};
@@ -35,13 +35,13 @@ pub struct MaskParams {
     pub hand_clearance: f64,
     pub seed_radius: f64,
     pub connect_step: f64,
-    /// Colour refinement: band pixels within this Mahalanobis distance of the object's
-    /// chromaticity join the mask (0: off).
+    /// Colour refinement: pixels within this Mahalanobis distance of the object's chromaticity
+    /// (and nearer to it than to the table's) join the mask; 0 turns it off.
     pub colour_distance: f64,
 }
 
 /// Object mask of one frame (1 = object) and the number of object pixels. With `rgb` and a
-/// positive `p.colour_distance`, the mask is refined by colour (see [`colour_band`]).
+/// positive `p.colour_distance`, the mask is refined by colour (see `ColourTest`).
 pub fn object_mask(
     k: &Pinhole,
     world_from_camera: &Isometry3<f64>,

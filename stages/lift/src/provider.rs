@@ -241,7 +241,7 @@ pub trait MaskProvider {
     fn mask(&mut self, req: &MaskRequest<'_>, frames: &mut dyn FrameSource) -> Result<Vec<u8>, LiftError>;
 }
 
-/// Depth region growing from the fingertips, refined by colour in the support plane's band
+/// Depth region growing from the fingertips, refined by colour where depth cannot decide
 /// ([`crate::mask`]).
 #[derive(Debug)]
 pub struct DefaultMask(pub MaskParams);
