@@ -91,8 +91,7 @@ pub struct GrayView {
 /// from `world_from_camera`: each bone is sampled every 2 mm and a disc of the capsule's
 /// projected radius painted at each sample. Hand-written: a few hundred discs per frame.
 pub fn hand_pixels(k: &Pinhole, world_from_camera: &Isometry3<f64>, bones: &[(Vector3<f64>, Vector3<f64>)], radius: f64) -> Vec<u8> {
-    let (w, h) = (k.width, k.height);
-    let mut out = vec![0u8; w * h];
+    let mut out = vec![0u8; k.width * k.height];
     let inv = world_from_camera.inverse();
     for (a, b) in bones {
         let n = (((b - a).norm() / 0.002).ceil() as usize).max(1);
@@ -103,16 +102,8 @@ pub fn hand_pixels(k: &Pinhole, world_from_camera: &Isometry3<f64>, bones: &[(Ve
                 continue;
             }
             let Some((u, v)) = k.project(&c) else { continue };
-            let r = k.fx * radius / c.z;
-            let (y0, y1) = ((v - r).floor().max(0.0) as usize, ((v + r).ceil().max(0.0) as usize).min(h));
-            let (x0, x1) = ((u - r).floor().max(0.0) as usize, ((u + r).ceil().max(0.0) as usize).min(w));
-            for y in y0..y1 {
-                for xx in x0..x1 {
-                    let (du, dv) = (xx as f64 + 0.5 - u, y as f64 + 0.5 - v);
-                    if du * du + dv * dv <= r * r {
-                        out[y * w + xx] = 1;
-                    }
-                }
+            for i in crate::geometry::disc_pixels(k, u, v, k.fx * radius / c.z) {
+                out[i] = 1;
             }
         }
     }

@@ -49,6 +49,24 @@ impl Plane {
     pub fn distance(&self, p: &Vector3<f64>) -> f64 {
         self.n.dot(p) + self.d
     }
+
+    /// Where the ray `origin + t·ray` (t > 0) is `h` above the plane; `None` when it is
+    /// parallel to the plane or gets there behind its origin.
+    pub fn ray_at_height(&self, origin: &Vector3<f64>, ray: &Vector3<f64>, h: f64) -> Option<Vector3<f64>> {
+        let denom = self.n.dot(ray);
+        let t = (h - self.distance(origin)) / denom;
+        (denom.abs() > 1e-9 && t > 0.0).then(|| origin + ray * t)
+    }
+}
+
+/// Row-major indices of the pixels whose centres lie within `r` pixels of (`u`, `v`).
+pub fn disc_pixels(k: &Pinhole, u: f64, v: f64, r: f64) -> impl Iterator<Item = usize> + '_ {
+    let (y0, y1) = ((v - r).floor().max(0.0) as usize, ((v + r).ceil().max(0.0) as usize).min(k.height));
+    let (x0, x1) = ((u - r).floor().max(0.0) as usize, ((u + r).ceil().max(0.0) as usize).min(k.width));
+    (y0..y1).flat_map(move |y| (x0..x1).map(move |x| (x, y))).filter_map(move |(x, y)| {
+        let (du, dv) = (x as f64 + 0.5 - u, y as f64 + 0.5 - v);
+        (du * du + dv * dv <= r * r).then_some(y * k.width + x)
+    })
 }
 
 /// RANSAC plane through `points` (seeded): the plane with most inliers within `tol`, refined by

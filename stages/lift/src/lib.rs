@@ -867,13 +867,6 @@ fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, to
         return;
     }
     let top = heights[heights.len() / 2].clamp(0.002, tolerance);
-    let n = support.n;
-    // The ray's point at height `h` above the support plane.
-    let at_height = |origin: &Vector3<f64>, ray: &Vector3<f64>, h: f64| -> Option<Vector3<f64>> {
-        let denom = n.dot(ray);
-        let t = (h - support.distance(origin)) / denom;
-        (denom.abs() > 1e-9 && t > 0.0).then(|| origin + ray * t)
-    };
     for v in views.iter_mut() {
         let origin = v.world_from_camera.translation.vector;
         let to_camera = v.world_from_camera.inverse();
@@ -882,7 +875,7 @@ fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, to
                 continue;
             }
             let ray = v.world_from_camera.rotation * k.unproject(i % k.width, i / k.width, 1.0);
-            if let Some(x) = at_height(&origin, &ray, top) {
+            if let Some(x) = support.ray_at_height(&origin, &ray, top) {
                 v.depth.data[i] = (to_camera * pt(&x)).coords.z as f32;
             }
         }

@@ -291,7 +291,6 @@ impl<'a> ColourTest<'a> {
     ) -> Vec<u8> {
         let (w, h) = (k.width, k.height);
         let origin = world_from_camera.translation.vector;
-        let n = prompts.support.n;
         let allowed = |i: usize| -> bool {
             if on_hand[i] == 1 {
                 return false;
@@ -300,13 +299,7 @@ impl<'a> ColourTest<'a> {
                 return cand[i] != 0;
             }
             let ray = world_from_camera.rotation * k.unproject(i % w, i / w, 1.0);
-            let denom = n.dot(&ray);
-            if denom.abs() < 1e-9 {
-                return false;
-            }
-            let t = -prompts.support.distance(&origin) / denom;
-            let x = origin + ray * t;
-            t > 0.0 && (x - prompts.center).norm() <= p.roi_radius
+            prompts.support.ray_at_height(&origin, &ray, 0.0).is_some_and(|x| (x - prompts.center).norm() <= p.roi_radius)
         };
         let mut out = vec![0u8; w * h];
         let mut stack = Vec::new();

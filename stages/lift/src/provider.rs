@@ -207,18 +207,10 @@ fn hand_cover(k: &Pinhole, view: &GrayView, target: &Vector3<f64>, radius: f64) 
     }
     let c = (view.world_from_camera.inverse() * Point3::from(*target)).coords;
     let Some((u, v)) = k.project(&c).filter(|_| c.z > 0.05) else { return 0.0 };
-    let r = k.fx * radius / c.z;
     let (mut hit, mut all) = (0usize, 0usize);
-    let (y0, y1) = ((v - r).floor().max(0.0) as usize, ((v + r).ceil().max(0.0) as usize).min(k.height));
-    let (x0, x1) = ((u - r).floor().max(0.0) as usize, ((u + r).ceil().max(0.0) as usize).min(k.width));
-    for y in y0..y1 {
-        for x in x0..x1 {
-            let (du, dv) = (x as f64 + 0.5 - u, y as f64 + 0.5 - v);
-            if du * du + dv * dv <= r * r {
-                all += 1;
-                hit += view.hand[y * k.width + x] as usize;
-            }
-        }
+    for i in crate::geometry::disc_pixels(k, u, v, k.fx * radius / c.z) {
+        all += 1;
+        hit += view.hand[i] as usize;
     }
     hit as f64 / all.max(1) as f64
 }
