@@ -41,6 +41,7 @@ pub mod metrics;
 pub mod provider;
 pub mod python;
 pub mod register;
+pub mod silhouette;
 pub mod source;
 pub mod tsdf;
 
@@ -68,7 +69,7 @@ pub use depth::MvsConfig;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "lift";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.3.0";
+pub const VERSION: &str = "1.4.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -189,6 +190,10 @@ pub struct Config {
     /// are dropped (window matching smears the object's depth over the background next to
     /// its silhouette, by up to the window's half size; 0 = keep them).
     pub edge_erosion_px: usize,
+    /// Estimated depth, symmetric objects: the axis and radii are fitted to the observed points
+    /// and the rays grazing the mask's sides together, a ray's residual scaled by this many
+    /// pixels (0 = points only).
+    pub silhouette_px: f64,
     /// Multi-view stereo settings.
     pub mvs: MvsConfig,
     /// RANSAC seed (deterministic outputs).
@@ -228,6 +233,7 @@ impl Default for Config {
             consistency_tolerance: 0.005,
             max_free_space_ratio: 1.0,
             edge_erosion_px: 2,
+            silhouette_px: 1.0,
             mvs: MvsConfig::default(),
             seed: 1,
         }
@@ -257,6 +263,9 @@ impl Config {
         }
         if !["value", "luma"].contains(&self.mvs.channel.as_str()) {
             return Err(LiftError::Config(format!("mvs.channel must be \"value\" or \"luma\", got {:?}", self.mvs.channel)));
+        }
+        if !(self.silhouette_px >= 0.0 && self.silhouette_px.is_finite()) {
+            return Err(LiftError::Config(format!("silhouette_px must be zero or positive, got {}", self.silhouette_px)));
         }
         if !(self.colour_distance >= 0.0 && self.colour_distance.is_finite()) {
             return Err(LiftError::Config(format!("colour_distance must be zero or positive, got {}", self.colour_distance)));
@@ -629,12 +638,20 @@ fn lift_one(
 
     // Masks.
     let mut observed: Vec<ObservedView> = Vec::with_capacity(depths.len());
+    let mut rays: Vec<silhouette::Ray> = Vec::new();
+    let mut ray_scale = 0.0;
     for (f, pose, d) in depths {
         let bones = bones_at(f);
         let req = MaskRequest { frame: f, k, world_from_camera: pose, depth: &d, prompts: &prompts, hand_bones: &bones };
         let mut m = prov.mask.mask(&req, input.frames)?;
         if m.len() != k.width * k.height {
             return Err(LiftError::Provider { provider: prov.mask.name(), reason: format!("frame {f}: mask has {} pixels", m.len()) });
+        }
+        if estimated && cfg.silhouette_px > 0.0 {
+            // The silhouette before the erosion below, which moves it inward.
+            let hand = depth::hand_pixels(k, &pose, &bones, 0.6 * cfg.hand_clearance_m);
+            rays.extend(silhouette::edge_rays(k, &pose, &m, &d.data, &hand, &center, &support.n));
+            ray_scale += (pose.translation.vector - center).norm() / k.fx;
         }
         if estimated && cfg.edge_erosion_px > 0 {
             erode_at_depth_edges(&mut m, &d, cfg.edge_erosion_px);
@@ -779,7 +796,9 @@ fn lift_one(
         match chosen {
             Some(c) => (c.0, c.1, c.2, c.3, None, false),
             None => {
-                let r = reconstruct(cfg, k, &observed, &points, estimated, &support, noise, times);
+                // A ray's scale: `silhouette_px` pixels at the object's mean distance.
+                let sigma_rays = cfg.silhouette_px * ray_scale / observed.len().max(1) as f64;
+                let r = reconstruct(cfg, k, &observed, &points, (&rays, sigma_rays), estimated, &support, noise, times);
                 (r.0, r.1, r.2, format!("object-{}-{frame}", side.as_str()), r.3, r.4)
             }
         }
@@ -839,13 +858,15 @@ fn lift_one(
 }
 
 /// A flat object (four fifths of its measured mask pixels lower than twice the support plane's
-/// tolerance, as a spatula lying on the table): its mask pixels without depth (the colour
+/// tolerance, as a spatula lying on the table, or five times as many holes as measured pixels
+/// with the median measured pixel that low): its mask pixels without depth (the colour
 /// refinement adds them, stereo leaves holes on thin parts such as a handle) get the depth of
-/// the plane raised to the object's median measured height (at most the tolerance), so fusion
+/// the plane raised to the median measured height within 1.5 cm of them (the object's median
+/// where fewer than 5 pixels are measured there; at most the tolerance), so fusion
 /// sees the object's whole footprint. Other objects are left as they are: a hole on a can's
 /// side is not on the plane.
 fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, tolerance: f64) {
-    let mut heights = Vec::new();
+    let mut measured = Vec::new();
     let mut holes = 0usize;
     for v in views.iter() {
         for (i, (&m, &z)) in v.mask.iter().zip(&v.depth.data).enumerate() {
@@ -853,20 +874,49 @@ fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, to
                 continue;
             }
             if z > 0.0 {
-                heights.push(support.distance(&(v.world_from_camera * pt(&k.unproject(i % k.width, i / k.width, z as f64))).coords));
+                measured.push((v.world_from_camera * pt(&k.unproject(i % k.width, i / k.width, z as f64))).coords);
             } else {
                 holes += 1;
             }
         }
     }
-    if holes == 0 || heights.len() < 20 {
+    if holes == 0 || measured.len() < 20 {
         return;
     }
+    let mut heights: Vec<f64> = measured.iter().map(|x| support.distance(x)).collect();
     heights.sort_by(f64::total_cmp);
-    if heights[heights.len() * 4 / 5] >= 2.0 * tolerance {
+    // A thin handle is mostly holes: its few measured pixels are its edges and the blade, so
+    // the 80th percentile can sit on a raised edge; five holes per measured pixel with a low
+    // median still says flat.
+    let mostly_holes = holes >= 5 * heights.len() && heights[heights.len() / 2] < 2.0 * tolerance;
+    if heights[heights.len() * 4 / 5] >= 2.0 * tolerance && !mostly_holes {
         return;
     }
-    let top = heights[heights.len() / 2].clamp(0.002, tolerance);
+    let median = heights[heights.len() / 2].clamp(0.002, tolerance);
+    // The height near each hole: the median of the measured pixels within `CELL` of it (in
+    // the plane), so a handle standing higher than the blade keeps its height.
+    const CELL: f64 = 0.015;
+    let frame = geometry::plane_frame(support, &measured[0]).inverse();
+    let cell = |x: &Vector3<f64>| {
+        let p = (frame * pt(x)).coords;
+        ((p.x / CELL).floor() as i64, (p.y / CELL).floor() as i64)
+    };
+    let mut cells: Vec<((i64, i64), f64)> = measured.iter().map(|x| (cell(x), support.distance(x))).collect();
+    cells.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let local = |x: &Vector3<f64>| -> f64 {
+        let (a, b) = cell(x);
+        let mut near: Vec<f64> = Vec::new();
+        for da in -1..=1 {
+            let lo = cells.partition_point(|c| c.0 < (a + da, b - 1));
+            let hi = cells.partition_point(|c| c.0 <= (a + da, b + 1));
+            near.extend(cells[lo..hi].iter().map(|c| c.1));
+        }
+        if near.len() < 5 {
+            return median;
+        }
+        near.sort_by(f64::total_cmp);
+        near[near.len() / 2].clamp(0.002, tolerance)
+    };
     for v in views.iter_mut() {
         let origin = v.world_from_camera.translation.vector;
         let to_camera = v.world_from_camera.inverse();
@@ -875,7 +925,8 @@ fn fill_flat_object(k: &Pinhole, views: &mut [ObservedView], support: &Plane, to
                 continue;
             }
             let ray = v.world_from_camera.rotation * k.unproject(i % k.width, i / k.width, 1.0);
-            if let Some(x) = support.ray_at_height(&origin, &ray, top) {
+            let Some(x) = support.ray_at_height(&origin, &ray, median) else { continue };
+            if let Some(x) = support.ray_at_height(&origin, &ray, local(&x)) {
                 v.depth.data[i] = (to_camera * pt(&x)).coords.z as f32;
             }
         }
@@ -974,6 +1025,7 @@ fn reconstruct(
     k: &Pinhole,
     views: &[ObservedView],
     points: &[Vector3<f64>],
+    (rays, sigma_rays): (&[silhouette::Ray], f64),
     estimated: bool,
     support: &Plane,
     noise: f64,
@@ -1024,16 +1076,40 @@ fn reconstruct(
                 && f.cy > lo.y
                 && f.cy < hi.y
         });
+    // Estimated depth: the axis from the points and the silhouette's grazing rays together
+    // (see `silhouette`); the points' circle fit alone otherwise.
+    let revolve = |f: tsdf::AxisFit| -> (tsdf::Prior, Option<silhouette::AxisProfile>) {
+        let refined = (estimated && sigma_rays > 0.0 && rays.len() >= 20)
+            .then(|| {
+                let mut zs: Vec<f64> = above.iter().map(|p| p.z).collect();
+                zs.sort_by(f64::total_cmp);
+                let top = *zs.get((zs.len().max(1) - 1) * 99 / 100)?;
+                let local: Vec<silhouette::Ray> = rays.iter().map(|r| r.transformed(&object_from_world)).collect();
+                silhouette::refine_axis(&above, &local, f.cx, f.cy, 0.004, top, noise.max(0.002), sigma_rays)
+            })
+            .flatten()
+            .filter(|a| a.rays_used >= 20);
+        match refined {
+            Some(a) => (tsdf::Prior::Revolve { cx: a.cx, cy: a.cy }, Some(a)),
+            None => (tsdf::Prior::Revolve { cx: f.cx, cy: f.cy }, None),
+        }
+    };
+    let mut profile = None;
     let (mut prior, mut method) = match cfg.completion {
         Completion::None => (tsdf::Prior::None, ShapeMethod::Tsdf),
         Completion::Extrude => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
         Completion::Revolve => match fit {
-            Some(f) => (tsdf::Prior::Revolve { cx: f.cx, cy: f.cy }, ShapeMethod::TsdfRevolve),
+            Some(f) => {
+                let (p, a) = revolve(f);
+                profile = a;
+                (p, ShapeMethod::TsdfRevolve)
+            }
             None => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
         },
         Completion::Auto if symmetric => {
-            let f = fit.expect("symmetric implies a fit");
-            (tsdf::Prior::Revolve { cx: f.cx, cy: f.cy }, ShapeMethod::TsdfRevolve)
+            let (p, a) = revolve(fit.expect("symmetric implies a fit"));
+            profile = a;
+            (p, ShapeMethod::TsdfRevolve)
         }
         Completion::Auto => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
     };
@@ -1041,7 +1117,10 @@ fn reconstruct(
     // revolution from the observed points' median radii; the TSDF profile otherwise (it keeps
     // what is not symmetric, such as a mug's handle, where the depth is good).
     let built = match prior {
-        tsdf::Prior::Revolve { cx, cy } if estimated => tsdf::lathe(&above, cx, cy, 0.004, cfg.voxel_m),
+        tsdf::Prior::Revolve { cx, cy } if estimated => match &profile {
+            Some(a) => tsdf::revolve_profile(&a.radii, a.slice, a.top, cx, cy, cfg.voxel_m),
+            None => tsdf::lathe(&above, cx, cy, 0.004, cfg.voxel_m),
+        },
         _ => None,
     };
     // A surface of revolution much wider than the object looks across the line of sight
@@ -1148,6 +1227,61 @@ mod tests {
         let mut tall = [view(0.05)];
         fill_flat_object(&k, &mut tall, &plane, 0.006);
         assert_eq!(tall[0].depth.data[15 * k.width + 25], 0.0, "a tall object's hole stays a hole");
+    }
+
+    /// A thin handle: few measured pixels, a third of them on a raised edge (so the 80th
+    /// percentile is not low), most of the mask holes; the median is low, so it is filled.
+    #[test]
+    fn a_mask_mostly_of_holes_with_a_low_median_is_flat() {
+        let k = k();
+        let view = |measured: usize| {
+            let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
+            let mut mask = vec![0u8; k.width * k.height];
+            let mut n = 0;
+            for v in 10..20 {
+                for u in 10..30 {
+                    mask[v * k.width + u] = 1;
+                    depth.data[v * k.width + u] = if n < measured { if n % 3 == 0 { 0.98 } else { 0.996 } } else { 0.0 };
+                    n += 1;
+                }
+            }
+            ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }
+        };
+        let plane = Plane { n: -Vector3::z(), d: 1.0 };
+        let mut thin = [view(30)];
+        fill_flat_object(&k, &mut thin, &plane, 0.006);
+        let z = thin[0].depth.data[19 * k.width + 29] as f64;
+        assert!((z - 0.996).abs() < 1e-4, "170 holes for 30 measured: filled, depth {z}");
+        let mut half = [view(100)];
+        fill_flat_object(&k, &mut half, &plane, 0.006);
+        assert_eq!(half[0].depth.data[19 * k.width + 29], 0.0, "as many holes as measured, raised p80: left alone");
+    }
+
+    /// Holes take the height measured near them: beside a part measured 10 mm up (a handle),
+    /// 10 mm; beside one measured 4 mm up (a blade), 4 mm.
+    #[test]
+    fn a_flat_objects_holes_take_the_height_measured_near_them() {
+        // 2.5 mm pixels at the plane 1 m away.
+        let k = Pinhole { fx: 400.0, fy: 400.0, ..k() };
+        let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
+        let mut mask = vec![0u8; k.width * k.height];
+        for v in 10..20 {
+            for u in 0..40 {
+                mask[v * k.width + u] = 1;
+                // Measured columns 0–4 at 4 mm, 35–39 at 10 mm; holes between.
+                depth.data[v * k.width + u] = match u {
+                    0..5 => 0.996,
+                    35..40 => 0.99,
+                    _ => 0.0,
+                };
+            }
+        }
+        let mut views = [ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }];
+        let plane = Plane { n: -Vector3::z(), d: 1.0 };
+        fill_flat_object(&k, &mut views, &plane, 0.012);
+        let z = |u: usize| views[0].depth.data[15 * k.width + u] as f64;
+        assert!((z(6) - 0.996).abs() < 1e-4, "next to the blade: depth {}", z(6));
+        assert!((z(33) - 0.99).abs() < 1e-4, "next to the handle: depth {}", z(33));
     }
 
     /// A pixel the other frames see past is dropped with a free-space ratio, kept without.

@@ -53,7 +53,9 @@ pub fn object_mask(
 ) -> (Vec<u8>, usize) {
     let (w, h) = (k.width, k.height);
     let mut world = vec![Vector3::zeros(); w * h];
-    // Per pixel: 0 not a candidate, 1 above the support plane, 2 within its tolerance band.
+    // Per pixel: 0 not a candidate, 1 above the support plane, 2 within its tolerance band, 3
+    // within the hand clearance (not grown from, but colour may take it: tracking noise makes
+    // the clearance wide, and a handle under the fingers lies within it).
     let mut cand = vec![0u8; w * h];
     let tol = p.plane_tolerance.max(prompts.plane_tolerance);
     for v in 0..h {
@@ -69,10 +71,11 @@ pub fn object_mask(
             if (x - prompts.center).norm() > p.roi_radius || height < -tol {
                 continue;
             }
+            world[i] = x;
             if distance_to_segments(&x, hand_bones) < p.hand_clearance {
+                cand[i] = 3;
                 continue;
             }
-            world[i] = x;
             cand[i] = if height < tol { 2 } else { 1 };
         }
     }
@@ -273,8 +276,8 @@ impl<'a> ColourTest<'a> {
 
     /// The refined mask: the depth mask less its table-coloured pixels (window matching
     /// fattens the silhouette onto the table; a hand's pixels slip past its tracked bones), plus the object-coloured pixels
-    /// connected to it or to the fingertips in the image (4-neighbours), not on the tracked
-    /// hand's pixels (`on_hand`), that are candidates by depth, or that have no depth and whose
+    /// connected to it or to the fingertips in the image (4-neighbours, also across the tracked
+    /// hand's pixels `on_hand`, which are never the object), that are candidates by depth, or that have no depth and whose
     /// ray meets the support plane inside the ROI. Those have no depth; the stage gives them the plane's (see `lift_one`).
     #[allow(clippy::too_many_arguments)]
     fn refine(
@@ -295,8 +298,10 @@ impl<'a> ColourTest<'a> {
             if on_hand[i] == 1 {
                 return false;
             }
-            if depth.data[i] > 0.0 {
-                return cand[i] != 0;
+            // Depth that makes the pixel a candidate decides; depth that does not (below the
+            // plane, off in the distance: stereo's mismatches on a thin handle) has no say.
+            if depth.data[i] > 0.0 && cand[i] != 0 {
+                return true;
             }
             let ray = world_from_camera.rotation * k.unproject(i % w, i / w, 1.0);
             prompts.support.ray_at_height(&origin, &ray, 0.0).is_some_and(|x| (x - prompts.center).norm() <= p.roi_radius)
@@ -310,14 +315,41 @@ impl<'a> ColourTest<'a> {
                 stack.push(i);
             }
         }
+        // The fill passes under the hand (its pixels are visited, marked 2, never the object):
+        // a handle the hand lies across continues on the hand's other side. Within 2 pixels of
+        // the hand it also passes pixels of neither colour (the hand's shadow, its blended
+        // edge).
+        let mut ring = on_hand.to_vec();
+        for i in (0..w * h).filter(|&i| on_hand[i] == 1) {
+            let (u, v) = (i % w, i / w);
+            for y in v.saturating_sub(2)..(v + 3).min(h) {
+                for x in u.saturating_sub(2)..(u + 3).min(w) {
+                    ring[y * w + x] = 1;
+                }
+            }
+        }
         while let Some(i) = stack.pop() {
             let (u, v) = (i % w, i / w);
             let next = [(u > 0).then(|| i - 1), (u + 1 < w).then(|| i + 1), (v > 0).then(|| i - w), (v + 1 < h).then(|| i + w)];
             for j in next.into_iter().flatten() {
-                if out[j] == 0 && self.classify(j).0 && allowed(j) {
+                if out[j] != 0 {
+                    continue;
+                }
+                if on_hand[j] == 1 {
+                    out[j] = 2;
+                    stack.push(j);
+                } else if self.classify(j).0 && allowed(j) {
                     out[j] = 1;
                     stack.push(j);
+                } else if ring[j] == 1 && !self.classify(j).1 {
+                    out[j] = 2;
+                    stack.push(j);
                 }
+            }
+        }
+        for o in &mut out {
+            if *o == 2 {
+                *o = 0;
             }
         }
         out
@@ -411,6 +443,30 @@ mod tests {
         assert!(mask.iter().zip(&on_hand).all(|(m, h)| !(*m == 1 && *h == 1)), "a hand pixel is in the mask");
         let n = mask.iter().filter(|&&m| m == 1).count();
         assert!(n > 150, "the rest of the slab is found: {n} pixels");
+    }
+
+    /// A hand lying across the slab does not cut it: the fill passes under the hand's pixels and
+    /// takes the slab's far end, still never a hand pixel.
+    #[test]
+    fn the_colour_fill_passes_under_a_hand_across_the_object() {
+        let (k, pose, depth, rgb, prompts) = scene();
+        let bones = [(Vector3::new(-0.025, -0.04, 0.02), Vector3::new(-0.025, 0.04, 0.02))];
+        let (mask, _) = object_mask(&k, &pose, &depth, Some(&rgb), &prompts, &bones, &params(3.0));
+        let on_hand = hand_pixels(&k, &pose, &bones, 0.6 * 0.023);
+        assert!(mask.iter().zip(&on_hand).all(|(m, h)| !(*m == 1 && *h == 1)), "a hand pixel is in the mask");
+        // The slab's far end (x from −5 to −4.5 cm), beyond the hand from the fingertips.
+        let (mut far, mut far_in) = (0, 0);
+        for v in 0..H {
+            for u in 0..W {
+                let ray = pose.rotation * k.unproject(u, v, 1.0);
+                let x = pose.translation.vector + ray * ((0.004 - 0.5) / ray.z);
+                if x.x > -0.049 && x.x < -0.045 && x.y.abs() < 0.018 {
+                    far += 1;
+                    far_in += mask[v * W + u] as usize;
+                }
+            }
+        }
+        assert!(far > 10 && far_in * 10 >= far * 9, "{far_in} of the far end's {far} pixels in the mask");
     }
 
     /// A model fitted to object samples with a tenth of table pixels among them stays on the

@@ -252,6 +252,17 @@ pub fn lathe(points: &[Vector3<f64>], cx: f64, cy: f64, slice: f64, voxel: f64) 
             w[1]
         })
         .collect();
+    revolve_profile(&profile, slice, top, cx, cy, voxel)
+}
+
+/// The solid of revolution about the vertical axis through (`cx`, `cy`) whose radius is
+/// `profile[k]` at the middle of slice `k` (slices of `slice` m from the plane, linear in
+/// between), from the plane up to `top`, meshed at `voxel`. `None` for an empty mesh.
+pub fn revolve_profile(profile: &[f64], slice: f64, top: f64, cx: f64, cy: f64, voxel: f64) -> Option<hoiprior_core::mesh::TriMesh> {
+    let ns = profile.len();
+    if ns == 0 || top <= 0.0 {
+        return None;
+    }
     let rmax = profile.iter().copied().fold(0.0, f64::max);
     let radius_at = |z: f64| -> f64 {
         let x = (z / slice - 0.5).clamp(0.0, (ns - 1) as f64);
