@@ -101,9 +101,10 @@ pub struct AxisProfile {
 
 /// Fit the axis through (`cx`, `cy`) (start) and the radius of each `slice` from z = 0 to
 /// `top` to the surface `points` (residual: distance to the axis − the slice's radius, scale
-/// `sigma_points`; all the points together weigh as 200 independent ones at most) and the
-/// silhouette `rays` (residual: at the ray's point nearest to the axis across, distance −
-/// radius, 0 for a ray grazing a vertical side; scale `sigma_rays`), with Huber weights and a
+/// `sigma_points`) and the silhouette `rays` (residual: at the ray's point nearest to the axis
+/// across, distance − radius, 0 for a ray grazing a vertical side; scale `sigma_rays`; the
+/// points together and the rays together weigh as 200 independent ones at most), with Huber
+/// weights and a
 /// smoothness term on the profile. Rays whose nearest point is above the top or below the
 /// base are not grazing the side and are left out. `None` with fewer than 20 points or a
 /// singular system.
@@ -162,10 +163,14 @@ pub fn refine_axis(
         let q = ray.origin + ray.dir * t;
         (t > 0.0 && q.z > 0.5 * slice && q.z < top - 0.5 * slice).then_some(q)
     };
-    // Stereo's errors are correlated over its matching window, so thousands of points are
-    // not thousands of independent measurements: together they weigh as `POINTS_EFFECTIVE`.
-    const POINTS_EFFECTIVE: f64 = 200.0;
-    let point_scale = (pts.len() as f64 / POINTS_EFFECTIVE).max(1.0).sqrt();
+    // Stereo's errors are correlated over its matching window, and a mask's side is off by
+    // the same pixel all along: thousands of points or rays are not thousands of independent
+    // measurements. Together the points weigh as `EFFECTIVE` at most, and so do the rays (with
+    // the rays unbounded, a few thousand of them at 640×480 outweighed the points 180 to 1 and
+    // pulled a bottle's axis 25 mm along the line of sight, which the rays barely see).
+    const EFFECTIVE: f64 = 200.0;
+    let point_scale = (pts.len() as f64 / EFFECTIVE).max(1.0).sqrt();
+    let ray_scale = (rays.len() as f64 / EFFECTIVE).max(1.0).sqrt();
     let m = 2 + ns;
     let huber = |e: f64| if e.abs() <= 1.5 { 1.0 } else { 1.5 / e.abs() };
     let mut used = 0;
@@ -198,7 +203,7 @@ pub fn refine_axis(
         for ray in rays {
             if let Some(q) = graze(ray, &c) {
                 let (row, e) = residual(&q);
-                add(&row, e, sigma_rays, true);
+                add(&row, e, sigma_rays * ray_scale, true);
                 used += 1;
             }
         }
