@@ -24,10 +24,13 @@
 //! 2. support plane by RANSAC, then the object mask by region growing from the fingertips,
 //!    refined by colour where depth cannot decide ([`mask`]), eroded at depth edges when the
 //!    depth is estimated (stereo smears the object's depth over the background beside its
-//!    silhouette); a flat object's mask holes get the plane's depth;
+//!    silhouette); a flat object's mask holes get the plane's depth at the height measured
+//!    near them;
 //! 3. mesh — a catalog mesh registered by ICP when one fits ([`register`]), else TSDF fusion of
 //!    the masked depth with a shape prior for the unseen side ([`tsdf`]: revolve for
-//!    rotationally symmetric objects, extrude toward the support plane otherwise).
+//!    rotationally symmetric objects, extrude toward the support plane otherwise). With
+//!    estimated depth the axis and radius profile of a symmetric object are fitted to the
+//!    points and the rays grazing the mask's sides together ([`silhouette`]).
 //!
 //! Everything is in metres, in the world frame of the episode (z up), through
 //! `T_world_from_camera`.
