@@ -1081,44 +1081,33 @@ fn reconstruct(
         });
     // Estimated depth: the axis from the points and the silhouette's grazing rays together
     // (see `silhouette`); the points' circle fit alone otherwise.
-    let revolve = |f: tsdf::AxisFit| -> (tsdf::Prior, Option<silhouette::AxisProfile>) {
-        let refined = (estimated && sigma_rays > 0.0 && rays.len() >= 20)
-            .then(|| {
-                let mut zs: Vec<f64> = above.iter().map(|p| p.z).collect();
-                zs.sort_by(f64::total_cmp);
-                let top = *zs.get((zs.len().max(1) - 1) * 99 / 100)?;
-                let local: Vec<silhouette::Ray> = rays.iter().map(|r| r.transformed(&object_from_world)).collect();
-                silhouette::refine_axis(&above, &local, f.cx, f.cy, 0.004, top, noise.max(0.002), sigma_rays)
-            })
-            .flatten()
-            .filter(|a| a.rays_used >= 20);
-        match refined {
-            Some(a) => (tsdf::Prior::Revolve { cx: a.cx, cy: a.cy }, Some(a)),
-            None => (tsdf::Prior::Revolve { cx: f.cx, cy: f.cy }, None),
+    let refined = |f: &tsdf::AxisFit| -> Option<silhouette::AxisProfile> {
+        if !(estimated && sigma_rays > 0.0 && rays.len() >= 20) {
+            return None;
         }
+        let top = tsdf::top_height(&above)?;
+        let local: Vec<silhouette::Ray> = rays.iter().map(|r| r.transformed(&object_from_world)).collect();
+        silhouette::refine_axis(&above, &local, f.cx, f.cy, 0.004, top, noise.max(0.002), sigma_rays).filter(|a| a.rays_used >= 20)
     };
-    let mut profile = None;
-    let (mut prior, mut method) = match cfg.completion {
-        Completion::None => (tsdf::Prior::None, ShapeMethod::Tsdf),
-        Completion::Extrude => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
-        Completion::Revolve => match fit {
-            Some(f) => {
-                let (p, a) = revolve(f);
-                profile = a;
-                (p, ShapeMethod::TsdfRevolve)
-            }
-            None => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
-        },
-        Completion::Auto if symmetric => {
-            let (p, a) = revolve(fit.expect("symmetric implies a fit"));
-            profile = a;
-            (p, ShapeMethod::TsdfRevolve)
+    // The axis fit to revolve about, if the completion revolves.
+    let revolve_about = match cfg.completion {
+        Completion::Revolve => fit,
+        Completion::Auto if symmetric => Some(fit.expect("symmetric implies a fit")),
+        _ => None,
+    };
+    let (mut prior, mut method, profile) = match (cfg.completion, revolve_about) {
+        (Completion::None, _) => (tsdf::Prior::None, ShapeMethod::Tsdf, None),
+        (_, Some(f)) => {
+            let profile = refined(&f);
+            let (cx, cy) = profile.as_ref().map_or((f.cx, f.cy), |a| (a.cx, a.cy));
+            (tsdf::Prior::Revolve { cx, cy }, ShapeMethod::TsdfRevolve, profile)
         }
-        Completion::Auto => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude),
+        (_, None) => (tsdf::Prior::Extrude, ShapeMethod::TsdfExtrude, None),
     };
     // Estimated depth (several millimetres of noise with long tails): the surface of
-    // revolution from the observed points' median radii; the TSDF profile otherwise (it keeps
-    // what is not symmetric, such as a mug's handle, where the depth is good).
+    // revolution from the fitted profile (points and silhouette rays), or from the observed
+    // points' median radii without rays; the TSDF profile otherwise (it keeps what is not
+    // symmetric, such as a mug's handle, where the depth is good).
     let built = match prior {
         tsdf::Prior::Revolve { cx, cy } if estimated => match &profile {
             Some(a) => tsdf::revolve_profile(&a.radii, a.slice, a.top, cx, cy, cfg.voxel_m),
@@ -1203,24 +1192,30 @@ mod tests {
         assert_eq!(mask.iter().filter(|m| **m == 1).count(), 6 * 8);
     }
 
+    /// A view from the identity pose, 1 m depth everywhere, with the mask on rows 10–19 and
+    /// `cols`, whose depth there is `depth_at(u, n)` (`n` counts the mask's pixels row by row).
+    fn masked_view(k: &Pinhole, cols: std::ops::Range<usize>, mut depth_at: impl FnMut(usize, usize) -> f32) -> ObservedView {
+        let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
+        let mut mask = vec![0u8; k.width * k.height];
+        let mut n = 0;
+        for v in 10..20 {
+            for u in cols.clone() {
+                mask[v * k.width + u] = 1;
+                depth.data[v * k.width + u] = depth_at(u, n);
+                n += 1;
+            }
+        }
+        ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }
+    }
+
     /// A flat object's mask pixels without depth get the plane's depth at the object's median
     /// height; a tall object's are left alone.
     #[test]
     fn holes_in_a_flat_objects_mask_get_the_planes_depth() {
         let k = k();
-        let view = |top: f32| {
-            let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
-            let mut mask = vec![0u8; k.width * k.height];
-            for v in 10..20 {
-                for u in 10..30 {
-                    mask[v * k.width + u] = 1;
-                    // The left half measured `top` above the plane (the camera looks along +z
-                    // at a plane 1 m away whose normal points back at it), the right half a hole.
-                    depth.data[v * k.width + u] = if u < 20 { 1.0 - top } else { 0.0 };
-                }
-            }
-            ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }
-        };
+        // The left half measured `top` above the plane (the camera looks along +z at a plane
+        // 1 m away whose normal points back at it), the right half a hole.
+        let view = |top: f32| masked_view(&k, 10..30, |u, _| if u < 20 { 1.0 - top } else { 0.0 });
         let plane = Plane { n: -Vector3::z(), d: 1.0 };
         let mut flat = [view(0.004)];
         fill_flat_object(&k, &mut flat, &plane, 0.006);
@@ -1237,19 +1232,7 @@ mod tests {
     #[test]
     fn a_mask_mostly_of_holes_with_a_low_median_is_flat() {
         let k = k();
-        let view = |measured: usize| {
-            let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
-            let mut mask = vec![0u8; k.width * k.height];
-            let mut n = 0;
-            for v in 10..20 {
-                for u in 10..30 {
-                    mask[v * k.width + u] = 1;
-                    depth.data[v * k.width + u] = if n < measured { if n % 3 == 0 { 0.98 } else { 0.996 } } else { 0.0 };
-                    n += 1;
-                }
-            }
-            ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }
-        };
+        let view = |measured: usize| masked_view(&k, 10..30, |_, n| if n < measured { if n % 3 == 0 { 0.98 } else { 0.996 } } else { 0.0 });
         let plane = Plane { n: -Vector3::z(), d: 1.0 };
         let mut thin = [view(30)];
         fill_flat_object(&k, &mut thin, &plane, 0.006);
@@ -1266,20 +1249,12 @@ mod tests {
     fn a_flat_objects_holes_take_the_height_measured_near_them() {
         // 2.5 mm pixels at the plane 1 m away.
         let k = Pinhole { fx: 400.0, fy: 400.0, ..k() };
-        let mut depth = image::Depth { width: k.width, height: k.height, data: vec![1.0; k.width * k.height] };
-        let mut mask = vec![0u8; k.width * k.height];
-        for v in 10..20 {
-            for u in 0..40 {
-                mask[v * k.width + u] = 1;
-                // Measured columns 0–4 at 4 mm, 35–39 at 10 mm; holes between.
-                depth.data[v * k.width + u] = match u {
-                    0..5 => 0.996,
-                    35..40 => 0.99,
-                    _ => 0.0,
-                };
-            }
-        }
-        let mut views = [ObservedView { frame: 0, world_from_camera: Isometry3::identity(), depth, mask }];
+        // Measured columns 0–4 at 4 mm, 35–39 at 10 mm; holes between.
+        let mut views = [masked_view(&k, 0..40, |u, _| match u {
+            0..5 => 0.996,
+            35..40 => 0.99,
+            _ => 0.0,
+        })];
         let plane = Plane { n: -Vector3::z(), d: 1.0 };
         fill_flat_object(&k, &mut views, &plane, 0.012);
         let z = |u: usize| views[0].depth.data[15 * k.width + u] as f64;

@@ -338,10 +338,13 @@ impl<'a> ColourTest<'a> {
                 if on_hand[j] == 1 {
                     out[j] = 2;
                     stack.push(j);
-                } else if self.classify(j).0 && allowed(j) {
+                    continue;
+                }
+                let (object, table) = self.classify(j);
+                if object && allowed(j) {
                     out[j] = 1;
                     stack.push(j);
-                } else if ring[j] == 1 && !self.classify(j).1 {
+                } else if ring[j] == 1 && !table {
                     out[j] = 2;
                     stack.push(j);
                 }

@@ -201,6 +201,14 @@ pub fn fit_axis(points: &[Vector3<f64>], slice: f64, inlier_tol: f64) -> Option<
     Some(AxisFit { cx, cy, median_residual: res[res.len() / 2], inlier_fraction: inliers, arc, max_radius })
 }
 
+/// The 99th-percentile height (z) of `points`: the top of a solid of revolution fitted to
+/// them, robust to the depth's tails. `None` for no points.
+pub fn top_height(points: &[Vector3<f64>]) -> Option<f64> {
+    let mut zs: Vec<f64> = points.iter().map(|p| p.z).collect();
+    zs.sort_by(f64::total_cmp);
+    zs.get((zs.len().max(1) - 1) * 99 / 100).copied()
+}
+
 /// A solid of revolution about the vertical axis through (`cx`, `cy`) (object frame, z up
 /// from the support plane) whose radius at each height is the **median** distance of the
 /// observed surface `points` there (slices of `slice` m; heights without points take the
@@ -212,9 +220,7 @@ pub fn lathe(points: &[Vector3<f64>], cx: f64, cy: f64, slice: f64, voxel: f64) 
     if points.len() < 20 {
         return None;
     }
-    let mut zs: Vec<f64> = points.iter().map(|p| p.z).collect();
-    zs.sort_by(f64::total_cmp);
-    let top = zs[(zs.len() - 1) * 99 / 100];
+    let top = top_height(points)?;
     if top <= slice {
         return None;
     }
