@@ -93,11 +93,14 @@ pub struct AlignEval {
     pub errors: Vec<String>,
 }
 
-/// Articulation noise added to the IK fit ("pose noise"), radians.
+/// Articulation noise added to the IK fit by default ("pose noise"), radians.
 pub const POSE_NOISE_RAD: f64 = 0.05;
 
 /// Perturb, align and score the true grasp of every synthetic episode of `dir`.
-pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, seed: u64) -> Result<AlignEval> {
+pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, seed: u64) -> Result<AlignEval> {
+    if !(pose_noise_rad.is_finite() && pose_noise_rad >= 0.0) {
+        bail!("--pose-noise-rad must be a finite number ≥ 0, not {pose_noise_rad}");
+    }
     let pairs = crate::transitions_cmd::truth_pairs(dir)?;
     if pairs.is_empty() {
         bail!("{}: no episodes with ground truth (make some with `hoi synth`)", dir.display());
@@ -117,7 +120,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, seed: u64) -> Result<Al
             let mut rng = Lcg::new(seed ^ (i as u64).wrapping_mul(0x9e37_79b9));
             let mut noisy = ik.pose.clone();
             for a in noisy.articulation.iter_mut() {
-                *a += rng.gauss(POSE_NOISE_RAD);
+                *a += rng.gauss(pose_noise_rad);
             }
             let true_pose = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?.pose();
             let kind = ObjectKind::from_uid(&t.target).with_context(|| format!("unknown target {}", t.target))?;
@@ -166,7 +169,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, seed: u64) -> Result<Al
     Ok(AlignEval {
         grasps: rows.len(),
         max_offset_m,
-        articulation_noise_rad: POSE_NOISE_RAD,
+        articulation_noise_rad: pose_noise_rad,
         contact_threshold_m: cfg.metrics.contact_threshold_m,
         voxel_pitch_m: cfg.metrics.voxel_pitch_m,
         before_penetration_cm: mean(&|r| r.before_penetration_cm),

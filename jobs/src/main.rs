@@ -348,6 +348,9 @@ enum EvalWhat {
         max_offset_mm: f64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Articulation noise added to the IK fit per joint axis (radians, standard deviation).
+        #[arg(long, default_value_t = align_cmd::POSE_NOISE_RAD)]
+        pose_noise_rad: f64,
         /// JSON config of the stage.
         #[arg(long)]
         config: Option<PathBuf>,
@@ -903,14 +906,16 @@ fn main() -> std::process::ExitCode {
                 }
             })
         }
-        Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, config, json } } => {
-            align_cmd::config(config.as_deref()).and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, seed)).map(|r| {
-                if json {
-                    println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
-                } else {
-                    align_cmd::print_eval(&r);
-                }
-            })
+        Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, pose_noise_rad, config, json } } => {
+            align_cmd::config(config.as_deref())
+                .and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, pose_noise_rad, seed))
+                .map(|r| {
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
+                    } else {
+                        align_cmd::print_eval(&r);
+                    }
+                })
         }
         Command::Ik { path, model, json } => ik(&path, &model).map(|r| {
             if json {

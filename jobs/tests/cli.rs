@@ -383,6 +383,16 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["grasps"].as_u64(), Some(3));
     assert!(v["after_penetration_cm"].as_f64().unwrap() < v["before_penetration_cm"].as_f64().unwrap() + 0.05);
+    assert_eq!(v["articulation_noise_rad"].as_f64(), Some(0.05));
+    // The pose noise is an option (0: the IK fit of the tracked keypoints as it is); a
+    // negative one is refused.
+    let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--json", "--pose-noise-rad", "0"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["articulation_noise_rad"].as_f64(), Some(0.0));
+    let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--pose-noise-rad=-0.1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--pose-noise-rad"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
