@@ -13,7 +13,7 @@
 //! Known limit: the thumb only flexes toward the palm (no opposition sweep), so in a power grasp
 //! round a 5–7 cm cylinder it braces with its side and its pad stays about a centimetre off.
 
-use crate::objects::ObjectKind;
+use crate::objects::SizedObject;
 use hoiprior_core::hand::{HandPose, SkinnedHand};
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
@@ -79,7 +79,7 @@ const DIGITS: [(&str, [usize; 3]); 5] =
     [("index", [1, 2, 3]), ("middle", [4, 5, 6]), ("little", [7, 8, 9]), ("ring", [10, 11, 12]), ("thumb", [13, 14, 15])];
 
 struct Scene<'a> {
-    object: ObjectKind,
+    object: SizedObject,
     object_from_world: Isometry3<f64>,
     hand: &'a SkinnedHand,
 }
@@ -95,8 +95,8 @@ impl Scene<'_> {
 
 /// Signed clearance (m) of the hand at `pose` from `object` at `world_from_object`: the smallest
 /// exact signed distance over all hand vertices (negative: the hand penetrates that deep).
-pub fn clearance(hand: &SkinnedHand, object: ObjectKind, world_from_object: &Isometry3<f64>, pose: &HandPose) -> f64 {
-    let scene = Scene { object, object_from_world: world_from_object.inverse(), hand };
+pub fn clearance(hand: &SkinnedHand, object: impl Into<SizedObject>, world_from_object: &Isometry3<f64>, pose: &HandPose) -> f64 {
+    let scene = Scene { object: object.into(), object_from_world: world_from_object.inverse(), hand };
     let all: Vec<u32> = (0..hand.rest_vertices.len() as u32).collect();
     scene.min_sdf(pose, &all)
 }
@@ -141,13 +141,13 @@ fn surface_along(scene: &Scene, from: Vector3<f64>, dir: Vector3<f64>) -> Option
 /// Synthesize a grasp of `object` (at `world_from_object`) with the open hand `hand`.
 pub fn synthesize(
     hand: &SkinnedHand,
-    object: ObjectKind,
+    object: impl Into<SizedObject>,
     world_from_object: &Isometry3<f64>,
     approach: &Approach,
     style: GraspStyle,
     cfg: &GraspConfig,
 ) -> Option<Grasp> {
-    let scene = Scene { object, object_from_world: world_from_object.inverse(), hand };
+    let scene = Scene { object: object.into(), object_from_world: world_from_object.inverse(), hand };
     let n = approach.palm_normal.normalize();
     let f = (approach.finger_dir - n * approach.finger_dir.dot(&n)).normalize();
     // Hand frame: x fingers, z = −palm normal, y = z × x.
@@ -282,6 +282,7 @@ pub fn top_approach(world_from_object: &Isometry3<f64>, point: Vector3<f64>, hea
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::objects::ObjectKind;
     use hoiprior_core::hand::open::open_hand_cached;
     use hoiprior_schemas::Side;
 

@@ -154,6 +154,48 @@ impl ObjectKind {
     }
 }
 
+/// A library object at a size: the kind's shape scaled by `scale` about the object frame's
+/// origin (the base centre), so it still rests on z = 0. Synthetic episodes draw the target's
+/// scale when [`crate::synth::SynthConfig::size_variation`] is set; `scale` 1 is the kind as
+/// built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SizedObject {
+    pub kind: ObjectKind,
+    pub scale: f64,
+}
+
+impl From<ObjectKind> for SizedObject {
+    fn from(kind: ObjectKind) -> Self {
+        SizedObject { kind, scale: 1.0 }
+    }
+}
+
+impl SizedObject {
+    /// Signed distance (m, negative inside) in the object frame: `s · sdf(p / s)` is the exact
+    /// distance to the scaled surface.
+    pub fn sdf(&self, p: &Vector3<f64>) -> f64 {
+        self.scale * self.kind.sdf(&(p / self.scale))
+    }
+
+    /// A point given for the kind as built, on the scaled object (object frame).
+    pub fn at(&self, p: Vector3<f64>) -> Vector3<f64> {
+        p * self.scale
+    }
+
+    /// The closed mesh (object frame, metres): the kind's mesh with its vertices scaled.
+    pub fn mesh(&self) -> TriMesh {
+        let mut m = self.kind.mesh();
+        if self.scale != 1.0 {
+            for v in &mut m.vertices {
+                for c in v.iter_mut() {
+                    *c *= self.scale;
+                }
+            }
+        }
+        m
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -171,6 +213,20 @@ mod tests {
             assert!((0.06..0.3).contains(&longest), "{}: longest side {longest} m", k.name());
             assert!(lo[2].abs() < 0.002, "{} rests on z = 0 (min z {})", k.name(), lo[2]);
         }
+    }
+
+    #[test]
+    fn a_scaled_object_is_the_kind_scaled() {
+        let ball = SizedObject { kind: ObjectKind::Ball, scale: 1.2 };
+        // Radius 35 mm → 42 mm, centre 35 → 42 mm above the base.
+        assert!((ball.sdf(&Vector3::new(0.0, 0.0, 0.042)) + 0.042).abs() < 1e-12);
+        assert!(ball.sdf(&Vector3::new(0.0, 0.0, 0.0)).abs() < 1e-12);
+        let m = ball.mesh();
+        assert!(m.is_watertight());
+        let exact = 4.0 / 3.0 * std::f64::consts::PI * 0.042f64.powi(3);
+        assert!((m.signed_volume() - exact).abs() / exact < 0.03, "{} vs {exact}", m.signed_volume());
+        assert_eq!(SizedObject::from(ObjectKind::Can).mesh(), ObjectKind::Can.mesh());
+        assert_eq!(ball.at(Vector3::new(0.0, 0.0, 0.07)), Vector3::new(0.0, 0.0, 0.07 * 1.2));
     }
 
     #[test]

@@ -14,7 +14,7 @@
 //! ([`hoiprior_core::rng::Lcg`]).
 
 use crate::grasp::{self, Approach, GraspConfig, GraspStyle};
-use crate::objects::ObjectKind;
+use crate::objects::{ObjectKind, SizedObject};
 use crate::{LoadedEpisode, MeshBlob};
 use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::open::open_hand_cached;
@@ -47,11 +47,28 @@ pub struct SynthConfig {
     pub render: bool,
     /// Let some reaches (40 %) hesitate mid-air before going on to the object.
     pub hesitations: bool,
+    /// The target object's size varies per episode: its scale against the kind as built is
+    /// drawn uniformly from `[lo, hi]` (recorded in the truth's `target_scale`; distractors stay
+    /// as built). `[1, 1]`: every object as built, and the episode is bit-identical to one made
+    /// before this option. The grasps hold from 0.95 to 1.25 at least; below about 0.93 the
+    /// pinch of a ball loses its thumb or index pad and a cylinder its middle finger
+    /// (see [`check_size_range`]).
+    pub size_range: [f64; 2],
 }
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        SynthConfig { frames: 150, fps: 30.0, width: 320, height: 240, jitter: 0.002, glitches: true, render: true, hesitations: true }
+        SynthConfig {
+            frames: 150,
+            fps: 30.0,
+            width: 320,
+            height: 240,
+            jitter: 0.002,
+            glitches: true,
+            render: true,
+            hesitations: true,
+            size_range: [1.0, 1.0],
+        }
     }
 }
 
@@ -67,6 +84,9 @@ pub struct Truth {
     pub target: String,
     pub region: String,
     pub style: String,
+    /// Scale of the target object against its kind as built (see `SynthConfig::size_range`).
+    #[serde(default = "unit_scale")]
+    pub target_scale: f64,
     /// Per hand: grasp-transition frames (grasp established, manipulation starts).
     pub transitions: BTreeMap<String, Vec<usize>>,
     /// Per hand: release frames (fingers start opening after the carry).
@@ -108,6 +128,17 @@ impl TruthHandPose {
     }
 }
 
+fn unit_scale() -> f64 {
+    1.0
+}
+
+impl Truth {
+    /// The grasped object: its kind (from the uid) at its scale; `None` for an unknown uid.
+    pub fn target_object(&self) -> Option<SizedObject> {
+        ObjectKind::from_uid(&self.target).map(|kind| SizedObject { kind, scale: self.target_scale })
+    }
+}
+
 /// A generated episode.
 #[derive(Debug, Clone)]
 pub struct SynthEpisode {
@@ -136,34 +167,35 @@ fn pose_of(iso: &Isometry3<f64>, art: Vec<f64>) -> HandPose {
 }
 
 /// The grasp plan for an object and intent.
-fn plan(kind: ObjectKind, intent: &str, side: Side, world_from_object: &Isometry3<f64>) -> (Approach, GraspStyle, &'static str) {
+fn plan(object: SizedObject, intent: &str, side: Side, world_from_object: &Isometry3<f64>) -> (Approach, GraspStyle, &'static str) {
     use std::f64::consts::PI;
     let toward_body = PI; // approach from the side facing the person (−x)
-    match (kind, intent) {
+    let s = object.scale;
+    match (object.kind, intent) {
         (ObjectKind::Mug, "use") => {
             // Wrap the fingers round the handle's outer bar from the handle side (+x), fingers
             // horizontal: a hook grasp of a 12 mm bar.
-            let target = world_from_object * nalgebra::Point3::new(0.07, 0.0, 0.05);
+            let target = world_from_object * nalgebra::Point3::from(object.at(Vector3::new(0.07, 0.0, 0.05)));
             let n = world_from_object.rotation * -Vector3::x();
             let sign = if side == Side::Right { 1.0 } else { -1.0 };
             let f = world_from_object.rotation * (Vector3::y() * sign);
             (Approach { target: target.coords, palm_normal: n, finger_dir: f }, GraspStyle::Power, "handle")
         }
-        (ObjectKind::Bottle, "use") => (grasp::side_approach(world_from_object, 0.19, toward_body, side), GraspStyle::Pinch, "neck"),
+        (ObjectKind::Bottle, "use") => (grasp::side_approach(world_from_object, 0.19 * s, toward_body, side), GraspStyle::Pinch, "neck"),
         (ObjectKind::Ball | ObjectKind::Phone | ObjectKind::Spatula | ObjectKind::Bowl, _) => {
-            let top = match kind {
+            let top = match object.kind {
                 ObjectKind::Ball => Vector3::new(0.0, 0.0, 0.07),
                 ObjectKind::Phone => Vector3::new(0.0, 0.0, 0.008),
                 ObjectKind::Spatula => Vector3::new(-0.06, 0.0, 0.016),
                 _ => Vector3::new(-0.075, 0.0, 0.07),
             };
             let style = if intent == "use" { GraspStyle::Pinch } else { GraspStyle::Power };
-            let region = match kind {
+            let region = match object.kind {
                 ObjectKind::Spatula => "handle",
                 ObjectKind::Bowl => "rim",
                 _ => "body",
             };
-            (grasp::top_approach(world_from_object, top, 0.0), style, region)
+            (grasp::top_approach(world_from_object, object.at(top), 0.0), style, region)
         }
         (k, _) => {
             let h = match k {
@@ -173,7 +205,7 @@ fn plan(kind: ObjectKind, intent: &str, side: Side, world_from_object: &Isometry
                 ObjectKind::Can => 0.06,
                 _ => 0.075,
             };
-            (grasp::side_approach(world_from_object, h, toward_body, side), GraspStyle::Power, "body")
+            (grasp::side_approach(world_from_object, h * s, toward_body, side), GraspStyle::Power, "body")
         }
     }
 }
@@ -186,6 +218,16 @@ fn instruction(kind: ObjectKind, intent: &str, region: &str) -> String {
         ("use", _) => format!("pick up the {name} with the fingertips to use it"),
         (_, _) => format!("pick up the {name} and hold it"),
     }
+}
+
+/// Why `range` is no valid [`SynthConfig::size_range`] (`None`: it is): both finite, `0.5 ≤ lo
+/// ≤ hi ≤ 2` (outside that the scripted grasps and the table layout do not hold).
+pub fn check_size_range(range: [f64; 2]) -> Option<String> {
+    let [lo, hi] = range;
+    if !(lo.is_finite() && hi.is_finite() && 0.5 <= lo && lo <= hi && hi <= 2.0) {
+        return Some(format!("size range [{lo}, {hi}]: expected 0.5 ≤ lo ≤ hi ≤ 2 (1, 1: objects as built)"));
+    }
+    None
 }
 
 /// The id of synthetic episode `index` of `seed` (what [`generate`] names it).
@@ -221,6 +263,12 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         }
     }
     let target_kind = kinds[0];
+    // The target's size, from its own stream (0: as built, and nothing else changes).
+    let mut size_rng = Lcg::new(seed.wrapping_mul(15_485_863).wrapping_add(index as u64).wrapping_add(0x512e));
+    let [lo, hi] = cfg.size_range;
+    let scale = if hi > lo { lo + (hi - lo) * size_rng.uniform() } else { lo };
+    let target = SizedObject { kind: target_kind, scale };
+    let sizes: Vec<SizedObject> = kinds.iter().enumerate().map(|(i, &k)| if i == 0 { target } else { k.into() }).collect();
     let intent = if rng.uniform() < 0.5 { "use" } else { "hold" };
     let mut placements: Vec<Isometry3<f64>> = Vec::new();
     for (i, _) in kinds.iter().enumerate() {
@@ -237,8 +285,8 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     let hand_r: &SkinnedHand = open_hand_cached(Side::Right);
     let hand_l: &SkinnedHand = open_hand_cached(Side::Left);
     let obj0 = placements[0];
-    let (approach, style, region) = plan(target_kind, intent, Side::Right, &obj0);
-    let g = grasp::synthesize(hand_r, target_kind, &obj0, &approach, style, &GraspConfig::default())
+    let (approach, style, region) = plan(target, intent, Side::Right, &obj0);
+    let g = grasp::synthesize(hand_r, target, &obj0, &approach, style, &GraspConfig::default())
         .expect("synthetic objects are always reachable");
     let grasp_iso = g.pose.world_from_wrist();
     let pre_iso = Isometry3::from_parts(Translation3::from(grasp_iso.translation.vector - approach.palm_normal * 0.08), grasp_iso.rotation);
@@ -277,7 +325,7 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         (t_hover_end..t_pre)
             .map(|f| {
                 let (iso, art) = reach(f, arc);
-                grasp::clearance(hand_r, target_kind, &obj0, &pose_of(&iso, art))
+                grasp::clearance(hand_r, target, &obj0, &pose_of(&iso, art))
             })
             .fold(f64::INFINITY, f64::min)
     };
@@ -465,8 +513,9 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
     let mut objects = Vec::new();
     let mut object_poses: BTreeMap<String, Vec<Option<Pose>>> = BTreeMap::new();
     let mut truth_objects: BTreeMap<String, Vec<Pose>> = BTreeMap::new();
-    for (i, (kind, uid)) in kinds.iter().zip(&uids).enumerate() {
-        let mesh = kind.mesh();
+    for (i, (object, uid)) in sizes.iter().zip(&uids).enumerate() {
+        let kind = object.kind;
+        let mesh = object.mesh();
         let bytes = mesh.to_obj().into_bytes();
         objects.push(ObjectInfo {
             uid: uid.clone(),
@@ -534,6 +583,7 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         target: uids[0].clone(),
         region: region.into(),
         style: format!("{style:?}").to_lowercase(),
+        target_scale: scale,
         transitions: BTreeMap::from([("right".into(), vec![t_transition]), ("left".into(), vec![])]),
         releases: BTreeMap::from([("right".into(), vec![t_release]), ("left".into(), vec![])]),
         dwells: BTreeMap::from([("right".into(), vec![[t_touch, t_transition]]), ("left".into(), vec![])]),
@@ -548,14 +598,14 @@ pub fn generate(seed: u64, index: usize, cfg: &SynthConfig) -> SynthEpisode {
         glitch_frames,
         dropout_frames,
     };
-    let images = if cfg.render { render_episode(&episode, &kinds, hand_l, hand_r, &left, &right) } else { vec![] };
+    let images = if cfg.render { render_episode(&episode, &sizes, hand_l, hand_r, &left, &right) } else { vec![] };
     SynthEpisode { loaded: LoadedEpisode { episode, meshes }, truth, images }
 }
 
 /// Ray-cast every frame of a generated episode (objects, both posed hands, the table).
 fn render_episode(
     episode: &Episode,
-    kinds: &[ObjectKind],
+    objects: &[SizedObject],
     hand_l: &SkinnedHand,
     hand_r: &SkinnedHand,
     left: &[HandPose],
@@ -567,11 +617,11 @@ fn render_episode(
     let k = render::Intrinsics { width: cam.width, height: cam.height, fx: cam.fx, fy: cam.fy, cx: cam.cx, cy: cam.cy };
     let table = render::Table { z: TABLE_HEIGHT, x: [0.1, 0.9], y: [-0.6, 0.6] };
     let palette = [[0.85, 0.25, 0.2], [0.2, 0.55, 0.85], [0.3, 0.75, 0.35]];
-    let mut objects: Vec<SceneMesh> = kinds
+    let mut objects: Vec<SceneMesh> = objects
         .iter()
         .enumerate()
-        .filter_map(|(i, kind)| {
-            let m = kind.mesh();
+        .filter_map(|(i, object)| {
+            let m = object.mesh();
             SceneMesh::new(&m.vertices, &m.triangles, Isometry3::identity(), render::MASK_OBJECT0 + i as u8, palette[i % 3])
         })
         .collect();
@@ -613,11 +663,14 @@ mod tests {
     fn reaches_stay_outside_the_target() {
         // Seed 11 draws mugs grasped by the handle on the far side (episodes 0 and 15), whose
         // straight reach went through the mug; the others reach straight.
-        let cfg = SynthConfig { render: false, ..Default::default() };
+        // Also at other sizes (the reach is planned against the scaled target).
+        let plain = SynthConfig { render: false, ..Default::default() };
+        let sized = SynthConfig { size_range: [0.95, 1.25], ..plain.clone() };
         let hand = open_hand_cached(Side::Right);
-        for (seed, index) in (0..20).map(|i| (11, i)).chain((0..8).map(|i| (7, i))) {
-            let t = generate(seed, index, &cfg).truth;
-            let kind = ObjectKind::from_uid(&t.target).expect("a synthetic uid");
+        let cases = (0..20).map(|i| (11, i, &plain)).chain((0..8).map(|i| (7, i, &plain))).chain((0..20).map(|i| (11, i, &sized)));
+        for (seed, index, cfg) in cases {
+            let t = generate(seed, index, cfg).truth;
+            let kind = t.target_object().expect("a synthetic uid");
             let object = iso_from_pose(&t.object_poses[&t.target][0]);
             let [touch, _] = t.dwells["right"][0];
             let worst = (0..touch)
@@ -666,6 +719,45 @@ mod tests {
             for f in t.glitch_frames["right"].iter().chain(&t.dropout_frames["right"]) {
                 assert!(*f + 5 < tr || *f > rel, "{}: corruption at {f} near the grasp ({tr}..{rel})", t.id);
             }
+        }
+    }
+
+    #[test]
+    fn sized_targets_are_grasped_and_their_meshes_scaled() {
+        let plain = SynthConfig { render: false, ..Default::default() };
+        let sized = SynthConfig { size_range: [0.95, 1.25], ..plain.clone() };
+        let mut scales = Vec::new();
+        for index in 0..24 {
+            let a = generate(5, index, &sized);
+            let t = &a.truth;
+            assert!((0.95..=1.25).contains(&t.target_scale), "{}: scale {}", t.id, t.target_scale);
+            scales.push(t.target_scale);
+            // The same grasp checks as for objects as built (the mug's handle is hooked by the
+            // fingers' sides, not their pads, at any size: `contacts` is empty for it).
+            let hook = t.region == "handle" && t.target.starts_with("mug");
+            assert!(hook || t.contact_fingerpads.len() >= 2, "{} (scale {:.3}): contacts {:?}", t.id, t.target_scale, t.contact_fingerpads);
+            assert!(t.transition_penetration <= 0.002, "{}: penetration {}", t.id, t.transition_penetration);
+            // The recorded mesh is the kind's mesh scaled; the truth names it.
+            let object = t.target_object().unwrap();
+            let blob = a.loaded.meshes.iter().find(|m| m.uid == t.target).unwrap();
+            let mesh = hoiprior_core::mesh::TriMesh::from_obj(std::str::from_utf8(&blob.bytes).unwrap()).unwrap();
+            let built = object.kind.mesh();
+            let ratio = (mesh.signed_volume() / built.signed_volume()).cbrt();
+            assert!((ratio - t.target_scale).abs() < 1e-6, "{}: mesh scaled by {ratio}, truth says {}", t.id, t.target_scale);
+            // The size is drawn from its own stream: the task and the scene are those of the
+            // episode made without it.
+            if index < 4 {
+                let b = generate(5, index, &plain).truth;
+                assert_eq!(b.target_scale, 1.0);
+                assert_eq!((&b.target, &b.intent, &b.instruction), (&t.target, &t.intent, &t.instruction));
+                assert_eq!(b.object_poses[&b.target][0], t.object_poses[&t.target][0]);
+            }
+        }
+        let spread = scales.iter().copied().fold(f64::NEG_INFINITY, f64::max) - scales.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(spread > 0.2, "scales {scales:?}");
+        assert!(check_size_range([0.95, 1.25]).is_none() && check_size_range([1.0, 1.0]).is_none());
+        for bad in [[1.2, 1.0], [0.0, 1.0], [1.0, 3.0], [f64::NAN, 1.0]] {
+            assert!(check_size_range(bad).is_some(), "{bad:?}");
         }
     }
 

@@ -7,7 +7,6 @@ use hoiprior_core::frames::iso_from_pose;
 use hoiprior_core::hand::ik::{IkConfig, fit};
 use hoiprior_core::rng::Lcg;
 use hoiprior_datasets::load_episode;
-use hoiprior_datasets::objects::ObjectKind;
 use hoiprior_datasets::synth::Truth;
 use hoiprior_schemas::Side;
 use hoiprior_schemas::align::AlignReport;
@@ -123,16 +122,16 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
                 *a += rng.gauss(pose_noise_rad);
             }
             let true_pose = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?.pose();
-            let kind = ObjectKind::from_uid(&t.target).with_context(|| format!("unknown target {}", t.target))?;
+            let object = t.target_object().with_context(|| format!("unknown target {}", t.target))?;
             let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
             let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);
-            let (r, constrained, k, secs) = evaluate(cfg, hand, &noisy, &true_pose, &kind.mesh(), &pose, &t.contact_fingerpads, shift)?;
+            let (r, constrained, k, secs) = evaluate(cfg, hand, &noisy, &true_pose, &object.mesh(), &pose, &t.contact_fingerpads, shift)?;
             let hit = |m: &hoiprior_core::metrics::HandObjectMetrics| {
                 t.contact_fingerpads.iter().filter(|c| m.fingerpads_in_contact.contains(c)).count()
             };
             let row = EvalRow {
                 episode: t.id.clone(),
-                object: kind.name().into(),
+                object: object.kind.name().into(),
                 perturbation_m: [shift.x, shift.y, shift.z],
                 offset_error_m: (r.offset + shift).norm(),
                 constrained_offset_error_m: constrained,

@@ -62,7 +62,8 @@ pub fn write_synthetic(dir: &Path, seed: u64, index: usize, cfg: &hoiprior_datas
 
 fn generate_inputs(spec: &JobSpec) -> Result<(), JobError> {
     if let Some(s) = &spec.inputs.synthetic {
-        let cfg = hoiprior_datasets::synth::SynthConfig { frames: s.frames, render: s.render, ..Default::default() };
+        let cfg =
+            hoiprior_datasets::synth::SynthConfig { frames: s.frames, render: s.render, size_range: s.size_range, ..Default::default() };
         for i in 0..s.episodes {
             write_synthetic(&spec.inputs.root, s.seed, i, &cfg)?;
         }

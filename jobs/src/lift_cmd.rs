@@ -190,9 +190,10 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
             let frame = *t.transitions.get("right").and_then(|v| v.first()).context("truth has no right-hand transition")?;
             let (_, out, _) = run(&ep_path, cfg, Some(vec![(Side::Right, frame)]))?;
             let obj = out.objects.first().context("nothing lifted")?;
-            let kind = ObjectKind::from_uid(&t.target).with_context(|| format!("{}: unknown target {}", truth_path.display(), t.target))?;
+            let object = t.target_object().with_context(|| format!("{}: unknown target {}", truth_path.display(), t.target))?;
+            let true_mesh = object.mesh();
             let pose = t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no target pose at the transition")?;
-            let truth_mesh = Placed::new(&kind.mesh(), iso_from_pose(pose)).context("true mesh")?;
+            let truth_mesh = Placed::new(&true_mesh, iso_from_pose(pose)).context("true mesh")?;
             let recon = Placed::new(&obj.mesh, obj.world_from_object).context("reconstructed mesh is empty")?;
             let pts: Vec<Vector3<f64>> = obj.points.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
             let scores = compare(&recon, &truth_mesh, &pts, 0.005, 6000);
@@ -203,18 +204,18 @@ pub fn eval(dir: &Path, cfg: &Config) -> Result<LiftEval> {
             let points_far = signed.iter().filter(|d| d.abs() > 0.01).count() as f64 / signed.len().max(1) as f64;
             Ok(EvalRow {
                 episode: t.id.clone(),
-                object: kind.name().to_string(),
+                object: object.kind.name().to_string(),
                 method: format!("{:?}", obj.record.method),
                 depth_source: obj.record.depth_source.clone(),
                 symmetric_kind: matches!(
-                    kind,
+                    object.kind,
                     ObjectKind::Mug | ObjectKind::Bottle | ObjectKind::Can | ObjectKind::Bowl | ObjectKind::Ball | ObjectKind::Cylinder
                 ),
                 position_error_m: scores.center_error_m,
                 extent_m: obj.record.quality.extent_m,
                 points_signed_m,
                 points_far,
-                true_extent_m: kind.mesh().bbox().map_or([0.0; 3], |(lo, hi)| [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]),
+                true_extent_m: true_mesh.bbox().map_or([0.0; 3], |(lo, hi)| [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]]),
                 scores,
                 warnings: out.warnings.iter().map(|w| w.code.clone()).collect(),
             })

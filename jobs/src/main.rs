@@ -76,6 +76,10 @@ enum Command {
         /// Keypoint jitter, standard deviation in millimetres.
         #[arg(long, default_value_t = 2.0)]
         jitter_mm: f64,
+        /// Scale range `LO,HI` of the grasped object against its kind as built, drawn per
+        /// episode (`1,1`: objects as built; the grasps hold from 0.95 to 1.25).
+        #[arg(long, default_value = "1,1")]
+        size_range: String,
         /// Rendered image size `WxH`.
         #[arg(long, default_value = "320x240")]
         size: String,
@@ -466,7 +470,19 @@ struct SynthOpts {
     jitter_m: f64,
 }
 
-fn synth(out: &Path, o: &SynthOpts, size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
+/// `--size-range LO,HI`.
+fn parse_size_range(text: &str) -> Result<[f64; 2]> {
+    let range = text
+        .split_once(',')
+        .and_then(|(a, b)| Some([a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?]))
+        .with_context(|| format!("--size-range {text:?}: expected LO,HI, e.g. 0.95,1.25"))?;
+    if let Some(reason) = hoiprior_datasets::synth::check_size_range(range) {
+        bail!("--size-range {text:?}: {reason}");
+    }
+    Ok(range)
+}
+
+fn synth(out: &Path, o: &SynthOpts, size_range: [f64; 2], size: &str, format: &str, mistake: Option<&str>) -> Result<()> {
     let (episodes, seed) = (o.episodes, o.seed);
     if !(o.fps.is_finite() && o.fps > 0.0) {
         bail!("--fps {}: expected a positive frame rate", o.fps);
@@ -503,6 +519,7 @@ fn synth(out: &Path, o: &SynthOpts, size: &str, format: &str, mistake: Option<&s
         height: h,
         render: o.render,
         jitter: o.jitter_m,
+        size_range,
         ..Default::default()
     };
     let pb = if std::io::stderr().is_terminal() { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
@@ -619,7 +636,14 @@ fn demo(out: &Path, hot3d: &Path) -> Result<()> {
     fixtures::write_grab_flat(&grab, 240).with_context(|| format!("{}: cannot write the GRAB demo file", grab.display()))?;
     sources.push(grab);
     let synth_dir = out.join("synth");
-    synth(&synth_dir, &SynthOpts { episodes: 2, seed: 0, frames: 150, fps: 30.0, render: true, jitter_m: 0.002 }, "320x240", "mcap", None)?;
+    synth(
+        &synth_dir,
+        &SynthOpts { episodes: 2, seed: 0, frames: 150, fps: 30.0, render: true, jitter_m: 0.002 },
+        [1.0, 1.0],
+        "320x240",
+        "mcap",
+        None,
+    )?;
     let mut synth_files: Vec<PathBuf> = std::fs::read_dir(&synth_dir)
         .with_context(|| format!("{}: cannot list", synth_dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -817,9 +841,9 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
-        Command::Synth { out, episodes, seed, frames_per_episode, fps, no_render, jitter_mm, size, format, mistake } => {
+        Command::Synth { out, episodes, seed, frames_per_episode, fps, no_render, jitter_mm, size_range, size, format, mistake } => {
             let opts = SynthOpts { episodes, seed, frames: frames_per_episode, fps, render: !no_render, jitter_m: jitter_mm / 1000.0 };
-            synth(&out, &opts, &size, &format, mistake.as_deref())
+            parse_size_range(&size_range).and_then(|r| synth(&out, &opts, r, &size, &format, mistake.as_deref()))
         }
         Command::Transitions { path, mode, json, plot } => {
             transitions_cmd::parse_mode(&mode).and_then(|m| transitions_cmd::detect(&path, m, plot.as_deref())).map(|r| {

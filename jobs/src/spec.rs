@@ -51,6 +51,14 @@ pub struct SyntheticInputs {
     /// Ray-cast RGB, depth and masks (needed by `lift`; slower).
     #[serde(default)]
     pub render: bool,
+    /// Scale range of the grasped object against its kind as built, drawn per episode
+    /// (`[1, 1]`, the default: objects as built).
+    #[serde(default = "default_size_range")]
+    pub size_range: [f64; 2],
+}
+
+fn default_size_range() -> [f64; 2] {
+    [1.0, 1.0]
 }
 
 fn default_frames() -> usize {
@@ -229,6 +237,11 @@ impl JobSpec {
         {
             return Err(bad("inputs.synthetic", "episodes", "must be at least 1".into()));
         }
+        if let Some(s) = &f.inputs.synthetic
+            && let Some(reason) = hoiprior_datasets::synth::check_size_range(s.size_range)
+        {
+            return Err(bad("inputs.synthetic", "size_range", reason));
+        }
         for g in &f.inputs.globs {
             glob::Pattern::new(g).map_err(|e| bad("inputs", "globs", format!("{g:?}: {e}")))?;
         }
@@ -374,5 +387,12 @@ mod tests {
         assert!(e.reason.contains("missing field `inputs`"), "{e}");
         let e = JobSpec::parse(Path::new("j.toml"), &GOOD.replace("\"in\"", "3")).unwrap_err();
         assert_eq!((e.line, e.key.as_str()), (4, "root"), "{e}");
+        let sized = format!("{GOOD}[inputs.synthetic]\nepisodes = 2\nsize_range = [0.95, 1.25]\n");
+        assert_eq!(JobSpec::parse(Path::new("j.toml"), &sized).unwrap().inputs.synthetic.unwrap().size_range, [0.95, 1.25]);
+        let plain = format!("{GOOD}[inputs.synthetic]\nepisodes = 2\n");
+        assert_eq!(JobSpec::parse(Path::new("j.toml"), &plain).unwrap().inputs.synthetic.unwrap().size_range, [1.0, 1.0]);
+        let e = JobSpec::parse(Path::new("j.toml"), &sized.replace("[0.95, 1.25]", "[1.3, 1.1]")).unwrap_err();
+        assert_eq!(e.key, "inputs.synthetic.size_range", "{e}");
+        assert!(e.to_string().starts_with("j.toml:") && e.reason.contains("lo ≤ hi"), "{e}");
     }
 }

@@ -139,6 +139,22 @@ fn synth_writes_recordings_and_truth_deterministically() {
     assert!(v["hands"]["right"]["valid_frames"].as_u64().unwrap() >= 86);
     let bad = hoi(&["synth", "--out", a.to_str().unwrap(), "--size", "big"]);
     assert_eq!(bad.status.code(), Some(2));
+    // Sized targets: the truth records the scale, the recording carries the scaled mesh.
+    let c = tmp.path().join("c");
+    let out = hoi(&["synth", "--out", c.to_str().unwrap(), "--episodes", "2", "--seed", "5", "--no-render", "--size-range", "1.1,1.2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for n in names.iter().filter(|n| n.ends_with(".truth.json")) {
+        let t: serde_json::Value = serde_json::from_slice(&std::fs::read(c.join(n)).unwrap()).unwrap();
+        let s = t["target_scale"].as_f64().unwrap();
+        assert!((1.1..=1.2).contains(&s), "{n}: scale {s}");
+        let plain: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join(n)).unwrap()).unwrap();
+        assert_eq!(plain["target_scale"].as_f64(), Some(1.0));
+    }
+    for bad_range in ["1.2,1.1", "big", "0.1,1"] {
+        let bad = hoi(&["synth", "--out", c.to_str().unwrap(), "--size-range", bad_range]);
+        assert_eq!(bad.status.code(), Some(2), "{bad_range}");
+        assert!(String::from_utf8_lossy(&bad.stderr).contains("--size-range"), "{}", String::from_utf8_lossy(&bad.stderr));
+    }
 }
 
 #[test]
