@@ -107,11 +107,22 @@ fn trains_resumes_and_is_deterministic_for_a_seed() {
     assert!(r.resumed && r.models.values().all(|m| m.steps_done == 12));
     let d = tempfile::tempdir().unwrap();
     train(&config(d.path(), 12, 3), &mut |_, _, _, _| {}).unwrap();
-    // burn restores Adam's moments from `<model>.optim.bpk`; the resumed weights stay within a
-    // small relative distance of the uninterrupted run's (not bit-identical).
-    let rel = relative_difference(&a.path().join("ckpt/flow.safetensors"), &d.path().join("ckpt/flow.safetensors"));
-    println!("resumed vs uninterrupted, flow weights: relative L2 difference {rel:.3e}");
-    assert!(rel < 0.05, "resumed training drifted from the uninterrupted run: {rel}");
+    // Adam's moments come back from `<model>.optim.bpk` (the resumed model takes back its saved
+    // parameter ids, which key them): the resumed run is the uninterrupted one, bit for bit.
+    same_weights(a.path(), d.path());
+    // A checkpoint without the ids (written before they were kept) still resumes, with fresh
+    // moments: close to the uninterrupted run, not identical.
+    let e = tempfile::tempdir().unwrap();
+    train(&config(e.path(), 6, 3), &mut |_, _, _, _| {}).unwrap();
+    let meta = e.path().join("ckpt/checkpoint.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta).unwrap()).unwrap();
+    for m in v["models"].as_object_mut().unwrap().values_mut() {
+        assert!(m.as_object_mut().unwrap().remove("param_ids").is_some(), "the ids are kept: {m}");
+    }
+    std::fs::write(&meta, serde_json::to_vec(&v).unwrap()).unwrap();
+    assert!(train(&config(e.path(), 12, 3), &mut |_, _, _, _| {}).unwrap().resumed);
+    let rel = relative_difference(&e.path().join("ckpt/flow.safetensors"), &d.path().join("ckpt/flow.safetensors"));
+    assert!(rel > 0.0 && rel < 0.05, "fresh moments after a resume: relative L2 difference {rel}");
     // A changed config on the same checkpoint folder is refused, naming the folder.
     let bad = config(a.path(), 12, 3);
     let text = std::fs::read_to_string(&bad).unwrap().replace("hidden = 64\n[ddpm]", "hidden = 32\n[ddpm]");

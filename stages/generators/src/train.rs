@@ -10,7 +10,9 @@
 //!
 //! Every file is written to a temporary name and renamed. Batches and noise come from the
 //! core generator seeded by (seed, model, step), so a run resumed from a checkpoint draws what
-//! the uninterrupted run would have drawn; model initialisation is seeded per model.
+//! the uninterrupted run would have drawn; model initialisation is seeded per model; and a
+//! resumed model takes back the parameter ids that key Adam's saved moments, so a resumed
+//! run is the uninterrupted one, bit for bit.
 
 use crate::config::TrainConfig;
 use crate::data::{Normalizer, Sample};
@@ -18,7 +20,7 @@ use crate::diffusion::{Prediction, Schedule};
 use crate::nn::{self, Recognizer, SnsNet, WindowNet};
 use crate::repr::{FRAME_DIM, GRASP_DIM};
 use crate::{GenError, IntentRules};
-use burn::module::Module;
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Tensor};
@@ -40,6 +42,10 @@ pub struct ModelState {
     pub curve_every: usize,
     pub parameters: usize,
     pub train_seconds: f64,
+    /// The ids of the model's parameters when it was saved, in visiting order: Adam's state in
+    /// `<model>.optim.bpk` is keyed by them, and a resumed model takes them back.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub param_ids: Vec<u64>,
 }
 
 /// `checkpoint.json`.
@@ -117,6 +123,37 @@ pub fn load_module<M: Module>(mut m: M, path: &Path) -> Result<M, GenError> {
         return Err(GenError::checkpoint(path, format!("missing tensors: {:?}", res.missing)));
     }
     Ok(m)
+}
+
+/// The ids of `m`'s float parameters in visiting order.
+pub fn param_ids<M: Module>(m: &M) -> Vec<u64> {
+    struct Ids(Vec<u64>);
+    impl ModuleVisitor for Ids {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.push(param.id.val());
+        }
+    }
+    let mut ids = Ids(Vec::new());
+    m.visit(&mut ids);
+    ids.0
+}
+
+/// `m` with its float parameters' ids set to `ids` (visiting order; `m` rebuilt with the
+/// structure the ids were taken from). burn keys Adam's saved moments by parameter id and a
+/// rebuilt model draws new ids, so without this a resumed run would restart Adam's moments.
+/// Parameters past the end of `ids` keep theirs (callers check the counts match).
+pub fn with_param_ids<M: Module>(m: M, ids: &[u64]) -> M {
+    struct SetIds<'a>(&'a [u64], usize);
+    impl ModuleMapper for SetIds<'_> {
+        fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            if let Some(&id) = self.0.get(self.1) {
+                param.id = ParamId::from(id);
+            }
+            self.1 += 1;
+            param
+        }
+    }
+    m.map(&mut SetIds(ids, 0))
 }
 
 /// The training tensors of the prepared samples.
@@ -253,6 +290,11 @@ fn run_loop<M: Module>(
     let mut state = meta.models.get(l.name).cloned().unwrap_or_default();
     if state.steps_done > 0 && weights.exists() && opt_path.exists() {
         model = load_module(model, &weights)?;
+        // The saved ids, so that Adam's moments attach (a checkpoint from before they were
+        // kept resumes with fresh moments).
+        if param_ids(&model).len() == state.param_ids.len() {
+            model = with_param_ids(model, &state.param_ids);
+        }
         optim = optim.load(&opt_path).map_err(|e| GenError::checkpoint(&opt_path, format!("cannot load optimizer: {e}")))?;
     } else {
         state = ModelState::default();
@@ -279,6 +321,7 @@ fn run_loop<M: Module>(
         progress(l.name, state.steps_done, l.steps, loss);
         if state.steps_done % l.every == 0 || state.steps_done == l.steps {
             save_module(&model, &weights)?;
+            state.param_ids = param_ids(&model);
             let tmp = opt_path.with_extension("bpk.tmp");
             optim.save(&tmp).map_err(|e| GenError::checkpoint(&opt_path, format!("cannot save optimizer: {e}")))?;
             std::fs::rename(&tmp, &opt_path).map_err(|e| GenError::checkpoint(&opt_path, e.to_string()))?;
