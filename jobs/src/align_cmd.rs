@@ -83,7 +83,12 @@ pub struct AlignEval {
     /// Truly touching fingerpads in contact (share), before and after.
     pub before_true_contact: f64,
     pub after_true_contact: f64,
+    /// Mean and p90 of the offset error along the constrained directions, over the grasps whose
+    /// true fingerpad contacts constrain at least one direction (`constrained_grasps`); a grasp
+    /// without any (a hook round a mug's handle touches with the fingers' sides, no pad) has
+    /// nothing to measure there and is left out rather than counted as 0.
     pub offset_error_constrained_mm: f64,
+    pub constrained_grasps: usize,
     pub offset_error_full_mm: f64,
     pub offset_error_constrained_p90_mm: f64,
     pub mean_perturbation_mm: f64,
@@ -163,7 +168,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
     }
     let n = rows.len().max(1) as f64;
     let mean = |f: &dyn Fn(&EvalRow) -> f64| rows.iter().map(f).sum::<f64>() / n;
-    let mut cons: Vec<f64> = rows.iter().map(|r| r.constrained_offset_error_m).collect();
+    let mut cons: Vec<f64> = rows.iter().filter(|r| r.constrained_directions > 0).map(|r| r.constrained_offset_error_m).collect();
     cons.sort_by(f64::total_cmp);
     Ok(AlignEval {
         grasps: rows.len(),
@@ -179,7 +184,8 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
         after_contact_ratio: mean(&|r| r.after_contact_ratio),
         before_true_contact: before_hit as f64 / total.max(1) as f64,
         after_true_contact: after_hit as f64 / total.max(1) as f64,
-        offset_error_constrained_mm: 1e3 * mean(&|r| r.constrained_offset_error_m),
+        offset_error_constrained_mm: 1e3 * cons.iter().sum::<f64>() / cons.len().max(1) as f64,
+        constrained_grasps: cons.len(),
         offset_error_full_mm: 1e3 * mean(&|r| r.offset_error_m),
         offset_error_constrained_p90_mm: 1e3 * cons.get((cons.len() * 9) / 10).copied().unwrap_or(f64::NAN),
         mean_perturbation_mm: 1e3 * mean(&|r| Vector3::from(r.perturbation_m).norm()),
@@ -223,8 +229,13 @@ pub fn print_eval(e: &AlignEval) {
     println!("contact ratio (vertices) {:7.3}  {:7.3}", e.before_contact_ratio, e.after_contact_ratio);
     println!("true fingerpads touching {:6.1}%  {:6.1}%", 100.0 * e.before_true_contact, 100.0 * e.after_true_contact);
     println!(
-        "offset error: {:.2} mm along the constrained directions (p90 {:.2}), {:.2} mm in full; {:.1} ms per grasp",
-        e.offset_error_constrained_mm, e.offset_error_constrained_p90_mm, e.offset_error_full_mm, e.ms_per_grasp
+        "offset error: {:.2} mm along the constrained directions (p90 {:.2}; {} of {} grasps constrain one or more), {:.2} mm in full; {:.1} ms per grasp",
+        e.offset_error_constrained_mm,
+        e.offset_error_constrained_p90_mm,
+        e.constrained_grasps,
+        e.grasps,
+        e.offset_error_full_mm,
+        e.ms_per_grasp
     );
     for err in &e.errors {
         println!("error: {err}");

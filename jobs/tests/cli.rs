@@ -400,6 +400,10 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     assert_eq!(v["grasps"].as_u64(), Some(3));
     assert!(v["after_penetration_cm"].as_f64().unwrap() < v["before_penetration_cm"].as_f64().unwrap() + 0.05);
     assert_eq!(v["articulation_noise_rad"].as_f64(), Some(0.05));
+    // The constrained mean is over the grasps with a constrained direction, counted.
+    let rows = v["rows"].as_array().unwrap();
+    let constrained = rows.iter().filter(|r| r["constrained_directions"].as_u64().unwrap() > 0).count();
+    assert_eq!(v["constrained_grasps"].as_u64(), Some(constrained as u64));
     // The pose noise is an option (0: the IK fit of the tracked keypoints as it is); a
     // negative one is refused.
     let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--json", "--pose-noise-rad", "0"]);
