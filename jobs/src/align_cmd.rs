@@ -40,11 +40,11 @@ pub fn print(r: &AlignReport) {
         1e3 * r.contact_threshold_m,
         1e3 * r.voxel_pitch_m
     );
-    println!("hand  frame object           pen cm before→after   vol cm³ before→after   contact ratio   offset mm        iters");
+    println!("hand  frame object           pen cm before→after   vol cm³ before→after   contact ratio   offset mm        iters  IK frames");
     for g in &r.grasps {
         let o = g.object_offset_m;
         println!(
-            "{:5} {:5} {:16} {:6.2} → {:5.2}       {:6.2} → {:5.2}        {:.3} → {:.3}   {:5.1} {:5.1} {:5.1}  {:4}{}",
+            "{:5} {:5} {:16} {:6.2} → {:5.2}       {:6.2} → {:5.2}        {:.3} → {:.3}   {:5.1} {:5.1} {:5.1}  {:4}  {:9}{}",
             g.hand.as_str(),
             g.frame,
             g.object,
@@ -58,6 +58,7 @@ pub fn print(r: &AlignReport) {
             1e3 * o[1],
             1e3 * o[2],
             g.iterations,
+            g.ik_frames,
             if g.aligned { "" } else { "  (not aligned: no contact possible)" }
         );
     }
@@ -118,8 +119,9 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
             let t: Truth = serde_json::from_str(&text).with_context(|| format!("{}: not a truth file", truth_path.display()))?;
             let frame = *t.transitions.get("right").and_then(|v| v.first()).context("truth has no right-hand transition")?;
             let loaded = load_episode(ep_path)?;
-            let tracked = loaded.episode.hand(Side::Right).get(frame).context("transition past the episode")?;
-            let ik = fit(hand, &hoiprior_align::targets(tracked), &IkConfig::default());
+            let (targets, _) =
+                hoiprior_align::grasp_targets(cfg, &loaded.episode, Side::Right, frame).context("transition past the episode")?;
+            let ik = fit(hand, &targets, &IkConfig::default());
             // Pose noise on top of the tracking noise.
             let mut rng = Lcg::new(seed ^ (i as u64).wrapping_mul(0x9e37_79b9));
             let mut noisy = ik.pose.clone();

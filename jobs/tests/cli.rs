@@ -375,6 +375,9 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
         assert!(g["after"][k].is_number(), "after.{k}");
     }
     assert!(g["after"]["penetration_depth_cm"].as_f64().unwrap() < 0.3, "{g}");
+    // The IK targets average the grasp frame with the held frames after it (0.2 s at 30 fps).
+    let ik_frames = g["ik_frames"].as_u64().unwrap();
+    assert!((2..=7).contains(&ik_frames), "ik_frames {ik_frames}");
 
     // The lifted object into a prior dataset (export with the lift folder).
     let ds = tmp.path().join("prior");

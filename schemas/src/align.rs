@@ -48,6 +48,10 @@ pub struct AlignedGrasp {
     pub hand_global: [f64; 3],
     pub hand_translation: [f64; 3],
     pub hand_articulation: Vec<f64>,
+    /// Tracked frames averaged into the IK targets (the grasp frame and the held frames after
+    /// it that fit it rigidly; 1: the grasp frame alone; reports before align 1.1.0 lack it).
+    #[serde(default = "one")]
+    pub ik_frames: usize,
     /// Fingerpads the solver attracted to the surface (chosen from the fit, not all five).
     pub attracted: Vec<String>,
     /// Solver iterations summed over restarts, the restart kept and whether it converged.
@@ -79,4 +83,8 @@ pub struct AlignReport {
     pub voxel_pitch_m: f64,
     pub grasps: Vec<AlignedGrasp>,
     pub warnings: Vec<StageWarning>,
+}
+
+fn one() -> usize {
+    1
 }

@@ -45,7 +45,7 @@ use std::collections::BTreeMap;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "align";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.0.1";
+pub const VERSION: &str = "1.1.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -107,6 +107,16 @@ pub struct Config {
     /// fingerpad (quadratic; 0: free): the search only moves the object where the grip gains
     /// from it, not along directions the contacts leave open.
     pub coarse_prior_m: f64,
+    /// The IK targets of a grasp average its frame with the tracked frames of the next
+    /// `hold_window_s` seconds (0: the grasp frame alone). The grasp holds its shape while the
+    /// hand starts to carry the object, so each later frame is registered rigidly onto the
+    /// grasp frame (Kabsch on the keypoints both track) before it is averaged: independent
+    /// tracking noise shrinks by √(frames), the hand's own motion does not enter.
+    pub hold_window_s: f64,
+
+    /// A frame of that window whose keypoints do not fit the grasp's rigidly within this RMS
+    /// (the grasp changed: fingers closing further or opening, a glitch) is left out.
+    pub hold_max_rms_m: f64,
 }
 
 impl Default for Config {
@@ -135,6 +145,9 @@ impl Default for Config {
             coarse_levels: 2,
             grip_penetration_scale_m: 0.03,
             coarse_prior_m: 0.0,
+            hold_window_s: 0.2,
+
+            hold_max_rms_m: 0.012,
         }
     }
 }
@@ -157,6 +170,10 @@ impl Config {
         if !(self.coarse_prior_m >= 0.0 && self.coarse_prior_m.is_finite()) {
             return Err(AlignError::Config(format!("coarse_prior_m must be zero or positive, got {}", self.coarse_prior_m)));
         }
+        if !(self.hold_window_s >= 0.0 && self.hold_window_s.is_finite()) {
+            return Err(AlignError::Config(format!("hold_window_s must be zero or positive, got {}", self.hold_window_s)));
+        }
+        pos("hold_max_rms_m", self.hold_max_rms_m)?;
         if !(self.coarse_step_m >= 0.0 && self.coarse_step_m.is_finite()) {
             return Err(AlignError::Config(format!("coarse_step_m must be zero or positive, got {}", self.coarse_step_m)));
         }
@@ -236,6 +253,9 @@ pub struct GraspResult {
     pub contact_residual_m: f64,
     pub keypoint_change_m: f64,
     pub aligned: bool,
+    /// Tracked frames averaged into the IK targets ([`grasp_targets`]; 1 where the caller gave
+    /// the IK pose).
+    pub ik_frames: usize,
     /// Time spent choosing fingerpads and solving (s), without the before/after metrics.
     pub solve_seconds: f64,
     /// Where that time went.
@@ -627,6 +647,7 @@ pub fn align_grasp(
             contact_residual_m: f64::NAN,
             keypoint_change_m: 0.0,
             aligned: false,
+            ik_frames: 1,
             solve_seconds: started.elapsed().as_secs_f64() - metric_seconds,
             timing,
         });
@@ -673,6 +694,7 @@ pub fn align_grasp(
         contact_residual_m,
         keypoint_change_m,
         aligned: true,
+        ik_frames: 1,
         solve_seconds,
         timing,
     })
@@ -720,8 +742,83 @@ pub fn targets(frame: &HandFrame) -> IkTargets {
     t
 }
 
+/// The tracked frames [`grasp_targets`] reads for a grasp of `hand` at `frame`: the frame and
+/// those within `cfg.hold_window_s` after it.
+pub fn hold_frames(cfg: &Config, frames: &[HandFrame], frame: usize) -> std::ops::Range<usize> {
+    let Some(t0) = frames.get(frame).map(|h| h.timestamp_ns) else { return frame..frame };
+    let window_ns = (cfg.hold_window_s * 1e9).round() as i64;
+    let end = frame + 1 + frames[frame + 1..].iter().take_while(|h| h.timestamp_ns - t0 <= window_ns).count();
+    frame..end
+}
+
+/// The IK targets of a grasp of `hand` at `frame`, and how many tracked frames went into them.
+///
+/// The grasp frame's keypoints are averaged with those of the frames of [`hold_frames`]
+/// ([`Config::hold_window_s`]): each frame is registered rigidly (confidence-weighted Kabsch
+/// on the keypoints both track, at least 6) onto the grasp frame, then onto the first round's
+/// average; a frame whose registration leaves an RMS above [`Config::hold_max_rms_m`] is left
+/// out, and so is one with fewer than 6 shared keypoints. The average stays where the grasp
+/// frame puts the hand. A keypoint missing at the grasp frame is filled from the later frames
+/// that track it. `None`: the frame is past the episode.
+pub fn grasp_targets(cfg: &Config, episode: &Episode, hand: Side, frame: usize) -> Option<(IkTargets, usize)> {
+    let frames = episode.hand(hand);
+    let base = targets(frames.get(frame)?);
+    let valid = |t: &IkTargets, i: usize| t.keypoints[i].is_some() && t.confidence[i] > 0.0;
+    if (0..NUM_KEYPOINTS).filter(|&i| valid(&base, i)).count() < 6 {
+        return Some((base, 1));
+    }
+    let window: Vec<IkTargets> = hold_frames(cfg, frames, frame).map(|f| targets(&frames[f])).collect();
+    if window.len() == 1 {
+        return Some((base, 1));
+    }
+    let mut reference = base.clone();
+    let mut used = 1;
+    for _round in 0..2 {
+        let mut sum = [Vector3::zeros(); NUM_KEYPOINTS];
+        let (mut weight, mut conf, mut count) = ([0.0; NUM_KEYPOINTS], [0.0; NUM_KEYPOINTS], [0usize; NUM_KEYPOINTS]);
+        used = 0;
+        for t in &window {
+            let shared: Vec<usize> = (0..NUM_KEYPOINTS).filter(|&i| valid(t, i) && valid(&reference, i)).collect();
+            if shared.len() < 6 {
+                continue;
+            }
+            let src: Vec<Vector3<f64>> = shared.iter().filter_map(|&i| t.keypoints[i]).collect();
+            let dst: Vec<Vector3<f64>> = shared.iter().filter_map(|&i| reference.keypoints[i]).collect();
+            let w: Vec<f64> = shared.iter().map(|&i| t.confidence[i].min(reference.confidence[i])).collect();
+            let Some(iso) = hoiprior_core::frames::rigid_fit(&src, &dst, Some(&w)) else { continue };
+            let residual = src
+                .iter()
+                .zip(&dst)
+                .zip(&w)
+                .map(|((s, d), w)| w * (iso * nalgebra::Point3::from(*s) - nalgebra::Point3::from(*d)).norm_squared())
+                .sum::<f64>();
+            if (residual / w.iter().sum::<f64>()).sqrt() > cfg.hold_max_rms_m {
+                continue;
+            }
+            used += 1;
+            for i in (0..NUM_KEYPOINTS).filter(|&i| valid(t, i)) {
+                let p = iso * nalgebra::Point3::from(t.keypoints[i].unwrap_or_default());
+                sum[i] += p.coords * t.confidence[i];
+                weight[i] += t.confidence[i];
+                conf[i] += t.confidence[i];
+                count[i] += 1;
+            }
+        }
+        if used == 0 {
+            return Some((base, 1));
+        }
+        for i in 0..NUM_KEYPOINTS {
+            if weight[i] > 0.0 {
+                reference.keypoints[i] = Some(sum[i] / weight[i]);
+                reference.confidence[i] = conf[i] / count[i] as f64;
+            }
+        }
+    }
+    Some((reference, used))
+}
+
 /// The run key: config, stage version, the grasps' frames, meshes and poses, and the tracked
-/// keypoints at those frames.
+/// keypoints of the frames their IK targets read ([`hold_frames`]).
 pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     let mut k = RunKey::new(NAME, VERSION, cfg);
     k.bytes(input.episode.meta.id.as_bytes());
@@ -733,7 +830,9 @@ pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
         k.f64s(&g.mesh.triangles.iter().flatten().map(|&i| i as f64).collect::<Vec<f64>>());
         let p = pose_from_iso(&g.world_from_object);
         k.f64s(&p.translation).f64s(&p.rotation_wxyz);
-        if let Some(h) = input.episode.hand(g.hand).get(g.frame) {
+        let frames = input.episode.hand(g.hand);
+        for h in frames.get(hold_frames(cfg, frames, g.frame)).unwrap_or(&[]) {
+            k.f64s(&[h.timestamp_ns as f64]);
             k.f64s(&h.keypoints.iter().flat_map(|p| p.unwrap_or([f64::NAN; 3])).collect::<Vec<f64>>());
             k.f64s(&h.confidence.iter().map(|c| *c as f64).collect::<Vec<f64>>());
         }
@@ -758,13 +857,12 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             Side::Left => input.left,
             Side::Right => input.right,
         };
-        let Some(frame) = ep.hand(g.hand).get(g.frame) else {
+        let Some((t, ik_frames)) = grasp_targets(cfg, ep, g.hand, g.frame) else {
             return Err(AlignError::Episode {
                 episode: ep.meta.id.clone(),
                 reason: format!("grasp frame {} is past the episode's {} frames", g.frame, ep.len()),
             });
         };
-        let t = targets(frame);
         if t.keypoints.iter().zip(&t.confidence).filter(|(k, c)| k.is_some() && **c > 0.0).count() < 6 {
             warnings.push(WARN.make(
                 Severity::Warning,
@@ -794,6 +892,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
             AlignError::Object { reason, .. } => AlignError::Object { uid: g.uid.clone(), reason },
             e => e,
         })?;
+        r.ik_frames = ik_frames;
         if fixed.is_some() {
             warnings.push(WARN.make(
                 Severity::Info,
@@ -891,6 +990,7 @@ impl Output {
                         contact_residual_m: r.contact_residual_m,
                         keypoint_change_m: r.keypoint_change_m,
                         aligned: r.aligned,
+                        ik_frames: r.ik_frames,
                     }
                 })
                 .collect(),
@@ -928,6 +1028,68 @@ mod tests {
     use super::*;
     use crate::eval::perturbed_grasp;
     use hoiprior_core::hand::open::open_hand_cached;
+
+    fn keypoint_error(t: &IkTargets, truth: &[[f64; 3]]) -> f64 {
+        t.keypoints.iter().zip(truth).map(|(k, p)| (k.unwrap() - Vector3::from(*p)).norm()).sum::<f64>() / NUM_KEYPOINTS as f64
+    }
+
+    #[test]
+    fn the_held_frames_average_out_tracking_noise() {
+        use hoiprior_datasets::synth::{SynthConfig, generate};
+        let (mut single, mut held) = (0.0, 0.0);
+        for i in 0..4 {
+            let ep = generate(7, i, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
+            let episode = &ep.loaded.episode;
+            let frame = ep.truth.transitions["right"][0];
+            let truth = &ep.truth.hand_poses["right"][frame].keypoints;
+            let off = Config { hold_window_s: 0.0, ..Config::default() };
+            let (one, n) = grasp_targets(&off, episode, Side::Right, frame).unwrap();
+            assert_eq!(n, 1);
+            assert_eq!(one, targets(&episode.hand(Side::Right)[frame]), "a zero window is the grasp frame as tracked");
+            let cfg = Config::default();
+            let (avg, n) = grasp_targets(&cfg, episode, Side::Right, frame).unwrap();
+            // 0.2 s at 30 fps: the grasp frame and the 6 after it, all holding the grasp.
+            assert_eq!(n, hold_frames(&cfg, episode.hand(Side::Right), frame).len());
+            assert_eq!(n, 7);
+            single += keypoint_error(&one, truth);
+            held += keypoint_error(&avg, truth);
+        }
+        // Seven frames: the independent jitter shrinks by about √7 (the hand moves meanwhile).
+        assert!(held < 0.6 * single, "held {held} against single {single}");
+    }
+
+    #[test]
+    fn a_held_frame_that_moved_rigidly_counts_and_one_that_changed_shape_does_not() {
+        use hoiprior_datasets::synth::{SynthConfig, generate};
+        let ep = generate(7, 1, &SynthConfig { render: false, ..Default::default() });
+        let frame = ep.truth.transitions["right"][0];
+        let cfg = Config::default();
+        let (reference, n) = grasp_targets(&cfg, &ep.loaded.episode, Side::Right, frame).unwrap();
+        // Move one held frame rigidly by 10 cm and 0.5 rad: it is registered back, and the
+        // average is the same.
+        let mut moved = ep.loaded.episode.clone();
+        let iso = Isometry3::new(Vector3::new(0.1, -0.05, 0.02), Vector3::new(0.2, 0.5, -0.1));
+        let later = &mut moved.right[frame + 3];
+        for k in later.keypoints.iter_mut().flatten() {
+            *k = (iso * nalgebra::Point3::from(*k)).coords.into();
+        }
+        let (same, m) = grasp_targets(&cfg, &moved, Side::Right, frame).unwrap();
+        assert_eq!(m, n);
+        assert!(keypoint_error(&same, &reference.keypoints.map(|k| k.unwrap().into())) < 1e-6);
+        // Open the fingers of another: left out.
+        let later = &mut moved.right[frame + 4];
+        for tip in [8usize, 12, 16, 20] {
+            if let Some(k) = later.keypoints[tip].as_mut() {
+                k[2] += 0.05;
+            }
+        }
+        let (_, m) = grasp_targets(&cfg, &moved, Side::Right, frame).unwrap();
+        assert_eq!(m, n - 1, "a frame whose shape changed is left out");
+        // The window stops at the episode's end.
+        let last = ep.loaded.episode.len() - 1;
+        assert_eq!(hold_frames(&cfg, ep.loaded.episode.hand(Side::Right), last), last..last + 1);
+        assert_eq!(grasp_targets(&cfg, &ep.loaded.episode, Side::Right, last + 1), None);
+    }
 
     #[test]
     fn the_pruned_grip_search_picks_what_the_plain_search_picks() {

@@ -26,7 +26,8 @@ fn grasp(ep: &SynthEpisode) -> (usize, HandPose, HandPose, TriMesh, Isometry3<f6
     let t = &ep.truth;
     let frame = t.transitions["right"][0];
     let hand = open_hand_cached(Side::Right);
-    let ik = fit(hand, &hoiprior_align::targets(&ep.loaded.episode.hand(Side::Right)[frame]), &IkConfig::default());
+    let (targets, _) = hoiprior_align::grasp_targets(&Config::default(), &ep.loaded.episode, Side::Right, frame).unwrap();
+    let ik = fit(hand, &targets, &IkConfig::default());
     (frame, ik.pose, t.hand_poses["right"][frame].pose(), kind(ep).mesh(), iso_from_pose(&t.object_poses[&t.target][frame]))
 }
 
