@@ -117,6 +117,10 @@ pub struct Config {
     /// A frame of that window whose keypoints do not fit the grasp's rigidly within this RMS
     /// (the grasp changed: fingers closing further or opening, a glitch) is left out.
     pub hold_max_rms_m: f64,
+    /// An attracted fingerpad touches when its closest vertex lies within this of the surface
+    /// (outside): the contact term pulls only from beyond it (and from inside, where the
+    /// penetration term pushes too). 0: pulled onto the surface itself.
+    pub contact_band_m: f64,
 }
 
 impl Default for Config {
@@ -148,6 +152,7 @@ impl Default for Config {
             hold_window_s: 0.2,
 
             hold_max_rms_m: 0.012,
+            contact_band_m: 0.002,
         }
     }
 }
@@ -174,6 +179,12 @@ impl Config {
             return Err(AlignError::Config(format!("hold_window_s must be zero or positive, got {}", self.hold_window_s)));
         }
         pos("hold_max_rms_m", self.hold_max_rms_m)?;
+        if !(self.contact_band_m >= 0.0 && self.contact_band_m < self.metrics.contact_threshold_m) {
+            return Err(AlignError::Config(format!(
+                "contact_band_m must be zero or positive and below metrics.contact_threshold_m ({}), got {}",
+                self.metrics.contact_threshold_m, self.contact_band_m
+            )));
+        }
         if !(self.coarse_step_m >= 0.0 && self.coarse_step_m.is_finite()) {
             return Err(AlignError::Config(format!("coarse_step_m must be zero or positive, got {}", self.coarse_step_m)));
         }

@@ -5,7 +5,8 @@
 //! moved by `t`, the hand pose starts at the IK fit. Residuals (each weighted, see
 //! [`crate::Config`]):
 //! * contact: for each attracted fingerpad, the signed distance of its closest vertex to the
-//!   moved object (`sd(v − t)`), pulled to 0 from either side;
+//!   moved object (`sd(v − t)`), pulled into the band `[0, contact_band_m]` from either side
+//!   (no residual inside it);
 //! * penetration: `min(sd(v − t), 0)` for every hand vertex;
 //! * closeness to the IK fit: the 21 keypoints against the fit's keypoints;
 //! * the model's pose prior and joint-limit hinges;
@@ -281,7 +282,13 @@ impl<'a> Problem<'a> {
             let moved: Vec<Vector3<f64>> = pv[k..k + ids.len()].iter().map(|p| p - t).collect();
             if let Some((i, h)) = nearest(self.object, &moved).map(|(i, h)| (k + i, h)) {
                 let w = cfg.contact_weight * weight;
-                let r = w * h.distance;
+                // Touching is a band `[0, contact_band_m]`: no pull inside it.
+                let d = if h.distance < 0.0 { h.distance } else { (h.distance - cfg.contact_band_m).max(0.0) };
+                if d == 0.0 && cfg.contact_band_m > 0.0 {
+                    k += ids.len();
+                    continue;
+                }
+                let r = w * d;
                 if with_jac {
                     self.vertex_row(w, &h.gradient, &pj, 3 * i, &mut cols);
                 } else {
