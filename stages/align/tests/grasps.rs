@@ -154,3 +154,35 @@ fn every_frame_in_contact_is_found_from_the_episodes_own_object_poses() {
     let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
     assert!(out.grasps.iter().filter(|g| g.0.hand == Side::Right).all(|g| g.1.aligned && g.1.after.penetration_depth_m < 0.004));
 }
+
+#[test]
+fn an_exact_grasp_stays_where_it_is_with_the_contact_band() {
+    // The true hand on the true object (seed 3: cans, a box, a bottle; no tracking noise): the
+    // synthetic grasps rest their pads 1 mm off the surface. Pulled onto the surface (band 0)
+    // the object moves about 2 mm along the constrained directions; with the 2 mm band, less.
+    let hand = open_hand_cached(Side::Right);
+    let (mut with_band, mut without) = (0.0, 0.0);
+    for i in [3usize, 10, 13, 19] {
+        let ep = generate(3, i, &SynthConfig { render: false, jitter: 0.0, glitches: false, ..Default::default() });
+        let t = &ep.truth;
+        let frame = t.transitions["right"][0];
+        let truth = t.hand_poses["right"][frame].pose();
+        let pose = iso_from_pose(&t.object_poses[&t.target][frame]);
+        let mesh = kind(&ep).mesh();
+        for (band, sum) in [(0.002, &mut with_band), (0.0, &mut without)] {
+            let cfg = Config { contact_band_m: band, ..Config::default() };
+            let (_, constrained, k, _) =
+                evaluate(&cfg, hand, &truth, &truth, &mesh, &pose, &t.contact_fingerpads, Vector3::zeros()).unwrap();
+            assert!(k > 0, "{}: the true contacts constrain a direction", t.id);
+            *sum += constrained;
+        }
+    }
+    // Measured: 1.56 mm on average with the band, 2.13 mm without.
+    assert!(with_band < 0.8 * without, "band {with_band} m against {without} m (4 grasps summed)");
+    assert!(with_band < 4.0 * 0.002, "band: {} mm on average", with_band / 4.0 * 1e3);
+    // The band must stay inside the metrics' contact threshold.
+    for bad in [-0.001, 0.005, 0.01] {
+        let err = hoiprior_align::config_from_json(&format!("{{\"contact_band_m\": {bad}}}")).unwrap_err().to_string();
+        assert!(err.contains("contact_band_m"), "{err}");
+    }
+}
