@@ -156,7 +156,7 @@ impl ObjectKind {
 
 /// A library object at a size: the kind's shape scaled by `scale` about the object frame's
 /// origin (the base centre), so it still rests on z = 0. Synthetic episodes draw the target's
-/// scale when [`crate::synth::SynthConfig::size_variation`] is set; `scale` 1 is the kind as
+/// scale from [`crate::synth::SynthConfig::size_range`]; `scale` 1 is the kind as
 /// built.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SizedObject {

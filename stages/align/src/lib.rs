@@ -113,7 +113,6 @@ pub struct Config {
     /// grasp frame (Kabsch on the keypoints both track) before it is averaged: independent
     /// tracking noise shrinks by √(frames), the hand's own motion does not enter.
     pub hold_window_s: f64,
-
     /// A frame of that window whose keypoints do not fit the grasp's rigidly within this RMS
     /// (the grasp changed: fingers closing further or opening, a glitch) is left out.
     pub hold_max_rms_m: f64,
@@ -150,7 +149,6 @@ impl Default for Config {
             grip_penetration_scale_m: 0.03,
             coarse_prior_m: 0.0,
             hold_window_s: 0.2,
-
             hold_max_rms_m: 0.012,
             contact_band_m: 0.002,
         }
@@ -172,12 +170,6 @@ impl Config {
         pos("candidate_distance_m", self.candidate_distance_m)?;
         pos("contact_frame_distance_m", self.contact_frame_distance_m)?;
         pos("grip_penetration_scale_m", self.grip_penetration_scale_m)?;
-        if !(self.coarse_prior_m >= 0.0 && self.coarse_prior_m.is_finite()) {
-            return Err(AlignError::Config(format!("coarse_prior_m must be zero or positive, got {}", self.coarse_prior_m)));
-        }
-        if !(self.hold_window_s >= 0.0 && self.hold_window_s.is_finite()) {
-            return Err(AlignError::Config(format!("hold_window_s must be zero or positive, got {}", self.hold_window_s)));
-        }
         pos("hold_max_rms_m", self.hold_max_rms_m)?;
         if !(self.contact_band_m >= 0.0 && self.contact_band_m < self.metrics.contact_threshold_m) {
             return Err(AlignError::Config(format!(
@@ -185,10 +177,10 @@ impl Config {
                 self.metrics.contact_threshold_m, self.contact_band_m
             )));
         }
-        if !(self.coarse_step_m >= 0.0 && self.coarse_step_m.is_finite()) {
-            return Err(AlignError::Config(format!("coarse_step_m must be zero or positive, got {}", self.coarse_step_m)));
-        }
         for (name, v) in [
+            ("coarse_prior_m", self.coarse_prior_m),
+            ("hold_window_s", self.hold_window_s),
+            ("coarse_step_m", self.coarse_step_m),
             ("keypoint_weight", self.keypoint_weight),
             ("prior_weight", self.prior_weight),
             ("limit_weight", self.limit_weight),

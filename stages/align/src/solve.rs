@@ -280,15 +280,13 @@ impl<'a> Problem<'a> {
         let mut k = 0;
         for (_, ids, weight) in &self.attracted {
             let moved: Vec<Vector3<f64>> = pv[k..k + ids.len()].iter().map(|p| p - t).collect();
-            if let Some((i, h)) = nearest(self.object, &moved).map(|(i, h)| (k + i, h)) {
+            let hit = nearest(self.object, &moved).map(|(i, h)| (k + i, h));
+            // Touching is a band `[0, contact_band_m]`: no pull inside it (with no band, a pad
+            // exactly on the surface keeps its row: its Jacobian still shapes the step).
+            let pull = |d: f64| if d < 0.0 { d } else { (d - cfg.contact_band_m).max(0.0) };
+            if let Some((i, h)) = hit.filter(|(_, h)| cfg.contact_band_m == 0.0 || pull(h.distance) != 0.0) {
                 let w = cfg.contact_weight * weight;
-                // Touching is a band `[0, contact_band_m]`: no pull inside it.
-                let d = if h.distance < 0.0 { h.distance } else { (h.distance - cfg.contact_band_m).max(0.0) };
-                if d == 0.0 && cfg.contact_band_m > 0.0 {
-                    k += ids.len();
-                    continue;
-                }
-                let r = w * d;
+                let r = w * pull(h.distance);
                 if with_jac {
                     self.vertex_row(w, &h.gradient, &pj, 3 * i, &mut cols);
                 } else {
