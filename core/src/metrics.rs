@@ -278,8 +278,71 @@ pub fn nearest(object: &Solid, points: &[Vector3<f64>]) -> Option<(usize, SdfHit
 /// Signed distances of `points` to `object` (m): exact within `band` of the surface and for
 /// every point inside; points farther outside than `band` read `band` (a lower bound), which is
 /// all contact and penetration need and is several times cheaper on a big mesh.
+///
+/// The same values as a [`query_band`] of every point, with fewer queries: the signed distance
+/// is 1-Lipschitz, so a point whose [`RecentBounds`] prove it outside and beyond the band reads
+/// `band` unqueried. Consecutive points of a hand mesh are mostly neighbours, so most of a
+/// finger away from the object is decided by its first queried vertex, and the full
+/// projections that prove points in the object's bounding box outside are made once per
+/// neighbourhood instead of once per vertex.
 pub fn signed_distances(object: &Solid, points: &[Vector3<f64>], band: f64) -> Vec<f64> {
-    points.iter().map(|p| query_band(object, p, band).map_or(band, |h| h.distance)).collect()
+    let mut recent = RecentBounds::default();
+    points
+        .iter()
+        .map(|p| {
+            if recent.bounds(p).0 > band + BOUND_MARGIN_M {
+                return band;
+            }
+            match query_band_bound(object, p, band) {
+                Ok(h) => {
+                    recent.record(*p, h.distance, h.distance);
+                    h.distance
+                }
+                Err(lo) => {
+                    recent.record(*p, lo, f64::INFINITY);
+                    band
+                }
+            }
+        })
+        .collect()
+}
+
+/// Bounds on the signed distance at a point from the last few points queried near it: a
+/// point `r` from one whose signed distance lies in `[lo, hi]` has its own in
+/// `[lo − r, hi + r]` (the signed distance is 1-Lipschitz). Sweeps over the vertices of a mesh
+/// use it to skip the queries those bounds already decide ([`signed_distances`], the align
+/// solver's candidate vertices).
+#[derive(Debug, Clone, Default)]
+pub struct RecentBounds {
+    /// (point, lower bound, upper bound), at most [`RecentBounds::KEPT`], oldest replaced first.
+    kept: Vec<(Vector3<f64>, f64, f64)>,
+    recorded: usize,
+}
+
+impl RecentBounds {
+    /// Points kept.
+    pub const KEPT: usize = 16;
+
+    /// `(lower, upper)` bounds at `p` (infinite when nothing bounds it).
+    pub fn bounds(&self, p: &Vector3<f64>) -> (f64, f64) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (q, l, h) in &self.kept {
+            let r = (p - q).norm();
+            lo = lo.max(l - r);
+            hi = hi.min(h + r);
+        }
+        (lo, hi)
+    }
+
+    /// What a query at `p` learnt: its signed distance lies in `[lo, hi]`.
+    pub fn record(&mut self, p: Vector3<f64>, lo: f64, hi: f64) {
+        if self.kept.len() < Self::KEPT {
+            self.kept.push((p, lo, hi));
+        } else {
+            self.kept[self.recorded % Self::KEPT] = (p, lo, hi);
+        }
+        self.recorded += 1;
+    }
 }
 
 /// Interpenetration volume of two solids: voxel centres (a grid aligned to the world origin at
@@ -506,6 +569,26 @@ mod tests {
                     Ok(h) => proptest::prop_assert!((h.distance - exact).abs() < 1e-6),
                     Err(lb) => proptest::prop_assert!(exact > 0.005 - 1e-6 && lb <= exact + 1e-6, "bound {lb} over {exact}"),
                 }
+            }
+        }
+
+        /// `signed_distances`, which skips the queries its recent bounds decide, gives exactly
+        /// the value of a `query_band` of every point, on a walk of neighbouring points (as a
+        /// mesh's consecutive vertices are) in and around a cube and far from it.
+        #[test]
+        fn signed_distances_match_a_query_of_every_point(
+            start in proptest::array::uniform3(-0.06f64..0.06),
+            step in 0.0005f64..0.01,
+            moves in proptest::collection::vec(proptest::array::uniform3(-1.0f64..1.0), 1..200),
+            band in 0.002f64..0.02,
+        ) {
+            let object = cube(0.02, Vector3::zeros());
+            let mut p = Vector3::from(start);
+            let points: Vec<Vector3<f64>> = moves.iter().map(|m| { p += Vector3::from(*m) * step; p }).collect();
+            let fast = signed_distances(&object, &points, band);
+            for (q, f) in points.iter().zip(&fast) {
+                let each = query_band(&object, q, band).map_or(band, |h| h.distance);
+                proptest::prop_assert_eq!(*f, each, "at {:?}", q);
             }
         }
     }

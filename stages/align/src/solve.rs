@@ -18,7 +18,7 @@
 
 use crate::Config;
 use hoiprior_core::hand::{HandModel, HandPose};
-use hoiprior_core::metrics::{BOUND_MARGIN_M, Solid, nearest, query_band_bound};
+use hoiprior_core::metrics::{BOUND_MARGIN_M, RecentBounds, Solid, nearest, query_band_bound};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
 use std::cell::RefCell;
@@ -126,21 +126,13 @@ impl Normal {
 /// 1-Lipschitz, so a vertex `r` from the last one queried, whose signed distance was `d`, lies
 /// within `d + r` and beyond `d − r`; a vertex those bounds decide is not queried. Neighbouring
 /// indices are mostly neighbouring vertices, so most of a finger far from the object or on it
-/// is decided by its first queried vertex.
+/// is decided by its first queried vertex ([`RecentBounds`]).
 pub fn near_vertices(object: &Solid, verts: &[Vector3<f64>], stride: usize, t: Vector3<f64>, band: f64) -> Vec<u32> {
-    // The last few queried points with their signed distance bounds (lower, upper).
-    const REFS: usize = 16;
-    let mut refs: Vec<(Vector3<f64>, f64, f64)> = Vec::with_capacity(REFS);
+    let mut recent = RecentBounds::default();
     let mut out = Vec::new();
-    let mut queried = 0;
     for i in (0..verts.len()).step_by(stride.max(1)) {
         let p = verts[i] - t;
-        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (q, l, h) in &refs {
-            let r = (p - q).norm();
-            lo = lo.max(l - r);
-            hi = hi.min(h + r);
-        }
+        let (lo, hi) = recent.bounds(&p);
         if hi <= band - BOUND_MARGIN_M {
             out.push(i as u32);
             continue;
@@ -148,19 +140,13 @@ pub fn near_vertices(object: &Solid, verts: &[Vector3<f64>], stride: usize, t: V
         if lo > band + BOUND_MARGIN_M {
             continue;
         }
-        let known = match query_band_bound(object, &p, band) {
+        match query_band_bound(object, &p, band) {
             Ok(h) => {
                 out.push(i as u32);
-                (p, h.distance, h.distance)
+                recent.record(p, h.distance, h.distance);
             }
-            Err(lo) => (p, lo, f64::INFINITY),
-        };
-        if refs.len() < REFS {
-            refs.push(known);
-        } else {
-            refs[queried % REFS] = known;
+            Err(lo) => recent.record(p, lo, f64::INFINITY),
         }
-        queried += 1;
     }
     out
 }
