@@ -281,16 +281,18 @@ pub fn nearest(object: &Solid, points: &[Vector3<f64>]) -> Option<(usize, SdfHit
 ///
 /// The same values as a [`query_band`] of every point, with fewer queries: the signed distance
 /// is 1-Lipschitz, so a point whose [`RecentBounds`] prove it outside and beyond the band reads
-/// `band` unqueried. Consecutive points of a hand mesh are mostly neighbours, so most of a
-/// finger away from the object is decided by its first queried vertex, and the full
+/// `band` unqueried. Consecutive points of a hand mesh are mostly neighbours, so the full
 /// projections that prove points in the object's bounding box outside are made once per
-/// neighbourhood instead of once per vertex.
+/// neighbourhood instead of once per vertex. Points outside the bounding box by more than
+/// `band` are decided by the box alone, before the bounds are looked at.
 pub fn signed_distances(object: &Solid, points: &[Vector3<f64>], band: f64) -> Vec<f64> {
     let mut recent = RecentBounds::default();
     points
         .iter()
         .map(|p| {
-            if recent.bounds(p).0 > band + BOUND_MARGIN_M {
+            // The bounding box first: it decides most of a hand away from the object for less
+            // than the recent bounds cost.
+            if object.box_distance(p) > band || recent.proves_above(p, band + BOUND_MARGIN_M) {
                 return band;
             }
             match query_band_bound(object, p, band) {
@@ -332,6 +334,17 @@ impl RecentBounds {
             hi = hi.min(h + r);
         }
         (lo, hi)
+    }
+
+    /// Whether the bounds prove the signed distance at `p` above `x`: the same answer as
+    /// `bounds(p).0 > x`, cheaper (no square root; the newest points first, stopping at the
+    /// first that proves it).
+    pub fn proves_above(&self, p: &Vector3<f64>, x: f64) -> bool {
+        let n = self.kept.len();
+        (0..n).map(|k| &self.kept[(self.recorded + n - 1 - k) % n]).any(|(q, l, _)| {
+            let room = l - x;
+            room > 0.0 && (p - q).norm_squared() < room * room
+        })
     }
 
     /// What a query at `p` learnt: its signed distance lies in `[lo, hi]`.
@@ -589,6 +602,27 @@ mod tests {
             for (q, f) in points.iter().zip(&fast) {
                 let each = query_band(&object, q, band).map_or(band, |h| h.distance);
                 proptest::prop_assert_eq!(*f, each, "at {:?}", q);
+            }
+        }
+
+        /// `RecentBounds::proves_above` answers as the bounds do, with more points recorded
+        /// than are kept (the oldest replaced).
+        #[test]
+        fn recent_bounds_prove_what_their_bounds_give(
+            records in proptest::collection::vec((proptest::array::uniform3(-0.05f64..0.05), -0.02f64..0.05), 1..40),
+            probes in proptest::collection::vec(proptest::array::uniform3(-0.05f64..0.05), 1..20),
+            x in -0.01f64..0.03,
+        ) {
+            let mut recent = RecentBounds::default();
+            for (p, lo) in &records {
+                recent.record(Vector3::from(*p), *lo, f64::INFINITY);
+            }
+            for p in &probes {
+                let p = Vector3::from(*p);
+                let lo = recent.bounds(&p).0;
+                if (lo - x).abs() > 1e-12 {
+                    proptest::prop_assert_eq!(recent.proves_above(&p, x), lo > x);
+                }
             }
         }
     }

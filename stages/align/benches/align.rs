@@ -295,6 +295,58 @@ fn main() {
         std::hint::black_box(hoiprior_core::metrics::signed_distances(&object, &verts, 0.01));
     }
     let per_sd = t0.elapsed().as_secs_f64() / reps as f64;
+    // Its reference in the same run: a `query_band` of every vertex (what `signed_distances`
+    // did before it skipped the queries its recent bounds decide; the same values).
+    let reference_sd = |object: &Solid, points: &[Vector3<f64>], band: f64| -> Vec<f64> {
+        points.iter().map(|p| hoiprior_core::metrics::query_band(object, p, band).map_or(band, |h| h.distance)).collect()
+    };
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        std::hint::black_box(reference_sd(&object, &verts, 0.01));
+    }
+    let per_sd_reference = t0.elapsed().as_secs_f64() / reps as f64;
+    // The same on the open hand (10 842 vertices) at the first bench grasps' IK poses and at
+    // their aligned poses (the pipeline's cases: align's before/after, every frame of
+    // propagate), against their objects.
+    let open_hand = |aligned: bool| -> (f64, f64) {
+        let (mut fast, mut each) = (0.0, 0.0);
+        for i in 0..4 {
+            let (ik, _, object) = perturbed_grasp(hand, 3, i, 0.03);
+            let v: Vec<Vector3<f64>> = if aligned {
+                let r = align_grasp(&cfg, hand, &ik, &object, None).unwrap();
+                hand.vertices(&r.pose).iter().map(|p| p - r.offset).collect()
+            } else {
+                hand.vertices(&ik)
+            };
+            assert_eq!(hoiprior_core::metrics::signed_distances(&object, &v, 0.01), reference_sd(&object, &v, 0.01));
+            let reps = 10;
+            let t0 = Instant::now();
+            for _ in 0..reps {
+                std::hint::black_box(hoiprior_core::metrics::signed_distances(&object, &v, 0.01));
+            }
+            fast += t0.elapsed().as_secs_f64() / reps as f64 / 4.0;
+            let t0 = Instant::now();
+            for _ in 0..reps {
+                std::hint::black_box(reference_sd(&object, &v, 0.01));
+            }
+            each += t0.elapsed().as_secs_f64() / reps as f64 / 4.0;
+        }
+        (fast, each)
+    };
+    let (ik_sd, ik_reference) = open_hand(false);
+    let (aligned_sd, aligned_reference) = open_hand(true);
+    println!(
+        "  signed distances against a query of every vertex, same run: {:.3} against {:.3} ms ({:.1}x) for the 778-vertex hand; the open hand (bench grasps 0-3) at the IK pose {:.2} against {:.2} ms ({:.1}x), aligned {:.2} against {:.2} ms ({:.1}x)",
+        1e3 * per_sd,
+        1e3 * per_sd_reference,
+        per_sd_reference / per_sd,
+        1e3 * ik_sd,
+        1e3 * ik_reference,
+        ik_reference / ik_sd,
+        1e3 * aligned_sd,
+        1e3 * aligned_reference,
+        aligned_reference / aligned_sd
+    );
     let t0 = Instant::now();
     for _ in 0..reps {
         std::hint::black_box(Solid::from_world(&verts, mano.faces()).unwrap());
