@@ -26,6 +26,7 @@ use parry3d::query::PointQuery;
 use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// One signed-distance query.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,12 +41,43 @@ pub struct SdfHit {
 
 /// A closed mesh placed in the world for distance and containment queries.
 pub struct Solid {
-    mesh: PMesh,
+    /// The query structure in the mesh frame, shared by the solids of one mesh (see [`BUILT`]).
+    mesh: Arc<PMesh>,
     world_from_mesh: Isometry3<f64>,
     watertight: bool,
     /// World bounding box of the vertices.
     lo: Vector3<f64>,
     hi: Vector3<f64>,
+}
+
+/// The object meshes most recently made into solids, newest first: the mesh, its query
+/// structure (mesh frame) and whether it is closed. The stages of one episode place the same
+/// object mesh again and again (align, propagate, export, QA, the generators' validation), and
+/// building parry's structure (duplicate merging, pseudo-normals, the BVH, the watertightness
+/// check) takes 20–200 ms for a synthetic object of 29k–222k triangles; placing a built one
+/// at another pose costs one pass over its vertices. A hit is an equal mesh, compared in full
+/// (no hash is trusted), so the solid is the one a fresh build gives.
+static BUILT: std::sync::Mutex<Vec<(TriMesh, Arc<PMesh>, bool)>> = std::sync::Mutex::new(Vec::new());
+
+/// Meshes [`BUILT`] keeps.
+const BUILT_KEPT: usize = 4;
+
+fn built_lookup(mesh: &TriMesh) -> Option<(Arc<PMesh>, bool)> {
+    let mut built = BUILT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let i = built.iter().position(|(m, _, _)| m == mesh)?;
+    let entry = built.remove(i);
+    let found = (Arc::clone(&entry.1), entry.2);
+    built.insert(0, entry);
+    Some(found)
+}
+
+fn built_insert(mesh: &TriMesh, pm: &Arc<PMesh>, watertight: bool) {
+    let mut built = BUILT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if built.iter().any(|(m, _, _)| m == mesh) {
+        return;
+    }
+    built.insert(0, (mesh.clone(), Arc::clone(pm), watertight));
+    built.truncate(BUILT_KEPT);
 }
 
 impl std::fmt::Debug for Solid {
@@ -65,11 +97,22 @@ impl Solid {
         if mesh.triangles.is_empty() {
             return Err(bad("the mesh has no triangles".into()));
         }
-        let verts: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-        // Meshes from files may repeat vertices per face (merge them, or pseudo-normals are
-        // wrong); a posed model mesh is indexed already.
-        let flags = if check { TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES } else { TriMeshFlags::ORIENTED };
-        let pm = PMesh::with_flags(verts, mesh.triangles.clone(), flags).map_err(|e| bad(format!("{e:?}")))?;
+        let built = if check { built_lookup(mesh) } else { None };
+        let (pm, watertight) = match built {
+            Some(b) => b,
+            None => {
+                let verts: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
+                // Meshes from files may repeat vertices per face (merge them, or pseudo-normals
+                // are wrong); a posed model mesh is indexed already.
+                let flags = if check { TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES } else { TriMeshFlags::ORIENTED };
+                let pm = Arc::new(PMesh::with_flags(verts, mesh.triangles.clone(), flags).map_err(|e| bad(format!("{e:?}")))?);
+                let watertight = !check || mesh.is_watertight();
+                if check {
+                    built_insert(mesh, &pm, watertight);
+                }
+                (pm, watertight)
+            }
+        };
         let mut lo = Vector3::repeat(f64::INFINITY);
         let mut hi = Vector3::repeat(f64::NEG_INFINITY);
         for v in &mesh.vertices {
@@ -77,7 +120,7 @@ impl Solid {
             lo = lo.inf(&p);
             hi = hi.sup(&p);
         }
-        Ok(Solid { mesh: pm, world_from_mesh, watertight: !check || mesh.is_watertight(), lo, hi })
+        Ok(Solid { mesh: pm, world_from_mesh, watertight, lo, hi })
     }
 
     /// A solid from the world-frame vertices and triangles of a posed hand model (indexed,
@@ -101,7 +144,8 @@ impl Solid {
             });
         }
         let verts: Vec<PVec> = vertices.iter().map(|v| PVec::new(v.x as f32, v.y as f32, v.z as f32)).collect();
-        self.mesh.set_vertices(&verts);
+        // A world solid is never shared ([`BUILT`] holds object meshes only): no copy here.
+        Arc::make_mut(&mut self.mesh).set_vertices(&verts);
         let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
         for v in vertices {
             lo = lo.inf(v);
@@ -625,6 +669,42 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Solids of an equal mesh share one query structure and answer at their own poses; a mesh
+    /// that differs in one vertex, or an open one, gets its own (with its own watertightness).
+    #[test]
+    fn solids_of_one_mesh_share_their_structure_and_keep_their_poses() {
+        let (v, t) = marching_tetrahedra(|p| sdf::sphere(p, &Vector3::zeros(), 0.03), Vector3::repeat(-0.04), Vector3::repeat(0.04), 0.004);
+        let mesh = TriMesh { vertices: v.iter().map(|p| [p.x, p.y, p.z]).collect(), triangles: t };
+        let here = Solid::new(&mesh, Isometry3::identity()).unwrap();
+        let pose = Isometry3::new(Vector3::new(0.1, -0.2, 0.05), Vector3::new(0.3, -0.1, 0.7));
+        let there = Solid::new(&mesh, pose).unwrap();
+        assert!(Arc::ptr_eq(&here.mesh, &there.mesh));
+        assert!(here.watertight() && there.watertight());
+        for k in 0..30 {
+            let p = Vector3::new(0.004 * k as f64 - 0.06, 0.01, -0.005);
+            let (a, b) = (here.query(&p), there.query(&(pose * Point3::from(p)).coords));
+            assert!((a.distance - b.distance).abs() < 1e-9, "{k}: {} vs {}", a.distance, b.distance);
+        }
+        let (lo, hi) = there.bbox();
+        let moved: Vec<Vector3<f64>> = mesh.vertices.iter().map(|v| (pose * Point3::from(Vector3::from(*v))).coords).collect();
+        assert!(moved.iter().all(|v| (0..3).all(|i| v[i] >= lo[i] - 1e-12 && v[i] <= hi[i] + 1e-12)));
+        // One vertex moved outwards: another structure, another answer near it.
+        let mut other = mesh.clone();
+        let far = other.vertices.iter().enumerate().max_by(|a, b| a.1[0].total_cmp(&b.1[0])).map(|(i, _)| i).unwrap();
+        other.vertices[far][0] += 0.01;
+        let bumped = Solid::new(&other, Isometry3::identity()).unwrap();
+        assert!(!Arc::ptr_eq(&here.mesh, &bumped.mesh));
+        let probe = Vector3::new(other.vertices[far][0] - 0.002, other.vertices[far][1], other.vertices[far][2]);
+        assert!(bumped.query(&probe).distance < 0.0 && here.query(&probe).distance > 0.0);
+        // An open mesh (one triangle gone) is not closed, cached or not.
+        let mut open = mesh.clone();
+        open.triangles.pop();
+        for _ in 0..2 {
+            assert!(!Solid::new(&open, Isometry3::identity()).unwrap().watertight());
+        }
+        assert!(Solid::new(&mesh, Isometry3::identity()).unwrap().watertight());
     }
 
     #[test]
