@@ -78,8 +78,13 @@ impl IkTargets {
     pub fn full(k: &[Vector3<f64>; NUM_KEYPOINTS]) -> Self {
         IkTargets { keypoints: k.map(Some), confidence: [1.0; NUM_KEYPOINTS] }
     }
-    fn valid(&self) -> usize {
-        self.keypoints.iter().zip(&self.confidence).filter(|(k, c)| k.is_some() && **c > 0.0).count()
+    /// Whether keypoint `i` is tracked: present, with a positive confidence.
+    pub fn tracks(&self, i: usize) -> bool {
+        self.keypoints[i].is_some() && self.confidence[i] > 0.0
+    }
+    /// How many keypoints are tracked.
+    pub fn valid(&self) -> usize {
+        (0..NUM_KEYPOINTS).filter(|&i| self.tracks(i)).count()
     }
 }
 

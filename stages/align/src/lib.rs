@@ -766,8 +766,7 @@ pub fn hold_frames(cfg: &Config, frames: &[HandFrame], frame: usize) -> std::ops
 pub fn grasp_targets(cfg: &Config, episode: &Episode, hand: Side, frame: usize) -> Option<(IkTargets, usize)> {
     let frames = episode.hand(hand);
     let base = targets(frames.get(frame)?);
-    let valid = |t: &IkTargets, i: usize| t.keypoints[i].is_some() && t.confidence[i] > 0.0;
-    if (0..NUM_KEYPOINTS).filter(|&i| valid(&base, i)).count() < 6 {
+    if base.valid() < 6 {
         return Some((base, 1));
     }
     let window: Vec<IkTargets> = hold_frames(cfg, frames, frame).map(|f| targets(&frames[f])).collect();
@@ -778,10 +777,10 @@ pub fn grasp_targets(cfg: &Config, episode: &Episode, hand: Side, frame: usize) 
     let mut used = 1;
     for _round in 0..2 {
         let mut sum = [Vector3::zeros(); NUM_KEYPOINTS];
-        let (mut weight, mut conf, mut count) = ([0.0; NUM_KEYPOINTS], [0.0; NUM_KEYPOINTS], [0usize; NUM_KEYPOINTS]);
+        let (mut weight, mut count) = ([0.0; NUM_KEYPOINTS], [0usize; NUM_KEYPOINTS]);
         used = 0;
         for t in &window {
-            let shared: Vec<usize> = (0..NUM_KEYPOINTS).filter(|&i| valid(t, i) && valid(&reference, i)).collect();
+            let shared: Vec<usize> = (0..NUM_KEYPOINTS).filter(|&i| t.tracks(i) && reference.tracks(i)).collect();
             if shared.len() < 6 {
                 continue;
             }
@@ -799,11 +798,10 @@ pub fn grasp_targets(cfg: &Config, episode: &Episode, hand: Side, frame: usize) 
                 continue;
             }
             used += 1;
-            for i in (0..NUM_KEYPOINTS).filter(|&i| valid(t, i)) {
+            for i in (0..NUM_KEYPOINTS).filter(|&i| t.tracks(i)) {
                 let p = iso * nalgebra::Point3::from(t.keypoints[i].unwrap_or_default());
                 sum[i] += p.coords * t.confidence[i];
                 weight[i] += t.confidence[i];
-                conf[i] += t.confidence[i];
                 count[i] += 1;
             }
         }
@@ -813,7 +811,8 @@ pub fn grasp_targets(cfg: &Config, episode: &Episode, hand: Side, frame: usize) 
         for i in 0..NUM_KEYPOINTS {
             if weight[i] > 0.0 {
                 reference.keypoints[i] = Some(sum[i] / weight[i]);
-                reference.confidence[i] = conf[i] / count[i] as f64;
+                // The mean confidence of the frames averaged.
+                reference.confidence[i] = weight[i] / count[i] as f64;
             }
         }
     }
@@ -866,7 +865,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
                 reason: format!("grasp frame {} is past the episode's {} frames", g.frame, ep.len()),
             });
         };
-        if t.keypoints.iter().zip(&t.confidence).filter(|(k, c)| k.is_some() && **c > 0.0).count() < 6 {
+        if t.valid() < 6 {
             warnings.push(WARN.make(
                 Severity::Warning,
                 "hand_not_tracked",
