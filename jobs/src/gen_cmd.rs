@@ -34,6 +34,10 @@ pub struct ValidateArgs {
     /// Only these models (repeatable): flow, ddpm, sns.
     #[arg(long = "model")]
     pub models: Vec<String>,
+    /// Also score the DDPM baseline's network sampled with this many deterministic DDIM steps
+    /// (a row `ddim` next to `ddpm`; 0: none).
+    #[arg(long, default_value_t = 0)]
+    pub ddim_steps: usize,
     /// Also write the report here (JSON).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -114,6 +118,7 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
         samples_per_condition: a.samples,
         seed: a.seed,
         models: a.models.clone(),
+        ddim_steps: a.ddim_steps,
     };
     let r = hoiprior_generators::run::validate(&a.checkpoint, &a.data, &opts)?;
     let text = serde_json::to_string_pretty(&r)?;

@@ -33,11 +33,18 @@ fn main() {
     let rows: Vec<_> = conds.iter().map(|s| (s.bps.clone(), text(s), s.init.clone())).collect();
     println!("checkpoint {}  ({} test conditions, batch 1)", ckpt.display(), conds.len());
     let mut per = Vec::new();
-    for name in ["flow", "ddpm"] {
+    // `ddim`: the DDPM baseline's own network with as many deterministic (DDIM) steps as the
+    // flow sampler takes Euler steps.
+    let steps = g.meta.config.flow.sample_steps;
+    for name in ["flow", "ddpm", "ddim"] {
         let t0 = Instant::now();
         for (i, r) in rows.iter().enumerate() {
             let c = g.window_condition(std::slice::from_ref(r));
-            let out = if name == "flow" { g.sample_flow(&c, i as u64) } else { g.sample_ddpm(&c, i as u64) };
+            let out = match name {
+                "flow" => g.sample_flow(&c, i as u64),
+                "ddpm" => g.sample_ddpm(&c, i as u64),
+                _ => g.sample_ddim(&c, i as u64, steps),
+            };
             assert!(out.is_some(), "the checkpoint has no {name} model");
         }
         let s = t0.elapsed().as_secs_f64() / rows.len() as f64;
@@ -45,13 +52,23 @@ fn main() {
         per.push(s);
     }
     println!("flow is {:.1}x faster per sample than the DDPM baseline (batch 1)", per[1] / per[0]);
+    println!("the baseline's network with {steps} DDIM steps is {:.1}x faster than with its ancestral sampler (batch 1)", per[1] / per[2]);
     // The README's validation table uses the same conditions and draws (24 × 4).
-    let opts =
-        ValidateOptions { models: vec!["flow".into(), "ddpm".into()], max_conditions: 24, samples_per_condition: 4, ..Default::default() };
+    let opts = ValidateOptions {
+        models: vec!["flow".into(), "ddpm".into()],
+        max_conditions: 24,
+        samples_per_condition: 4,
+        ddim_steps: steps,
+        ..Default::default()
+    };
     let r = validate(&ckpt, &data, &opts).expect("validation");
     println!("quality (same conditions and seeds for both):");
     print!("{}", r.table());
-    if let [f, d] = r.models.as_slice() {
-        println!("batched: flow {:.1}x faster per sample", d.inference_s_per_sample / f.inference_s_per_sample);
+    if let [f, d, i] = r.models.as_slice() {
+        println!(
+            "batched: flow {:.1}x faster per sample than the baseline, DDIM {:.1}x",
+            d.inference_s_per_sample / f.inference_s_per_sample,
+            d.inference_s_per_sample / i.inference_s_per_sample
+        );
     }
 }

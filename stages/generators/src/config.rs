@@ -129,12 +129,54 @@ pub struct FlowConfig {
     /// Weight of the symmetric InfoNCE motion-text term.
     pub infonce_weight: f64,
     pub temperature: f64,
+    /// How training draws the path time t (see [`FlowTime`]).
+    pub time_sampling: FlowTime,
+    /// Feed the network `x_t / √(t² + (1 − t)²)`: unit variance at every t for unit-variance
+    /// data (EDM's `c_in`); the path and the target stay as they are.
+    pub input_scaling: bool,
 }
 
 impl Default for FlowConfig {
     fn default() -> Self {
-        FlowConfig { steps: 3000, lr: 3e-4, hidden: 1024, sample_steps: 10, infonce_weight: 0.01, temperature: 0.07 }
+        FlowConfig {
+            steps: 3000,
+            lr: 3e-4,
+            hidden: 1024,
+            sample_steps: 10,
+            infonce_weight: 0.01,
+            temperature: 0.07,
+            time_sampling: FlowTime::Uniform,
+            input_scaling: false,
+        }
     }
+}
+
+/// The distribution of the flow path's time t in training (t = 0 noise, t = 1 data).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlowTime {
+    /// t uniform in [0, 1).
+    #[default]
+    Uniform,
+    /// `t = 1 / (1 + tan(π s / 2))`, s uniform: the signal-to-noise ratios of the cosine
+    /// schedule, in the proportions a DDPM trained on it sees them (Esser et al. 2024,
+    /// "CosMap"). Density `(2/π) / (t² + (1 − t)²)`.
+    Cosmap,
+}
+
+impl FlowTime {
+    /// t from a uniform draw `u` in [0, 1).
+    pub fn time(self, u: f64) -> f64 {
+        match self {
+            FlowTime::Uniform => u,
+            FlowTime::Cosmap => 1.0 / (1.0 + (std::f64::consts::FRAC_PI_2 * u).tan()),
+        }
+    }
+}
+
+/// The flow network's input scale at path time t (see [`FlowConfig::input_scaling`]).
+pub fn flow_input_scale(input_scaling: bool, t: f32) -> f32 {
+    if input_scaling { 1.0 / (t * t + (1.0 - t) * (1.0 - t)).sqrt() } else { 1.0 }
 }
 
 /// The DDPM baseline on the flow model's representation and conditioning.
@@ -241,6 +283,41 @@ mod tests {
         assert_eq!(r.names[r.intent_of("pick up the mug by its handle")], "use");
         assert_eq!(r.names[r.intent_of("grab the bottle by the neck to pour")], "use");
         assert_eq!(r.names[r.intent_of("something else")], "use");
+    }
+
+    #[test]
+    fn cosmap_times_carry_the_cosine_schedules_signal_to_noise_ratios() {
+        // At diffusion time u the cosine schedule's SNR is cot²(πu/2); the flow path's at t is
+        // t²/(1 − t)². Cosmap's t gives the same, runs from data (u = 0) to noise, and matches
+        // the `Schedule` (its s = 0.008 offset aside) to within that offset.
+        let sched = crate::diffusion::Schedule::cosine(1000);
+        let mut last = f64::INFINITY;
+        for k in 0..1000 {
+            let u = k as f64 / 1000.0;
+            let t = FlowTime::Cosmap.time(u);
+            assert!((0.0..=1.0).contains(&t) && t < last, "u {u}: t {t}");
+            last = t;
+            let cot = 1.0 / (std::f64::consts::FRAC_PI_2 * u).tan();
+            if k > 0 {
+                assert!(((t / (1.0 - t)) / cot - 1.0).abs() < 1e-9, "u {u}");
+            }
+            let ab = sched.alpha_bar[k];
+            let flow_ab = t * t / (t * t + (1.0 - t) * (1.0 - t));
+            assert!((ab - flow_ab).abs() < 0.02, "u {u}: ᾱ {ab} against {flow_ab}");
+        }
+        assert_eq!(FlowTime::Cosmap.time(0.0), 1.0);
+        assert!((FlowTime::Cosmap.time(0.5) - 0.5).abs() < 1e-12);
+        assert_eq!(FlowTime::Uniform.time(0.25), 0.25);
+    }
+
+    #[test]
+    fn the_input_scale_gives_unit_variance_along_the_path() {
+        for k in 0..=20 {
+            let t = k as f32 / 20.0;
+            let s = flow_input_scale(true, t);
+            assert!((s * s * (t * t + (1.0 - t) * (1.0 - t)) - 1.0).abs() < 1e-5, "t {t}");
+            assert_eq!(flow_input_scale(false, t), 1.0);
+        }
     }
 
     #[test]

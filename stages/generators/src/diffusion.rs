@@ -166,6 +166,34 @@ pub fn ddpm_sample(
     x
 }
 
+/// DDIM sampling (Song et al. 2021, η = 0) of a network trained on `sched`: deterministic
+/// from `x_T` (drawn from `rng`) through `steps` evenly spaced steps of the schedule
+/// (`T, T − T/steps, …`), each moving to the next step's noise level along the predicted
+/// clean sample and the noise it implies. Clean predictions are clipped as in [`ddpm_sample`].
+pub fn ddim_sample(net: &dyn Network, prediction: Prediction, sched: &Schedule, cond: &Condition, rng: &mut Lcg, steps: usize) -> Vec<f32> {
+    let (b, d) = (cond.batch, net.dim());
+    let big = sched.steps();
+    let steps = steps.clamp(1, big);
+    let ts: Vec<usize> = (0..steps).map(|i| big - i * big / steps).collect();
+    let mut x = gaussian(rng, b * d);
+    for (n, &t) in ts.iter().enumerate() {
+        let out = net.predict(&x, &vec![t as f32; b], cond);
+        let ab = sched.alpha_bar[t - 1];
+        let ab_next = ts.get(n + 1).map_or(1.0, |&u| sched.alpha_bar[u - 1]);
+        let (sa, sb) = (ab.sqrt(), (1.0 - ab).sqrt());
+        for (xi, o) in x.iter_mut().zip(&out) {
+            let x0 = match prediction {
+                Prediction::Sample => *o as f64,
+                Prediction::Epsilon => (*xi as f64 - sb * *o as f64) / sa,
+            }
+            .clamp(-X0_CLIP as f64, X0_CLIP as f64);
+            let eps = (*xi as f64 - sa * x0) / sb;
+            *xi = (ab_next.sqrt() * x0 + (1.0 - ab_next).sqrt() * eps) as f32;
+        }
+    }
+    x
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,6 +259,22 @@ mod tests {
         let x = ddpm_sample(&net, Prediction::Sample, &sched, &cond, &mut Lcg::new(5), None);
         for (a, b) in x.iter().zip(net.target.iter().cycle()) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn ddim_recovers_the_data_with_either_prediction_in_few_steps() {
+        let sched = Schedule::cosine(100);
+        for (prediction, oracle_sched) in [(Prediction::Sample, None), (Prediction::Epsilon, Some(sched.clone()))] {
+            for steps in [1, 7, 100] {
+                let data = vec![0.5, -1.25, 2.0, 0.0];
+                let net = Oracle { target: data.clone(), sched: oracle_sched.clone() };
+                let c = Condition { batch: 1, ..Default::default() };
+                let x = ddim_sample(&net, prediction, &sched, &c, &mut Lcg::new(4), steps);
+                for (a, b) in x.iter().zip(&data) {
+                    assert!((a - b).abs() < 1e-3, "{prediction:?}, {steps} steps: {x:?}");
+                }
+            }
         }
     }
 

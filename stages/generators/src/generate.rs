@@ -3,8 +3,9 @@
 //! recognizer's gradients → second denoising pass from the same `x_T` → refinement).
 
 use crate::GenError;
+use crate::config::flow_input_scale;
 use crate::data::{HAND_POINTS, OBJECT_POINTS, hand_point_ids};
-use crate::diffusion::{Condition, Network, Schedule, ddpm_sample, flow_sample, gaussian};
+use crate::diffusion::{Condition, Network, Schedule, ddim_sample, ddpm_sample, flow_sample, gaussian};
 use crate::nn::{self, RECOGNIZER_SCALE, Recognizer, SnsNet, WindowNet};
 use crate::repr::{FINGER_JOINTS, FRAME_DIM, GRASP_DIM, joint_columns, pose_of_grasp};
 use crate::train::{CheckpointMeta, load_module};
@@ -23,6 +24,8 @@ pub struct WindowModel {
     pub dim: usize,
     pub bps: usize,
     pub time_scale: f32,
+    /// Flow only: the input scaled by [`flow_input_scale`] at each t.
+    pub input_scaling: bool,
     pub device: Device,
 }
 
@@ -34,8 +37,13 @@ impl Network for WindowModel {
         let b = c.batch;
         let time = nn::sinusoidal(&t.iter().map(|v| v * self.time_scale).collect::<Vec<_>>(), nn::TIME_DIM);
         let d = &self.device;
+        let x: Vec<f32> = if self.input_scaling {
+            x.iter().enumerate().map(|(i, v)| v * flow_input_scale(true, t[i / self.dim])).collect()
+        } else {
+            x.to_vec()
+        };
         nn::values(self.net.forward(
-            nn::tensor2(x.to_vec(), b, self.dim, d),
+            nn::tensor2(x, b, self.dim, d),
             nn::tensor2(time, b, nn::TIME_DIM, d),
             nn::tensor2(c.bps.clone(), b, self.bps, d),
             nn::tensor2(c.text.clone(), b, nn::TEXT_DIM, d),
@@ -92,15 +100,15 @@ impl Generators {
         let d = meta.window * FRAME_DIM;
         let intents = meta.intents.names.len();
         let path = |m: &str| dir.join(format!("{m}.safetensors"));
-        let window = |m: &str, hidden: usize, time_scale: f32| -> Result<Option<WindowModel>, GenError> {
+        let window = |m: &str, hidden: usize, time_scale: f32, input_scaling: bool| -> Result<Option<WindowModel>, GenError> {
             if !done(m) {
                 return Ok(None);
             }
             let net = load_module(WindowNet::new(d, meta.bps, FRAME_DIM, hidden, &device), &path(m))?;
-            Ok(Some(WindowModel { net, dim: d, bps: meta.bps, time_scale, device: device.clone() }))
+            Ok(Some(WindowModel { net, dim: d, bps: meta.bps, time_scale, input_scaling, device: device.clone() }))
         };
-        let flow = window("flow", meta.config.flow.hidden, 1000.0)?;
-        let ddpm = window("ddpm", meta.config.ddpm.hidden, 1.0)?;
+        let flow = window("flow", meta.config.flow.hidden, 1000.0, meta.config.flow.input_scaling)?;
+        let ddpm = window("ddpm", meta.config.ddpm.hidden, 1.0, false)?;
         let sns = if done("sns") {
             let net = load_module(SnsNet::new(GRASP_DIM, intents, meta.bps, meta.config.sns.hidden, &device), &path("sns"))?;
             Some(SnsModel { net, intents, bps: meta.bps, device: device.clone() })
@@ -141,6 +149,15 @@ impl Generators {
         let m = self.ddpm.as_ref()?;
         let sched = Schedule::cosine(self.meta.config.ddpm.diffusion_steps);
         let x = ddpm_sample(m, self.meta.config.ddpm.prediction, &sched, c, &mut Lcg::new(seed), None);
+        Some(self.unwindow(x, m.dim))
+    }
+
+    /// The DDPM baseline's network sampled with `steps` deterministic DDIM steps instead of
+    /// its ancestral sampler (un-normalized windows).
+    pub fn sample_ddim(&self, c: &Condition, seed: u64, steps: usize) -> Option<Vec<Vec<f32>>> {
+        let m = self.ddpm.as_ref()?;
+        let sched = Schedule::cosine(self.meta.config.ddpm.diffusion_steps);
+        let x = ddim_sample(m, self.meta.config.ddpm.prediction, &sched, c, &mut Lcg::new(seed), steps);
         Some(self.unwindow(x, m.dim))
     }
 

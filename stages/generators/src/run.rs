@@ -149,11 +149,14 @@ pub struct ValidateOptions {
     pub samples_per_condition: usize,
     pub seed: u64,
     pub models: Vec<String>,
+    /// Also score the DDPM baseline's network sampled with this many deterministic DDIM steps
+    /// (a row `ddim`; 0: none).
+    pub ddim_steps: usize,
 }
 
 impl Default for ValidateOptions {
     fn default() -> Self {
-        ValidateOptions { split: "test".into(), max_conditions: 48, samples_per_condition: 4, seed: 0, models: vec![] }
+        ValidateOptions { split: "test".into(), max_conditions: 48, samples_per_condition: 4, seed: 0, models: vec![], ddim_steps: 0 }
     }
 }
 
@@ -347,12 +350,22 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
     let wc = g.window_condition(&rows);
     let want = |m: &str| opts.models.is_empty() || opts.models.iter().any(|x| x == m);
     let mut models = Vec::new();
-    for (name, has) in [("flow", g.flow.is_some()), ("ddpm", g.ddpm.is_some())] {
-        if !has || !want(name) {
+    // The `ddim` row comes with the DDPM baseline when asked for (`ddim_steps`).
+    for (name, run) in [
+        ("flow", g.flow.is_some() && want("flow")),
+        ("ddpm", g.ddpm.is_some() && want("ddpm")),
+        ("ddim", g.ddpm.is_some() && want("ddpm") && opts.ddim_steps > 0),
+    ] {
+        if !run {
             continue;
         }
         let t0 = std::time::Instant::now();
-        let windows = if name == "flow" { g.sample_flow(&wc, opts.seed) } else { g.sample_ddpm(&wc, opts.seed) }.expect("model loaded");
+        let windows = match name {
+            "flow" => g.sample_flow(&wc, opts.seed),
+            "ddpm" => g.sample_ddpm(&wc, opts.seed),
+            _ => g.sample_ddim(&wc, opts.seed, opts.ddim_steps),
+        }
+        .expect("model loaded");
         let secs = t0.elapsed().as_secs_f64() / windows.len() as f64;
         let poses: Vec<Option<HandPose>> = windows.iter().map(|w| window_last_pose(w, &Isometry3::identity())).collect();
         let (scores, failed, div, acc) = scorer.score(&conds, &poses, k);

@@ -14,7 +14,7 @@
 //! resumed model takes back the parameter ids that key Adam's saved moments, so a resumed
 //! run is the uninterrupted one, bit for bit.
 
-use crate::config::TrainConfig;
+use crate::config::{FlowConfig, TrainConfig, flow_input_scale};
 use crate::data::{Normalizer, Sample};
 use crate::diffusion::{Prediction, Schedule};
 use crate::nn::{self, Recognizer, SnsNet, WindowNet};
@@ -335,12 +335,14 @@ fn run_loop<M: Module>(
 
 /// Flow-matching step: x-prediction on the linear path, masked MSE plus the InfoNCE term.
 #[allow(clippy::too_many_arguments)]
-pub fn flow_loss(net: &WindowNet, t: &Tables, ids: &[usize], rng: &mut Lcg, device: &Device, weight: f32, tau: f32) -> Tensor<1> {
+pub fn flow_loss(net: &WindowNet, t: &Tables, ids: &[usize], rng: &mut Lcg, device: &Device, cfg: &FlowConfig) -> Tensor<1> {
+    let (weight, tau) = (cfg.infonce_weight as f32, cfg.temperature as f32);
     let (b, d) = (ids.len(), t.w * FRAME_DIM);
     let x1 = rows(&t.window, ids, d);
     let eps = crate::diffusion::gaussian(rng, b * d);
-    let ts: Vec<f32> = (0..b).map(|_| rng.uniform() as f32).collect();
-    let xt: Vec<f32> = (0..b * d).map(|i| (1.0 - ts[i / d]) * eps[i] + ts[i / d] * x1[i]).collect();
+    let ts: Vec<f32> = (0..b).map(|_| cfg.time_sampling.time(rng.uniform()) as f32).collect();
+    let scale: Vec<f32> = ts.iter().map(|&v| flow_input_scale(cfg.input_scaling, v)).collect();
+    let xt: Vec<f32> = (0..b * d).map(|i| scale[i / d] * ((1.0 - ts[i / d]) * eps[i] + ts[i / d] * x1[i])).collect();
     let time = nn::sinusoidal(&ts.iter().map(|v| 1000.0 * v).collect::<Vec<_>>(), nn::TIME_DIM);
     let text = nn::tensor2(rows(&t.text, ids, nn::TEXT_DIM), b, nn::TEXT_DIM, device);
     let pred = net.forward(
@@ -477,9 +479,8 @@ pub fn train_models(meta: &mut CheckpointMeta, t: &Tables, dir: &Path, progress:
         match name.as_str() {
             "flow" => {
                 let (net, device) = seeded(seed, "flow", |dev| WindowNet::new(d, t.p, FRAME_DIM, cfg.flow.hidden, dev));
-                let (w, tau) = (cfg.flow.infonce_weight as f32, cfg.flow.temperature as f32);
                 run_loop(l("flow", cfg.flow.steps, cfg.flow.lr), meta, net, adam(), progress, |m, ids, rng| {
-                    flow_loss(m, t, ids, rng, &device, w, tau)
+                    flow_loss(m, t, ids, rng, &device, &cfg.flow)
                 })?;
             }
             "ddpm" => {

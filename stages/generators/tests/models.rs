@@ -6,6 +6,7 @@ use burn::optim::AdamConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use hoiprior_core::hand::{HandModel, HandPose, ModelSpec};
 use hoiprior_core::rng::Lcg;
+use hoiprior_generators::config::{FlowConfig, FlowTime};
 use hoiprior_generators::data::{HAND_POINTS, OBJECT_POINTS, hand_point_ids};
 use hoiprior_generators::diffusion::{Condition, Prediction, Schedule, ddpm_sample, flow_sample, gaussian};
 use hoiprior_generators::generate::{SnsModel, WindowModel, points_row};
@@ -69,13 +70,17 @@ fn device(seed: u64) -> Device {
 
 #[test]
 fn flow_model_overfits_a_tiny_dataset() {
-    let t = tiny(4, 1);
-    let dev = device(3);
-    let net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
-    let ids: Vec<usize> = (0..4).collect();
-    let (_, losses) = fit(net, 400, |m, step| train::flow_loss(m, &t, &ids, &mut Lcg::new(step), &dev, 0.0, 0.07));
-    let (first, last) = (losses[0], losses[399]);
-    assert!(last < 0.02 * first && last < 0.03, "loss {first} → {last}");
+    // With uniform times and plain inputs, and with cosmap times and scaled inputs.
+    for (time_sampling, input_scaling) in [(FlowTime::Uniform, false), (FlowTime::Cosmap, true)] {
+        let t = tiny(4, 1);
+        let dev = device(3);
+        let net = WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 128, &dev);
+        let ids: Vec<usize> = (0..4).collect();
+        let cfg = FlowConfig { infonce_weight: 0.0, time_sampling, input_scaling, ..FlowConfig::default() };
+        let (_, losses) = fit(net, 400, |m, step| train::flow_loss(m, &t, &ids, &mut Lcg::new(step), &dev, &cfg));
+        let (a, b) = (mean(&losses[..10]), mean(&losses[380..]));
+        assert!(b < 0.02 * a && b < 0.03, "{time_sampling:?}, input scaling {input_scaling}: loss {a} → {b}");
+    }
 }
 
 #[test]
@@ -115,7 +120,14 @@ fn recognizer_has_about_the_papers_parameter_count() {
 fn window_model(seed: u64) -> WindowModel {
     let dev = Device::flex();
     dev.seed(seed);
-    WindowModel { net: WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 64, &dev), dim: W * FRAME_DIM, bps: P, time_scale: 1000.0, device: dev }
+    WindowModel {
+        net: WindowNet::new(W * FRAME_DIM, P, FRAME_DIM, 64, &dev),
+        dim: W * FRAME_DIM,
+        bps: P,
+        time_scale: 1000.0,
+        input_scaling: false,
+        device: dev,
+    }
 }
 
 fn condition(b: usize) -> Condition {
