@@ -161,6 +161,12 @@ fn validates_every_model_and_samples_into_a_readable_recording() {
     assert!(r.models[0].inference_s_per_sample > 0.0);
     let bad = validate(&ckpt, prior(), &ValidateOptions { split: "nope".into(), ..Default::default() }).unwrap_err().to_string();
     assert!(bad.contains("nope"), "{bad}");
+    // The baseline's network with 3 DDIM steps: a row `ddim` after `ddpm`, scored alike.
+    let opts = ValidateOptions { models: vec!["ddpm".into()], ddim_steps: 3, ..opts };
+    let r = validate(&ckpt, prior(), &opts).unwrap();
+    let names: Vec<&str> = r.models.iter().map(|m| m.model.as_str()).collect();
+    assert_eq!(names, ["ddpm", "ddim"]);
+    assert!(r.models[1].samples + r.models[1].failed == r.conditions * 2 && r.models[1].inference_s_per_sample > 0.0);
 
     // Sampling a mesh: arrays and an MCAP that the canonical reader opens.
     let g = hoiprior_generators::generate::Generators::load(&ckpt).unwrap();

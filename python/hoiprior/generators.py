@@ -27,17 +27,20 @@ def validate(
     samples_per_condition: int = 4,
     seed: int = 0,
     models: list[str] | tuple[str, ...] = (),
+    ddim_steps: int = 0,
 ) -> dict[str, Any]:
     """``hoi validate CHECKPOINT --data DATA --split SPLIT --json`` as a dict: per model
     penetration depth (cm), intersection volume (cm³), contact ratio and rate, simulation
     displacement (cm) and success rate, diversity (cm), intent accuracy, seconds per sample;
-    the split's own grasps as ``reference``; the SNS ablation."""
+    the split's own grasps as ``reference``; the SNS ablation. ``ddim_steps`` > 0 adds a model
+    ``ddim``: the DDPM baseline's network sampled with that many deterministic DDIM steps."""
     opts = {
         "split": split,
         "max_conditions": max_conditions,
         "samples_per_condition": samples_per_condition,
         "seed": seed,
         "models": list(models),
+        "ddim_steps": ddim_steps,
     }
     return dict(json.loads(_native.validate(os.fspath(checkpoint), os.fspath(data), json.dumps(opts))))
 
