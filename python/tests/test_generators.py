@@ -43,6 +43,9 @@ def test_validate_reports_every_trained_model(checkpoint: tuple[Path, Path]) -> 
         assert m["inference_s_per_sample"] > 0
     assert r["reference"]["model"] == "prior"
     assert "penetration_depth_cm" in r["units"]
+    # DDIM rows come with a DDPM baseline only; this checkpoint has none.
+    r = hoiprior.validate(ckpt, prior, split=split, max_conditions=1, samples_per_condition=2, models=["flow"], ddim_steps=3)
+    assert [m["model"] for m in r["models"]] == ["flow"]
 
 
 def test_sample_returns_arrays_and_writes_a_recording(checkpoint: tuple[Path, Path], tmp_path: Path) -> None:

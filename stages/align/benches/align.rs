@@ -99,7 +99,7 @@ fn main() {
     let (mut equal, mut equal_missed): (Vec<(f64, f64)>, usize) = (Vec::new(), 0);
     let (mut optimisers, mut optimisers_missed): (Vec<(f64, f64)>, usize) = (Vec::new(), 0);
     for i in 0..n {
-        let (ik, kind, object) = perturbed_grasp(hand, 3, i, 0.03);
+        let (ik, kind, object) = perturbed_grasp(&cfg, hand, 3, i, 0.03);
         let t0 = Instant::now();
         let r = align_grasp(&cfg, hand, &ik, &object, None).unwrap();
         let total = t0.elapsed().as_secs_f64();
@@ -311,7 +311,7 @@ fn main() {
     let open_hand = |aligned: bool| -> (f64, f64) {
         let (mut fast, mut each) = (0.0, 0.0);
         for i in 0..4 {
-            let (ik, _, object) = perturbed_grasp(hand, 3, i, 0.03);
+            let (ik, _, object) = perturbed_grasp(&cfg, hand, 3, i, 0.03);
             let v: Vec<Vector3<f64>> = if aligned {
                 let r = align_grasp(&cfg, hand, &ik, &object, None).unwrap();
                 hand.vertices(&r.pose).iter().map(|p| p - r.offset).collect()

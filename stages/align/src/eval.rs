@@ -59,13 +59,13 @@ pub fn perturbation(seed: u64, max_m: f64) -> Vector3<f64> {
 /// A generated grasp prepared as the benchmark and the search tests use it: synthetic episode
 /// `index` of `seed` (tracks only, 3 mm tracking jitter), `hand` fitted by IK to the tracked
 /// keypoints at the right hand's first true transition (the stage's [`crate::grasp_targets`]), the true object moved by
-/// [`perturbation`]`(index, max_m)`. Returns the IK pose, the object kind and the moved solid.
-pub fn perturbed_grasp(hand: &dyn HandModel, seed: u64, index: usize, max_m: f64) -> (HandPose, ObjectKind, Solid) {
+/// [`perturbation`]`(index, max_m)`; the held frames averaged as `cfg` says. Returns the IK
+/// pose, the object kind and the moved solid.
+pub fn perturbed_grasp(cfg: &Config, hand: &dyn HandModel, seed: u64, index: usize, max_m: f64) -> (HandPose, ObjectKind, Solid) {
     let ep = generate(seed, index, &SynthConfig { render: false, jitter: 0.003, ..Default::default() });
     let t = &ep.truth;
     let frame = t.transitions["right"][0];
-    let (targets, _) =
-        crate::grasp_targets(&Config::default(), &ep.loaded.episode, Side::Right, frame).expect("the transition is inside the episode");
+    let (targets, _) = crate::grasp_targets(cfg, &ep.loaded.episode, Side::Right, frame).expect("the transition is inside the episode");
     let ik = fit(hand, &targets, &IkConfig::default()).pose;
     let kind = ObjectKind::from_uid(&t.target).expect("a synthetic target is a known kind");
     let pose = Translation3::from(perturbation(index as u64, max_m)) * iso_from_pose(&t.object_poses[&t.target][frame]);

@@ -1099,7 +1099,7 @@ mod tests {
         let (mut made, mut skipped, mut plain) = (0, 0, 0);
         for (i, prior) in [(0usize, 0.0), (1, 0.0), (2, 0.0), (3, 0.01), (5, 0.0), (6, 0.0)] {
             let cfg = Config { coarse_prior_m: prior, ..Config::default() };
-            let (ik, kind, object) = perturbed_grasp(hand, 3, i, 0.03);
+            let (ik, kind, object) = perturbed_grasp(&Config::default(), hand, 3, i, 0.03);
             let problem = Problem::new(&cfg, hand, &ik, &object, None);
             let (best, reference) = coarse_offset_reference(&cfg, &problem, Vector3::zeros());
             let mut search = GripSearch::new(&cfg, &problem, Vector3::zeros());
