@@ -8,7 +8,8 @@
 #   scripts/seed-study.sh OUT_DIR [SEED ...]        (default seeds: 0 1 2)
 #
 # Needs the prior of jobs/generators.toml (gen-out/prior) and `hoi` (HOI_BIN, else on PATH);
-# set FLOW_OPTIONS to extra lines for [flow] (no '#'), e.g. 'time_sampling = "cosmap"'. About 7 min per
+# set FLOW_OPTIONS to extra lines for [flow] (no '#'; \n between lines), e.g.
+# 'time_sampling = "cosmap"\ninput_scaling = true'. About 7 min per
 # flow seed and 9 min per DDPM seed on 2 cores.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
