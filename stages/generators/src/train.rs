@@ -334,7 +334,6 @@ fn run_loop<M: Module>(
 }
 
 /// Flow-matching step: x-prediction on the linear path, masked MSE plus the InfoNCE term.
-#[allow(clippy::too_many_arguments)]
 pub fn flow_loss(net: &WindowNet, t: &Tables, ids: &[usize], rng: &mut Lcg, device: &Device, cfg: &FlowConfig) -> Tensor<1> {
     let (weight, tau) = (cfg.infonce_weight as f32, cfg.temperature as f32);
     let (b, d) = (ids.len(), t.w * FRAME_DIM);
