@@ -10,7 +10,9 @@
 # Needs the prior of jobs/generators.toml (gen-out/prior) and `hoi` (HOI_BIN, else on PATH);
 # set FLOW_OPTIONS to extra lines for [flow] (no '#'; \n between lines), e.g.
 # 'time_sampling = "cosmap"\ninput_scaling = true'. About 7 min per
-# flow seed and 9 min per DDPM seed on 2 cores.
+# flow seed and 9 min per DDPM seed on 2 cores. VALIDATE=0 trains only (a folder already
+# trained is kept), for the sampling benchmark, which validates the checkpoints itself and
+# times both samplers in the same run; the command it takes is printed at the end.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="${1:?usage: scripts/seed-study.sh OUT_DIR [SEED ...]}"
@@ -33,8 +35,13 @@ for seed in "${seeds[@]}"; do
         -e "s#^seed = .*#seed = $seed#" \
         -e "s#^\[flow\]#[flow]\n${FLOW_OPTIONS:-}#" \
         "$root/jobs/train-generators.toml" > "$cfg"
+    if [ "${VALIDATE:-1}" = 0 ] && [ -f "$out/$name/checkpoint.json" ]; then
+      echo "==> $name: trained already"
+      continue
+    fi
     echo "==> $name: train"
     "$hoi" train "$cfg" > "$out/$name.train.log" 2>&1
+    [ "${VALIDATE:-1}" = 0 ] && continue
     extra=()
     [ "$model" = ddpm ] && extra=(--ddim-steps 10)
     echo "==> $name: validate (every test condition × 4)"
@@ -42,6 +49,11 @@ for seed in "${seeds[@]}"; do
       --model "$model" "${extra[@]}" --out "$out/$name.json" > /dev/null
   done
 done
+ckpts=()
+for seed in "${seeds[@]}"; do ckpts+=("$out/flow-$seed" "$out/ddpm-$seed"); done
+echo "the sampling benchmark over these checkpoints (every test condition):"
+echo "  HOI_CONDITIONS=0 HOI_CHECKPOINTS=$(IFS=:; echo "${ckpts[*]}") cargo bench -p hoiprior-generators --bench sampling --profile dev"
+[ "${VALIDATE:-1}" = 0 ] && exit 0
 python3 - "$out" "${seeds[@]}" <<'EOF'
 import json, sys
 out, seeds = sys.argv[1], sys.argv[2:]

@@ -116,6 +116,67 @@ pub fn summarize(
     }
 }
 
+/// The mean of one figure over repeated runs (training seeds) and its standard error
+/// (sample standard deviation / √n; 0 for a single run).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeanSe {
+    pub mean: f64,
+    pub se: f64,
+    pub n: usize,
+}
+
+impl MeanSe {
+    pub fn of(values: &[f64]) -> MeanSe {
+        let n = values.len();
+        let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+        let se =
+            if n < 2 { 0.0 } else { (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() / (n as f64).sqrt() };
+        MeanSe { mean, se, n }
+    }
+}
+
+/// One quality figure of a model against a baseline, each over its runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FigureComparison {
+    pub figure: String,
+    pub higher_is_better: bool,
+    pub model: MeanSe,
+    pub baseline: MeanSe,
+    /// The model's mean is equal to or better than the baseline's.
+    pub equal_or_better: bool,
+    /// (model − baseline) / √(se_model² + se_baseline²), signed so that positive is better
+    /// (0 when both standard errors are 0): how many standard errors the difference is.
+    pub better_by_se: f64,
+}
+
+/// The three figures the flow model is held to against the DDPM baseline (penetration depth,
+/// contact ratio, simulation success), each model over its runs (one report per training seed).
+pub fn compare_quality(model: &[ModelReport], baseline: &[ModelReport]) -> Vec<FigureComparison> {
+    type Figure = (&'static str, bool, fn(&ModelReport) -> f64);
+    let figures: [Figure; 3] = [
+        ("penetration_depth_cm", false, |m| m.penetration_depth_cm),
+        ("contact_ratio", true, |m| m.contact_ratio),
+        ("sim_success_rate", true, |m| m.sim_success_rate),
+    ];
+    figures
+        .into_iter()
+        .map(|(figure, higher_is_better, f)| {
+            let a = MeanSe::of(&model.iter().map(f).collect::<Vec<_>>());
+            let b = MeanSe::of(&baseline.iter().map(f).collect::<Vec<_>>());
+            let better = if higher_is_better { a.mean - b.mean } else { b.mean - a.mean };
+            let se = (a.se.powi(2) + b.se.powi(2)).sqrt();
+            FigureComparison {
+                figure: figure.into(),
+                higher_is_better,
+                model: a,
+                baseline: b,
+                equal_or_better: better >= 0.0,
+                better_by_se: if se > 0.0 { better / se } else { 0.0 },
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -126,5 +187,43 @@ mod tests {
         assert_eq!(diversity_cm(&[a, a]), 0.0);
         let b = [Vector3::new(0.01, 0.0, 0.0); 21];
         assert!((diversity_cm(&[a, b]) - 1.0).abs() < 1e-12);
+    }
+
+    fn report(pen: f64, contact: f64, sim: f64) -> ModelReport {
+        let s = GraspScore {
+            penetration_depth_cm: pen,
+            intersection_volume_cm3: 0.0,
+            contact_ratio: contact,
+            in_contact: true,
+            sim_displacement_cm: 0.0,
+            sim_success: false,
+        };
+        ModelReport { sim_success_rate: sim, ..summarize("m", 1, &[s], 0.0, None, 0.0, 0) }
+    }
+
+    #[test]
+    fn mean_and_standard_error_over_runs() {
+        let m = MeanSe::of(&[1.0, 2.0, 3.0, 6.0]);
+        assert_eq!(m.n, 4);
+        assert!((m.mean - 3.0).abs() < 1e-12);
+        // Sample variance (4 + 1 + 0 + 9) / 3, over √4.
+        assert!((m.se - (14.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        assert_eq!(MeanSe::of(&[5.0]).se, 0.0);
+    }
+
+    #[test]
+    fn quality_comparison_reads_each_figure_in_its_direction() {
+        let flow = [report(0.30, 0.0625, 0.30), report(0.34, 0.1875, 0.40)];
+        let base = [report(0.32, 0.125, 0.30), report(0.36, 0.125, 0.20)];
+        let c = compare_quality(&flow, &base);
+        let names: Vec<&str> = c.iter().map(|f| f.figure.as_str()).collect();
+        assert_eq!(names, ["penetration_depth_cm", "contact_ratio", "sim_success_rate"]);
+        // Lower penetration is better; equal mean contact counts as equal; higher success.
+        assert!(c.iter().all(|f| f.equal_or_better), "{c:?}");
+        assert!(c[0].better_by_se > 0.0 && c[1].better_by_se.abs() < 1e-9 && c[2].better_by_se > 0.0);
+        // Penetration: the difference 0.02 over √(0.02² + 0.02²) standard errors.
+        assert!((c[0].better_by_se - 0.02 / (2.0f64 * 0.0004).sqrt()).abs() < 1e-9);
+        let worse = compare_quality(&base, &flow);
+        assert!(!worse[0].equal_or_better && worse[1].equal_or_better && !worse[2].equal_or_better);
     }
 }
