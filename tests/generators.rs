@@ -167,6 +167,15 @@ fn validates_every_model_and_samples_into_a_readable_recording() {
     let names: Vec<&str> = r.models.iter().map(|m| m.model.as_str()).collect();
     assert_eq!(names, ["ddpm", "ddim"]);
     assert!(r.models[1].samples + r.models[1].failed == r.conditions * 2 && r.models[1].inference_s_per_sample > 0.0);
+    // `ddim` alone skips the ancestral sampler; it needs its step count, and a name that is
+    // no model is refused, naming the checkpoint.
+    let r = validate(&ckpt, prior(), &ValidateOptions { models: vec!["ddim".into()], ..opts.clone() }).unwrap();
+    assert_eq!(r.models.iter().map(|m| m.model.as_str()).collect::<Vec<_>>(), ["ddim"]);
+    for (models, steps, says) in [("ddim", 0, "--ddim-steps"), ("dpm", 3, "unknown model \"dpm\"")] {
+        let e = validate(&ckpt, prior(), &ValidateOptions { models: vec![models.into()], ddim_steps: steps, ..opts.clone() }).unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains(says) && e.contains(&ckpt.display().to_string()), "{e}");
+    }
 
     // Sampling a mesh: arrays and an MCAP that the canonical reader opens.
     let g = hoiprior_generators::generate::Generators::load(&ckpt).unwrap();

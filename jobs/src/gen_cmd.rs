@@ -31,7 +31,8 @@ pub struct ValidateArgs {
     pub samples: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Only these models (repeatable): flow, ddpm, sns.
+    /// Only these models (repeatable): flow, ddpm, ddim (with --ddim-steps), sns; one the
+    /// checkpoint lacks is an error.
     #[arg(long = "model")]
     pub models: Vec<String>,
     /// Also score the DDPM baseline's network sampled with this many deterministic DDIM steps

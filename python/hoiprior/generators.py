@@ -33,7 +33,9 @@ def validate(
     penetration depth (cm), intersection volume (cm³), contact ratio and rate, simulation
     displacement (cm) and success rate, diversity (cm), intent accuracy, seconds per sample;
     the split's own grasps as ``reference``; the SNS ablation. ``ddim_steps`` > 0 adds a model
-    ``ddim``: the DDPM baseline's network sampled with that many deterministic DDIM steps."""
+    ``ddim``: the DDPM baseline's network sampled with that many deterministic DDIM steps.
+    ``models`` (empty: every model of the checkpoint) names ``flow``, ``ddpm``, ``ddim`` (with
+    ``ddim_steps``) or ``sns``; one the checkpoint lacks raises ``InvalidInputError``."""
     opts = {
         "split": split,
         "max_conditions": max_conditions,

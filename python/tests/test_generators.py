@@ -46,6 +46,11 @@ def test_validate_reports_every_trained_model(checkpoint: tuple[Path, Path]) -> 
     # DDIM rows come with a DDPM baseline only; this checkpoint has none.
     r = hoiprior.validate(ckpt, prior, split=split, max_conditions=1, samples_per_condition=2, models=["flow"], ddim_steps=3)
     assert [m["model"] for m in r["models"]] == ["flow"]
+    # A model the checkpoint lacks, or a name that is no model: an error naming the checkpoint.
+    with pytest.raises(hoiprior.InvalidInputError, match="no ddpm model in this checkpoint"):
+        hoiprior.validate(ckpt, prior, split=split, max_conditions=1, models=["ddpm"])
+    with pytest.raises(hoiprior.InvalidInputError, match="unknown model"):
+        hoiprior.validate(ckpt, prior, split=split, max_conditions=1, models=["dpm"])
 
 
 def test_sample_returns_arrays_and_writes_a_recording(checkpoint: tuple[Path, Path], tmp_path: Path) -> None:

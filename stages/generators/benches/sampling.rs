@@ -106,13 +106,7 @@ fn main() {
     );
 
     // Quality: every checkpoint on the same conditions and draws.
-    let opts = ValidateOptions {
-        models: vec!["flow".into(), "ddpm".into()],
-        max_conditions,
-        samples_per_condition: 4,
-        ddim_steps: steps,
-        ..Default::default()
-    };
+    let opts = ValidateOptions { max_conditions, samples_per_condition: 4, ddim_steps: steps, ..Default::default() };
     let mut by_model: BTreeMap<String, Vec<ModelReport>> = BTreeMap::new();
     println!("\nquality (same conditions and draws for every model and checkpoint):");
     println!(
@@ -120,8 +114,11 @@ fn main() {
         "model", "checkpoint", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok"
     );
     let mut reference = None;
-    for (path, _) in &loaded {
-        let r = validate(path, &data, &opts).unwrap_or_else(|e| fail(&e.to_string()));
+    for (path, g) in &loaded {
+        // The models this checkpoint has (a seed-study folder holds one).
+        let models =
+            [("flow", g.flow.is_some()), ("ddpm", g.ddpm.is_some())].into_iter().filter(|m| m.1).map(|m| m.0.to_string()).collect();
+        let r = validate(path, &data, &ValidateOptions { models, ..opts.clone() }).unwrap_or_else(|e| fail(&e.to_string()));
         for m in &r.models {
             println!("{:<7} {:<24} {}", m.model, short(path), figures(m));
             by_model.entry(m.model.clone()).or_default().push(m.clone());

@@ -148,6 +148,8 @@ pub struct ValidateOptions {
     /// Samples drawn per condition (diversity needs ≥ 2).
     pub samples_per_condition: usize,
     pub seed: u64,
+    /// Models to score (empty: every model of the checkpoint): `flow`, `ddpm`, `ddim` (the
+    /// DDPM network with `ddim_steps` steps), `sns`. A name the checkpoint lacks is an error.
     pub models: Vec<String>,
     /// Also score the DDPM baseline's network sampled with this many deterministic DDIM steps
     /// (a row `ddim`; 0: none).
@@ -312,6 +314,26 @@ pub fn refine(poses: &mut [HandPose], conds: &[&Sample], k: usize, g: &Generator
 /// Validate every model of the checkpoint at `ckpt` on `split` of the dataset at `data_dir`.
 pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<ValidationReport, GenError> {
     let g = Generators::load(ckpt)?;
+    // A model asked for by name is one this checkpoint has (`ddim`: the DDPM network with
+    // `ddim_steps` deterministic steps, without its ancestral row unless `ddpm` is asked too).
+    let has: Vec<&str> = [("flow", g.flow.is_some()), ("ddpm", g.ddpm.is_some()), ("sns", g.sns.is_some())]
+        .into_iter()
+        .filter(|h| h.1)
+        .map(|h| h.0)
+        .collect();
+    for m in &opts.models {
+        let needs = match m.as_str() {
+            "flow" | "ddpm" | "sns" => m.as_str(),
+            "ddim" if opts.ddim_steps == 0 => {
+                return Err(GenError::config(ckpt, "model ddim: give the number of DDIM steps (--ddim-steps N)"));
+            }
+            "ddim" => "ddpm",
+            other => return Err(GenError::config(ckpt, format!("unknown model {other:?} (flow, ddpm, ddim, sns)"))),
+        };
+        if !has.contains(&needs) {
+            return Err(GenError::config(ckpt, format!("no {needs} model in this checkpoint (it has: {})", has.join(", "))));
+        }
+    }
     let (mut samples, _) = data::load(data_dir, &[opts.split.as_str()], &g.meta.intents)?;
     if samples.is_empty() {
         return Err(GenError::data(data_dir, format!("no grasps in split {:?}", opts.split)));
@@ -354,7 +376,7 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
     for (name, run) in [
         ("flow", g.flow.is_some() && want("flow")),
         ("ddpm", g.ddpm.is_some() && want("ddpm")),
-        ("ddim", g.ddpm.is_some() && want("ddpm") && opts.ddim_steps > 0),
+        ("ddim", g.ddpm.is_some() && (want("ddpm") || want("ddim")) && opts.ddim_steps > 0),
     ] {
         if !run {
             continue;
