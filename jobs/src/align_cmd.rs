@@ -73,6 +73,8 @@ pub struct AlignEval {
     pub grasps: usize,
     pub max_offset_m: f64,
     pub articulation_noise_rad: f64,
+    /// Aligned from the true hand pose (`--true-hand`), not the IK fit with noise.
+    pub true_hand: bool,
     pub contact_threshold_m: f64,
     pub voxel_pitch_m: f64,
     pub before_penetration_cm: f64,
@@ -102,7 +104,9 @@ pub struct AlignEval {
 pub const POSE_NOISE_RAD: f64 = 0.05;
 
 /// Perturb, align and score the true grasp of every synthetic episode of `dir`.
-pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, seed: u64) -> Result<AlignEval> {
+/// `true_hand`: start from the true hand pose instead of the IK fit of the tracked keypoints
+/// (no tracking or pose noise): the solver's own floor.
+pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, seed: u64, true_hand: bool) -> Result<AlignEval> {
     if !(pose_noise_rad.is_finite() && pose_noise_rad >= 0.0) {
         bail!("--pose-noise-rad must be a finite number ≥ 0, not {pose_noise_rad}");
     }
@@ -129,6 +133,9 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
                 *a += rng.gauss(pose_noise_rad);
             }
             let true_pose = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?.pose();
+            if true_hand {
+                noisy = true_pose.clone();
+            }
             let object = t.target_object().with_context(|| format!("unknown target {}", t.target))?;
             let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
             let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);
@@ -175,7 +182,8 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
     Ok(AlignEval {
         grasps: rows.len(),
         max_offset_m,
-        articulation_noise_rad: pose_noise_rad,
+        articulation_noise_rad: if true_hand { 0.0 } else { pose_noise_rad },
+        true_hand,
         contact_threshold_m: cfg.metrics.contact_threshold_m,
         voxel_pitch_m: cfg.metrics.voxel_pitch_m,
         before_penetration_cm: mean(&|r| r.before_penetration_cm),
@@ -199,11 +207,11 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
 
 pub fn print_eval(e: &AlignEval) {
     println!(
-        "align on {} synthetic grasps (object moved by up to {:.0} mm, mean {:.1} mm; articulation noise {} rad; contact ≤ {} mm, voxels {} mm)",
+        "align on {} synthetic grasps (object moved by up to {:.0} mm, mean {:.1} mm; {}; contact ≤ {} mm, voxels {} mm)",
         e.grasps,
         1e3 * e.max_offset_m,
         e.mean_perturbation_mm,
-        e.articulation_noise_rad,
+        if e.true_hand { "from the true hand".to_string() } else { format!("articulation noise {} rad", e.articulation_noise_rad) },
         1e3 * e.contact_threshold_m,
         1e3 * e.voxel_pitch_m
     );

@@ -355,6 +355,10 @@ enum EvalWhat {
         /// Articulation noise added to the IK fit per joint axis (radians, standard deviation).
         #[arg(long, default_value_t = align_cmd::POSE_NOISE_RAD)]
         pose_noise_rad: f64,
+        /// Start from the true hand pose, not the IK fit of the tracked keypoints with noise:
+        /// the solver's own floor (no tracking, IK or pose error).
+        #[arg(long, conflicts_with = "pose_noise_rad")]
+        true_hand: bool,
         /// JSON config of the stage.
         #[arg(long)]
         config: Option<PathBuf>,
@@ -930,9 +934,9 @@ fn main() -> std::process::ExitCode {
                 }
             })
         }
-        Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, pose_noise_rad, config, json } } => {
+        Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, pose_noise_rad, true_hand, config, json } } => {
             align_cmd::config(config.as_deref())
-                .and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, pose_noise_rad, seed))
+                .and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, pose_noise_rad, seed, true_hand))
                 .map(|r| {
                     if json {
                         println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));

@@ -413,6 +413,15 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["articulation_noise_rad"].as_f64(), Some(0.0));
+    assert_eq!(v["true_hand"].as_bool(), Some(false));
+    // From the true hand (the solver's floor): every grasp aligned, none worse off than the
+    // offset it was given.
+    let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--json", "--true-hand"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(t["true_hand"].as_bool(), Some(true));
+    assert_eq!(t["grasps"].as_u64(), Some(3));
+    assert!(t["offset_error_full_mm"].as_f64().unwrap() < t["mean_perturbation_mm"].as_f64().unwrap(), "{t}");
     let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--pose-noise-rad=-0.1"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pose-noise-rad"), "{}", String::from_utf8_lossy(&out.stderr));
