@@ -122,24 +122,25 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
             let text = std::fs::read_to_string(truth_path).with_context(|| format!("{}: cannot read", truth_path.display()))?;
             let t: Truth = serde_json::from_str(&text).with_context(|| format!("{}: not a truth file", truth_path.display()))?;
             let frame = *t.transitions.get("right").and_then(|v| v.first()).context("truth has no right-hand transition")?;
-            let loaded = load_episode(ep_path)?;
-            let (targets, _) =
-                hoiprior_align::grasp_targets(cfg, &loaded.episode, Side::Right, frame).context("transition past the episode")?;
-            let ik = fit(hand, &targets, &IkConfig::default());
-            // Pose noise on top of the tracking noise.
-            let mut rng = Lcg::new(seed ^ (i as u64).wrapping_mul(0x9e37_79b9));
-            let mut noisy = ik.pose.clone();
-            for a in noisy.articulation.iter_mut() {
-                *a += rng.gauss(pose_noise_rad);
-            }
             let true_pose = t.hand_poses.get("right").and_then(|p| p.get(frame)).context("truth has no hand pose")?.pose();
-            if true_hand {
-                noisy = true_pose.clone();
-            }
+            let start = if true_hand {
+                true_pose.clone()
+            } else {
+                let loaded = load_episode(ep_path)?;
+                let (targets, _) =
+                    hoiprior_align::grasp_targets(cfg, &loaded.episode, Side::Right, frame).context("transition past the episode")?;
+                let mut noisy = fit(hand, &targets, &IkConfig::default()).pose;
+                // Pose noise on top of the tracking noise.
+                let mut rng = Lcg::new(seed ^ (i as u64).wrapping_mul(0x9e37_79b9));
+                for a in noisy.articulation.iter_mut() {
+                    *a += rng.gauss(pose_noise_rad);
+                }
+                noisy
+            };
             let object = t.target_object().with_context(|| format!("unknown target {}", t.target))?;
             let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
             let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);
-            let (r, constrained, k, secs) = evaluate(cfg, hand, &noisy, &true_pose, &object.mesh(), &pose, &t.contact_fingerpads, shift)?;
+            let (r, constrained, k, secs) = evaluate(cfg, hand, &start, &true_pose, &object.mesh(), &pose, &t.contact_fingerpads, shift)?;
             let hit = |m: &hoiprior_core::metrics::HandObjectMetrics| {
                 t.contact_fingerpads.iter().filter(|c| m.fingerpads_in_contact.contains(c)).count()
             };

@@ -17,7 +17,7 @@
 
 use hoiprior_generators::data::Sample;
 use hoiprior_generators::generate::Generators;
-use hoiprior_generators::run::{ValidateOptions, validate};
+use hoiprior_generators::run::{ValidateOptions, instruction_embeddings, validate};
 use hoiprior_generators::score::{MeanSe, ModelReport, compare_quality};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -55,17 +55,9 @@ fn main() {
         hoiprior_generators::data::even_subsample(samples.len(), n.min(samples.len())).into_iter().map(|i| &samples[i]).collect()
     };
     let condition_rows = |conds: &[&Sample], draws: usize| -> Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> {
-        conds
-            .iter()
-            .flat_map(|s| {
-                let text = flow_g.meta.text(&s.instruction).map(<[f32]>::to_vec).unwrap_or_else(|| {
-                    hoiprior_generators::run::text_encoder(flow_g.meta.config.data.text_model.as_deref())
-                        .expect("text model")
-                        .embed(&s.instruction)
-                });
-                std::iter::repeat_n((s.bps.clone(), text, s.init.clone()), draws)
-            })
-            .collect()
+        let instructions: Vec<&str> = conds.iter().map(|s| s.instruction.as_str()).collect();
+        let texts = instruction_embeddings(flow_g, &instructions).unwrap_or_else(|e| fail(&e.to_string()));
+        conds.iter().zip(texts).flat_map(|(s, text)| std::iter::repeat_n((s.bps.clone(), text, s.init.clone()), draws)).collect()
     };
     let sample = |name: &str, rows: &[(Vec<f32>, Vec<f32>, Vec<f32>)], seed: u64| {
         let out = match name {
@@ -113,8 +105,7 @@ fn main() {
         "{:<7} {:<24} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8}",
         "model", "checkpoint", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok"
     );
-    let mut reference = None;
-    for (path, g) in &loaded {
+    for (n, (path, g)) in loaded.iter().enumerate() {
         // The models this checkpoint has (a seed-study folder holds one).
         let models =
             [("flow", g.flow.is_some()), ("ddpm", g.ddpm.is_some())].into_iter().filter(|m| m.1).map(|m| m.0.to_string()).collect();
@@ -123,14 +114,13 @@ fn main() {
             println!("{:<7} {:<24} {}", m.model, short(path), figures(m));
             by_model.entry(m.model.clone()).or_default().push(m.clone());
         }
-        if reference.is_none() {
+        if n == 0 {
             println!(
                 "        ({} conditions × {}; the test grasps themselves: {})",
                 r.conditions,
                 r.samples_per_condition,
                 figures(&r.reference)
             );
-            reference = Some(r.reference);
         }
     }
     println!("\nmean ± standard error over checkpoints:");

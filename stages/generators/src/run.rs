@@ -27,6 +27,25 @@ pub fn text_encoder(dir: Option<&Path>) -> Result<TextEncoder, GenError> {
     TextEncoder::load(&dir).map_err(|e| GenError::Text { path: dir.clone(), reason: e.to_string() })
 }
 
+/// The text embedding of each instruction: the checkpoint's cached one for a training
+/// instruction, else encoded with the config's text model (loaded once, when first needed).
+pub fn instruction_embeddings(g: &Generators, instructions: &[&str]) -> Result<Vec<Vec<f32>>, GenError> {
+    let mut enc: Option<TextEncoder> = None;
+    let mut out = Vec::with_capacity(instructions.len());
+    for text in instructions {
+        out.push(match g.meta.text(text) {
+            Some(e) => e.to_vec(),
+            None => {
+                if enc.is_none() {
+                    enc = Some(text_encoder(g.meta.config.data.text_model.as_deref())?);
+                }
+                enc.as_ref().expect("loaded").embed(text)
+            }
+        });
+    }
+    Ok(out)
+}
+
 /// Recognizer inputs of samples: the hand at the transition (object frame) and the object
 /// points.
 pub fn recognizer_points(samples: &[Sample], hand: &dyn HandModel, ids: &[u32]) -> Vec<Vec<f32>> {
@@ -352,21 +371,7 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
     let conds: Vec<&Sample> = samples.iter().collect();
     let scorer =
         Scorer { g: &g, parts: hoiprior_core::sim::skinned_parts(&g.hand), metrics: MetricsConfig::default(), sim: SimConfig::default() };
-    // Text embeddings: cached in the checkpoint for training instructions, encoded otherwise.
-    let mut enc: Option<TextEncoder> = None;
-    let mut texts = Vec::new();
-    for s in &conds {
-        let e = match g.meta.text(&s.instruction) {
-            Some(e) => e.to_vec(),
-            None => {
-                if enc.is_none() {
-                    enc = Some(text_encoder(g.meta.config.data.text_model.as_deref())?);
-                }
-                enc.as_ref().expect("loaded").embed(&s.instruction)
-            }
-        };
-        texts.push(e);
-    }
+    let texts = instruction_embeddings(&g, &conds.iter().map(|s| s.instruction.as_str()).collect::<Vec<_>>())?;
     let rows: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> =
         conds.iter().zip(&texts).flat_map(|(s, t)| std::iter::repeat_n((s.bps.clone(), t.clone(), s.init.clone()), k)).collect();
     let wc = g.window_condition(&rows);

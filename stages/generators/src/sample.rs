@@ -6,7 +6,7 @@ use crate::GenError;
 use crate::diffusion::Condition;
 use crate::generate::Generators;
 use crate::repr::window_last_pose;
-use crate::run::text_encoder;
+use crate::run::instruction_embeddings;
 use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
@@ -59,10 +59,7 @@ pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequ
     let missing = |m: &str| GenError::checkpoint(Path::new(&g.meta.dataset), format!("the checkpoint has no trained {m} model"));
     let (poses, fps): (Vec<Vec<HandPose>>, f64) = match req.model.as_str() {
         "flow" | "ddpm" => {
-            let text = match g.meta.text(&req.text) {
-                Some(t) => t.to_vec(),
-                None => text_encoder(g.meta.config.data.text_model.as_deref())?.embed(&req.text),
-            };
+            let text = instruction_embeddings(g, &[req.text.as_str()])?.remove(0);
             // The initial state: the training set's mean start (zero after normalization).
             let init = g.meta.init_norm.mean.clone();
             let c = g.window_condition(&vec![(bps.clone(), text, init); n]);
