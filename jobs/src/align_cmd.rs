@@ -59,7 +59,13 @@ pub fn print(r: &AlignReport) {
             1e3 * o[2],
             g.iterations,
             g.ik_frames,
-            if g.aligned { "" } else { "  (not aligned: no contact possible)" }
+            if !g.aligned {
+                "  (not aligned: no contact possible)"
+            } else if g.polished {
+                "  (held as given: polished, no offset search)"
+            } else {
+                ""
+            }
         );
     }
     for w in &r.warnings {
@@ -95,6 +101,8 @@ pub struct AlignEval {
     pub offset_error_full_mm: f64,
     pub offset_error_constrained_p90_mm: f64,
     pub mean_perturbation_mm: f64,
+    /// Grasps that still held as given and were polished without the offset search.
+    pub polished: usize,
     pub ms_per_grasp: f64,
     pub rows: Vec<EvalRow>,
     pub errors: Vec<String>,
@@ -160,6 +168,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
                 true_contacts: t.contact_fingerpads.clone(),
                 after_contacts: r.after.fingerpads_in_contact.clone(),
                 attracted: r.attracted.clone(),
+                polished: r.polished,
                 iterations: r.iterations,
                 aligned: r.aligned,
                 seconds: secs,
@@ -200,6 +209,7 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
         offset_error_full_mm: 1e3 * mean(&|r| r.offset_error_m),
         offset_error_constrained_p90_mm: 1e3 * cons.get((cons.len() * 9) / 10).copied().unwrap_or(f64::NAN),
         mean_perturbation_mm: 1e3 * mean(&|r| Vector3::from(r.perturbation_m).norm()),
+        polished: rows.iter().filter(|r| r.polished).count(),
         ms_per_grasp: 1e3 * mean(&|r| r.seconds),
         rows,
         errors,
@@ -240,12 +250,13 @@ pub fn print_eval(e: &AlignEval) {
     println!("contact ratio (vertices) {:7.3}  {:7.3}", e.before_contact_ratio, e.after_contact_ratio);
     println!("true fingerpads touching {:6.1}%  {:6.1}%", 100.0 * e.before_true_contact, 100.0 * e.after_true_contact);
     println!(
-        "offset error: {:.2} mm along the constrained directions (p90 {:.2}; {} of {} grasps constrain one or more), {:.2} mm in full; {:.1} ms per grasp",
+        "offset error: {:.2} mm along the constrained directions (p90 {:.2}; {} of {} grasps constrain one or more), {:.2} mm in full; {} polished as given; {:.1} ms per grasp",
         e.offset_error_constrained_mm,
         e.offset_error_constrained_p90_mm,
         e.constrained_grasps,
         e.grasps,
         e.offset_error_full_mm,
+        e.polished,
         e.ms_per_grasp
     );
     for err in &e.errors {

@@ -378,6 +378,7 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     // The IK targets average the grasp frame with the held frames after it (0.2 s at 30 fps).
     let ik_frames = g["ik_frames"].as_u64().unwrap();
     assert!((2..=7).contains(&ik_frames), "ik_frames {ik_frames}");
+    assert!(g["polished"].is_boolean(), "{g}");
 
     // The lifted object into a prior dataset (export with the lift folder).
     let ds = tmp.path().join("prior");
@@ -422,6 +423,12 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     assert_eq!(t["true_hand"].as_bool(), Some(true));
     assert_eq!(t["grasps"].as_u64(), Some(3));
     assert!(t["offset_error_full_mm"].as_f64().unwrap() < t["mean_perturbation_mm"].as_f64().unwrap(), "{t}");
+    // The true hand on the object not moved: every grasp holds as given and is polished.
+    let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--json", "--true-hand", "--max-offset-mm", "0.001"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(t["polished"].as_u64(), Some(3), "{t}");
+    assert!(t["rows"].as_array().unwrap().iter().all(|r| r["polished"].as_bool() == Some(true)), "{t}");
     let out = hoi(&["eval", "align", tmp.path().join("g").to_str().unwrap(), "--pose-noise-rad=-0.1"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pose-noise-rad"), "{}", String::from_utf8_lossy(&out.stderr));

@@ -52,6 +52,11 @@ pub struct AlignedGrasp {
     /// it that fit it rigidly; 1: the grasp frame alone; reports before align 1.1.0 lack it).
     #[serde(default = "one")]
     pub ik_frames: usize,
+    /// Whether the grasp already held as given (fingerpads in contact, shallow penetration)
+    /// and was polished from there, without the offset search (reports before align 1.2.0
+    /// lack it).
+    #[serde(default)]
+    pub polished: bool,
     /// Fingerpads the solver attracted to the surface (chosen from the fit, not all five).
     pub attracted: Vec<String>,
     /// Solver iterations summed over restarts, the restart kept and whether it converged.

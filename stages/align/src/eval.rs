@@ -39,6 +39,8 @@ pub struct EvalRow {
     pub true_contacts: Vec<String>,
     pub after_contacts: Vec<String>,
     pub attracted: Vec<String>,
+    /// The moved grasp still held as given and was polished without the offset search.
+    pub polished: bool,
     pub iterations: usize,
     pub aligned: bool,
     pub seconds: f64,

@@ -45,7 +45,7 @@ use std::collections::BTreeMap;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "align";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.1.0";
+pub const VERSION: &str = "1.2.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -120,6 +120,14 @@ pub struct Config {
     /// (outside): the contact term pulls only from beyond it (and from inside, where the
     /// penetration term pushes too). 0: pulled onto the surface itself.
     pub contact_band_m: f64,
+    /// A grasp that already holds as given is polished, not searched: when at least
+    /// `min_attracted` fingerpads are in contact (the metrics' threshold) at the given offset
+    /// and the hand penetrates the object by at most this, the coarse search and the
+    /// pre-alignment are skipped, the fingerpads in contact are attracted and the full solve
+    /// starts from the given offset. Their long-range pulls would otherwise slide the object
+    /// along a direction its contacts leave open, towards a pad that does not touch. Negative:
+    /// always search.
+    pub polish_max_penetration_m: f64,
 }
 
 impl Default for Config {
@@ -151,6 +159,7 @@ impl Default for Config {
             hold_window_s: 0.2,
             hold_max_rms_m: 0.012,
             contact_band_m: 0.002,
+            polish_max_penetration_m: 0.002,
         }
     }
 }
@@ -176,6 +185,9 @@ impl Config {
                 "contact_band_m must be zero or positive and below metrics.contact_threshold_m ({}), got {}",
                 self.metrics.contact_threshold_m, self.contact_band_m
             )));
+        }
+        if !self.polish_max_penetration_m.is_finite() {
+            return Err(AlignError::Config(format!("polish_max_penetration_m must be finite, got {}", self.polish_max_penetration_m)));
         }
         for (name, v) in [
             ("coarse_prior_m", self.coarse_prior_m),
@@ -259,6 +271,8 @@ pub struct GraspResult {
     /// Tracked frames averaged into the IK targets ([`grasp_targets`]; 1 where the caller gave
     /// the IK pose).
     pub ik_frames: usize,
+    /// The grasp held as given and was polished without the offset search.
+    pub polished: bool,
     /// Time spent choosing fingerpads and solving (s), without the before/after metrics.
     pub solve_seconds: f64,
     /// Where that time went.
@@ -601,7 +615,10 @@ pub fn align_grasp(
     let mut iterations = 0;
     let mut timing = SolveTiming { setup: started.elapsed().as_secs_f64() - metric_seconds, ..Default::default() };
     let phase = std::time::Instant::now();
-    if fixed_offset.is_none() {
+    let holds = fixed_offset.is_none()
+        && before.fingerpads_in_contact.len() >= cfg.min_attracted.max(1)
+        && before.penetration_depth_m <= cfg.polish_max_penetration_m;
+    if fixed_offset.is_none() && !holds {
         t = coarse_offset(cfg, &problem, t0);
         timing.search = phase.elapsed().as_secs_f64();
         for _ in 0..cfg.prealign_rounds {
@@ -651,6 +668,7 @@ pub fn align_grasp(
             keypoint_change_m: 0.0,
             aligned: false,
             ik_frames: 1,
+            polished: holds,
             solve_seconds: started.elapsed().as_secs_f64() - metric_seconds,
             timing,
         });
@@ -698,6 +716,7 @@ pub fn align_grasp(
         keypoint_change_m,
         aligned: true,
         ik_frames: 1,
+        polished: holds,
         solve_seconds,
         timing,
     })
@@ -993,6 +1012,7 @@ impl Output {
                         keypoint_change_m: r.keypoint_change_m,
                         aligned: r.aligned,
                         ik_frames: r.ik_frames,
+                        polished: r.polished,
                     }
                 })
                 .collect(),

@@ -186,3 +186,30 @@ fn an_exact_grasp_stays_where_it_is_with_the_contact_band() {
         assert!(err.contains("contact_band_m"), "{err}");
     }
 }
+
+#[test]
+fn a_grasp_that_holds_as_given_is_polished_not_slid() {
+    // The demo's spatula (seed 0, episode 0), lifted a little short along its length: the
+    // fingers already close on the handle. The search and the pre-alignment's long-range pulls
+    // slid it 2–4 cm along the handle, the direction its contacts leave open, to bring the
+    // little finger onto the blade, pressing the handle into the hand; polished from where it
+    // is given, it stays and keeps its contacts.
+    let hand = open_hand_cached(Side::Right);
+    let ep = episode(0, 0);
+    assert_eq!(kind(&ep), ObjectKind::Spatula);
+    let (_, ik, _, mesh, pose) = grasp(&ep);
+    let given = pose * nalgebra::Translation3::new(-0.009, 0.0, 0.0);
+    let object = hoiprior_core::metrics::Solid::new(&mesh, given).unwrap();
+    let along = |offset: &Vector3<f64>| given.rotation.inverse_transform_vector(offset).x;
+    let polished = hoiprior_align::align_grasp(&Config::default(), hand, &ik, &object, None).unwrap();
+    let searched =
+        hoiprior_align::align_grasp(&Config { polish_max_penetration_m: -1.0, ..Config::default() }, hand, &ik, &object, None).unwrap();
+    assert!(polished.before.fingerpads_in_contact.len() >= 2 && polished.before.penetration_depth_m <= 0.002);
+    assert!(along(&polished.offset).abs() < 0.005, "slid {:?}", polished.offset);
+    assert!(polished.after.penetration_depth_m < 0.002, "penetration {}", polished.after.penetration_depth_m);
+    assert!(polished.after.intersection_volume_m3 < 0.25e-6, "volume {}", polished.after.intersection_volume_m3);
+    assert!(polished.after.fingerpads_in_contact.len() >= polished.before.fingerpads_in_contact.len());
+    // Searched instead, the same grasp slides along the handle (what the polish prevents):
+    // measured 27 mm, penetration 0.24 cm, 1.0 cm³ (polished: 0.02 cm, 0 cm³).
+    assert!(along(&searched.offset).abs() > 0.015, "searched {:?}", searched.offset);
+}
