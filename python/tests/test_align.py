@@ -66,10 +66,14 @@ def test_align_an_episode_against_a_mesh_file(tmp_path: Path) -> None:
     r = hoiprior.align(ep_path, ply, pose=[*center, 1.0, 0.0, 0.0, 0.0], frame=frame, out_dir=tmp_path / "out")
     g = r["grasps"][0]
     assert g["aligned"] is True
+    assert isinstance(g["polished"], bool)
     assert g["after"]["penetration_depth_cm"] < 0.3
     assert g["after"]["fingerpads_in_contact"]
     assert (tmp_path / "out" / "summary.json").exists()
     assert r["contact_threshold_m"] == 0.005
+    # Always searched, never polished (align 1.2.0's polish switched off).
+    searched = hoiprior.align(ep_path, ply, pose=[*center, 1.0, 0.0, 0.0, 0.0], frame=frame, polish_max_penetration_m=-1.0)
+    assert searched["grasps"][0]["polished"] is False
     with pytest.raises(hoiprior.InvalidInputError, match="unknown field"):
         hoiprior.align(ep_path, ply, pose=[*center, 1.0, 0.0, 0.0, 0.0], frame=frame, no_such_option=1)
     with pytest.raises(hoiprior.InvalidInputError, match="pose"):
