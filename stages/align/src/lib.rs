@@ -123,8 +123,9 @@ pub struct Config {
     /// A grasp that already holds as given is polished, not searched: when at least
     /// `min_attracted` fingerpads are in contact (the metrics' threshold) at the given offset
     /// and the hand penetrates the object by at most this, the coarse search and the
-    /// pre-alignment are skipped, the fingerpads in contact are attracted and the full solve
-    /// starts from the given offset. Their long-range pulls would otherwise slide the object
+    /// pre-alignment are skipped, the fingerpads are chosen as after a pre-alignment (those
+    /// within `select_distance_m`, at least `min_attracted`) and the full solve starts from the
+    /// given offset. Their long-range pulls would otherwise slide the object
     /// along a direction its contacts leave open, towards a pad that does not touch. Negative:
     /// always search.
     pub polish_max_penetration_m: f64,
