@@ -1,6 +1,7 @@
 //! Cross-crate tests: every adapter on real or generated files, MCAP round trips and streaming,
 //! and malformed inputs, each asserting its specific error.
 
+use hoiprior_core::stage::Stage as _;
 use hoiprior_datasets::fixtures::{EgodexFixture, write_egodex, write_grab_flat};
 use hoiprior_datasets::mcap_io::{McapEpisode, write_episode_file};
 use hoiprior_datasets::{DatasetError, inspect, load_episode};
@@ -489,9 +490,12 @@ fn transitions_run_on_the_real_hot3d_clips() {
         }
         let ep = hoiprior_datasets::load_episode(&path).expect("clip loads").episode;
         let mut rep = hoiprior_core::stage::Collect::default();
-        let out =
-            hoiprior_transitions::run(&hoiprior_transitions::Config::default(), &hoiprior_transitions::Input::from_episode(&ep), &mut rep)
-                .expect("transitions run");
+        let out = hoiprior_transitions::Transitions::run(
+            &hoiprior_transitions::Config::default(),
+            &mut hoiprior_transitions::Input::from_episode(&ep),
+            &mut rep,
+        )
+        .expect("transitions run");
         // Both clips run at about 30 frames per second of time; the Aria sample interleaves
         // near-duplicate frames (pairs 90 µs apart), which the stage averages to ~61 fps.
         assert!(out.fps > 25.0 && out.fps < 70.0, "{clip}: fps {}", out.fps);

@@ -145,7 +145,7 @@ fn validates_every_model_and_samples_into_a_readable_recording() {
     let a = tempfile::tempdir().unwrap();
     train(&config(a.path(), 4, 0), &mut |_, _, _, _| {}).unwrap();
     let ckpt = a.path().join("ckpt");
-    let rows = hoiprior_export::dataset::read_manifest(prior()).unwrap();
+    let rows = hoiprior_datasets::prior::dataset::read_manifest(prior()).unwrap();
     let split = rows[0].split.clone();
     let opts = ValidateOptions { split: split.clone(), max_conditions: 2, samples_per_condition: 2, ..Default::default() };
     let r = validate(&ckpt, prior(), &opts).unwrap();

@@ -3,8 +3,8 @@
 //! a brute-force computation, the dataset folder (manifest, info, splits).
 
 use hoiprior_datasets::mcap_io::write_episode_file;
+use hoiprior_datasets::prior::{Data, PriorEpisode, PriorError as ExportError, read, write};
 use hoiprior_datasets::synth::{SynthConfig, generate};
-use hoiprior_export::{Data, ExportError, PriorEpisode, read, write};
 use hoiprior_jobs::pipeline::{Objects, Settings, build_prior, prior_episode, propagate_truth};
 use nalgebra::Vector3;
 use std::path::Path;
@@ -134,7 +134,7 @@ fn joint_signed_distance_vectors_match_brute_force() {
     let dir = tempfile::tempdir().unwrap();
     let (_, b) = built(dir.path(), 5, 1);
     let g = &b.prior.grasps[0];
-    let f32s = |name: &str, part: &std::collections::BTreeMap<String, hoiprior_export::Array>| -> Vec<f64> {
+    let f32s = |name: &str, part: &std::collections::BTreeMap<String, hoiprior_datasets::prior::Array>| -> Vec<f64> {
         part[name].f32_values().unwrap().iter().map(|&x| x as f64).collect()
     };
     let verts: Vec<Vector3<f64>> = f32s("vertices", &g.object_arrays).chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect();
@@ -193,22 +193,22 @@ fn dataset_folder_has_manifest_info_and_stable_splits() {
         assert!(r.added.file.starts_with(&root) && r.added.file.exists());
         ids.push((path, r.added.row));
     }
-    let rows = hoiprior_export::dataset::read_manifest(&root).unwrap();
+    let rows = hoiprior_datasets::prior::dataset::read_manifest(&root).unwrap();
     assert_eq!(rows.len(), 2);
     assert!(rows[0].id < rows[1].id);
     for r in &rows {
         assert!(["train", "val", "test"].contains(&r.split.as_str()));
-        assert_eq!(r.split, hoiprior_export::dataset::split_of(&r.split_group, &hoiprior_export::Config::default()));
+        assert_eq!(r.split, hoiprior_datasets::prior::dataset::split_of(&r.split_group, &hoiprior_export::Config::default()));
         assert!(root.join(&r.file).exists());
     }
-    let info = hoiprior_export::dataset::read_info(&root).unwrap();
+    let info = hoiprior_datasets::prior::dataset::read_info(&root).unwrap();
     assert_eq!(info.window, 50);
     assert_eq!(info.hand.fingerpads.len(), info.fields.iter().find(|f| f.name == "fingerpad_contact").unwrap().shape[0]);
     let basis: Vec<[f64; 3]> = serde_json::from_str(&std::fs::read_to_string(root.join("meta/bps_basis.json")).unwrap()).unwrap();
     assert_eq!(basis.len(), info.bps.points);
     // Re-exporting an episode replaces its row; another window is refused for this dataset.
     prior_episode(&ids[0].0, &Objects::Episode, &Settings::default(), &root).unwrap();
-    assert_eq!(hoiprior_export::dataset::read_manifest(&root).unwrap().len(), 2);
+    assert_eq!(hoiprior_datasets::prior::dataset::read_manifest(&root).unwrap().len(), 2);
     let mut other = Settings::default();
     other.export.window_frames = 30;
     let e = prior_episode(&ids[0].0, &Objects::Episode, &other, &root).unwrap_err().to_string();

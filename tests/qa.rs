@@ -19,7 +19,7 @@ fn job(dir: &Path, name: &str, extra: &str) -> PathBuf {
     p
 }
 
-fn build(dir: &Path) -> (hoiprior_jobs::engine::Summary, QaReport) {
+fn build(dir: &Path) -> (hoiprior_jobs::driver::Summary, QaReport) {
     let input = dir.join("in");
     let cfg = hoiprior_datasets::synth::SynthConfig { render: false, ..Default::default() };
     for i in 0..2 {
@@ -85,7 +85,7 @@ fn the_report_uses_the_metrics_library_and_renders_in_chromium() {
     assert_eq!((s.episodes_ok, s.episodes_failed), (2, 1));
     let qa = s.qa.as_ref().expect("the job wrote its report");
     assert!(qa.gates_failed.is_empty(), "{:?}", qa.gates_failed);
-    assert_eq!(s.exit_code(), hoiprior_jobs::engine::EXIT_QUARANTINED);
+    assert_eq!(s.exit_code(), hoiprior_jobs::driver::EXIT_QUARANTINED);
 
     // Summary and quarantine reasons.
     assert_eq!((r.summary.episodes_in, r.summary.exported, r.summary.quarantined), (3, 2, 1));
@@ -104,15 +104,15 @@ fn the_report_uses_the_metrics_library_and_renders_in_chromium() {
     // inputs (the exported hand pose and object at the transition).
     let model = ModelSpec::parse("open").unwrap().load(Side::Right).unwrap();
     for e in &r.episodes {
-        let prior = hoiprior_export::read(&d.join("a-prior").join(&e.file)).unwrap();
+        let prior = hoiprior_datasets::prior::read(&d.join("a-prior").join(&e.file)).unwrap();
         for (qg, pg) in e.grasps.iter().zip(&prior.grasps) {
-            let (pose, world_from_object) = hoiprior_qa::pose_at(pg, pg.transition_frame).unwrap();
-            let mesh = hoiprior_qa::object_mesh(pg).unwrap();
+            let (pose, world_from_object) = hoiprior_datasets::prior::pose_at(pg, pg.transition_frame).unwrap();
+            let mesh = hoiprior_datasets::prior::object_mesh(pg).unwrap();
             let verts = model.vertices(&pose);
             let solid = Solid::new(&mesh, world_from_object).unwrap();
             let m =
                 hoiprior_core::metrics::hand_object(&verts, model.faces(), model.fingerpads(), &solid, &MetricsConfig::default()).unwrap();
-            assert_eq!(qg.metrics, hoiprior_export::qa_metrics(&m), "{}", e.id);
+            assert_eq!(qg.metrics, hoiprior_datasets::prior::qa_metrics(&m), "{}", e.id);
             // The reconstruction is the exported frame: the stored per-frame penetration agrees
             // (to the f32 storage).
             let stored = hoiprior_qa::series(pg, prior.fps)["penetration (cm)"][pg.transition_frame];
@@ -135,22 +135,28 @@ fn the_report_uses_the_metrics_library_and_renders_in_chromium() {
     // Gates: a failing gate is reported (exit code 4 for `hoi qa` and the job).
     let mut rep = hoiprior_core::stage::Collect::default();
     let cfg = hoiprior_qa::Config { views: 1, image_size: 64, ..Default::default() };
-    let gated =
-        hoiprior_qa::run(&d.join("a-prior"), &d.join("gated"), &cfg, None, &["exported<5".into(), "contact_ratio.min>2".into()], &mut rep)
-            .unwrap();
+    let gated = hoiprior_qa::write_report(
+        &d.join("a-prior"),
+        &d.join("gated"),
+        &cfg,
+        None,
+        &["exported<5".into(), "contact_ratio.min>2".into()],
+        &mut rep,
+    )
+    .unwrap();
     assert_eq!(gated.gates.iter().map(|g| g.failed).collect::<Vec<_>>(), vec![true, false]);
-    assert!(hoiprior_qa::run(&d.join("a-prior"), &d.join("gated"), &cfg, None, &["bogus>1".into()], &mut rep).is_err());
+    assert!(hoiprior_qa::write_report(&d.join("a-prior"), &d.join("gated"), &cfg, None, &["bogus>1".into()], &mut rep).is_err());
 
     // Two builds: the same episodes through another propagate config.
     let spec_b = hoiprior_jobs::spec::JobSpec::load(&job(d, "b", "[stages.propagate]\nrelease_frames = 6\nfade_out_s = 0.1\n")).unwrap();
     let o =
         hoiprior_jobs::job::RunOptions { mode: hoiprior_jobs::engine::Mode::All, executor: "local".into(), workers: 2, progress: false };
     hoiprior_jobs::job::run_local(&spec_b, &o).unwrap();
-    let cmp = hoiprior_qa::run(&d.join("a-prior"), &d.join("cmp"), &cfg, Some(&d.join("b-prior")), &[], &mut rep).unwrap();
+    let cmp = hoiprior_qa::write_report(&d.join("a-prior"), &d.join("cmp"), &cfg, Some(&d.join("b-prior")), &[], &mut rep).unwrap();
     let c = cmp.comparison.as_ref().unwrap();
     assert_eq!(c.figures.len(), hoiprior_qa::FIGURES.len());
     assert!(c.episodes.iter().all(|e| e.change == "changed"), "{:?}", c.episodes);
-    let same = hoiprior_qa::run(&d.join("a-prior"), &d.join("same"), &cfg, Some(&d.join("a-prior")), &[], &mut rep).unwrap();
+    let same = hoiprior_qa::write_report(&d.join("a-prior"), &d.join("same"), &cfg, Some(&d.join("a-prior")), &[], &mut rep).unwrap();
     assert!(same.comparison.unwrap().episodes.is_empty());
     let index = std::fs::read_to_string(d.join("cmp/index.html")).unwrap();
     assert!(index.contains("Against ") && index.contains("Quarantined, by reason"));

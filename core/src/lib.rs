@@ -22,6 +22,8 @@
 //! Inputs are bytes or typed values; outputs are typed values. This crate does no file-system
 //! walking and no logging (callers pass bytes and report warnings).
 
+pub mod charts;
+pub mod contact;
 pub mod frames;
 pub mod hand;
 pub mod mesh;

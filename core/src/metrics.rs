@@ -224,7 +224,7 @@ impl Solid {
 }
 
 /// Metric parameters (stated in every report).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct MetricsConfig {
     /// A vertex within this distance of the surface (or inside) is in contact (m).

@@ -78,7 +78,7 @@ pub const LENGTH_UNIT_M: f64 = 0.1;
 pub const HAND_CELL_M: f64 = 0.015;
 
 /// Parameters of the simulation (SI units).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
     /// Time step (s). Default 1/240 (pybullet's).
@@ -833,4 +833,19 @@ mod realistic {
             }
         }
     }
+}
+
+/// The simulation of one grasp as the QA report and the generators' validation run it: the
+/// object convex-decomposed, the hand as convex pieces split by bone (`parts`: the bone of each
+/// vertex, [`HAND_CELL_M`] cells), the hand fixed.
+pub fn simulate_grasp(
+    hand: &crate::mesh::TriMesh,
+    parts: &[u32],
+    object: &crate::mesh::TriMesh,
+    world_from_object: &nalgebra::Isometry3<f64>,
+    cfg: &SimConfig,
+) -> Result<SimResult, crate::CoreError> {
+    let obj = SimObject::new(object, cfg.max_convex_hulls)?;
+    let hand = SimHand::convex_pieces(hand, Some(parts), HAND_CELL_M)?;
+    simulate_with(&obj, &hand, world_from_object, cfg)
 }

@@ -1,16 +1,52 @@
-//! The shape every stage shares: a reporter for warnings and the run key (hash of stage name,
-//! stage version, config and inputs) used for incremental reprocessing.
-//!
-//! A stage crate exposes `NAME`, `VERSION`, a serde `Config` with documented defaults, typed
-//! inputs and outputs, and `run(&Config, inputs, &mut dyn Reporter) -> Result<Output, Error>`:
-//! pure (no files, no logging); warnings go to the reporter.
+//! The stage contract ([`Stage`]) every pipeline stage implements, the reporter its warnings go
+//! to, and the run key (hash of stage name, stage version, config and inputs) used for
+//! incremental reprocessing.
 
 use hoiprior_schemas::Side;
 use hoiprior_schemas::stage::{Severity, StageWarning};
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 use sha2::{Digest, Sha256};
 
-/// Where a stage sends its warnings.
+/// What a stage runs over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scope {
+    /// One episode at a time (the unit of parallelism, caching and failure of a job).
+    Episode,
+    /// A whole prior dataset at once (the QA report, training the generators).
+    Dataset,
+}
+
+/// The contract of a pipeline stage: a named, versioned, pure function of a typed config and a
+/// typed input to a typed output, its warnings sent to a [`Reporter`].
+///
+/// `run` reads and writes no files and logs nothing (I/O is the caller's: the job engine, the
+/// command line, Python); the same config and input give the same output. [`Stage::run_key`] is
+/// the SHA-256 of the stage name, version, config and input that identifies a result.
+pub trait Stage {
+    /// Stage name (run keys, warnings, provenance, the run catalog).
+    const NAME: &'static str;
+    /// Stage version: bumped when the output changes for the same config and input.
+    const VERSION: &'static str;
+    /// Per episode, or over a whole dataset.
+    const SCOPE: Scope;
+    /// Settings, with documented defaults; unknown fields are refused.
+    type Config: Serialize + DeserializeOwned + schemars::JsonSchema + Clone + std::fmt::Debug;
+    /// What one run reads (borrowed).
+    type Input<'a>;
+    /// What one run produces.
+    type Output;
+    /// Why a run failed (the message names the file, field or frame).
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// The key of this config and input (equal keys: equal outputs).
+    fn run_key(config: &Self::Config, input: &Self::Input<'_>) -> String;
+
+    /// Run the stage on one input; warnings go to `reporter`.
+    fn run(config: &Self::Config, input: &mut Self::Input<'_>, reporter: &mut dyn Reporter) -> Result<Self::Output, Self::Error>;
+}
+
+/// Where a stage sends its warnings (structured: stage, severity, code, message, hand, frame).
 pub trait Reporter {
     fn report(&mut self, warning: StageWarning);
 }

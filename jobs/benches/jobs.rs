@@ -7,7 +7,8 @@
 //! 3. peak memory of `hoi run` against the number of episodes (2, 4, 8 by default).
 
 use hoiprior_jobs::JobError;
-use hoiprior_jobs::engine::{self, Driver, EpisodeInput, Mode, Pipeline, Publisher, Stage, TaskCtx};
+use hoiprior_jobs::driver::{self, Driver, Publisher};
+use hoiprior_jobs::engine::{EpisodeInput, Mode, Pipeline, Stage, TaskCtx};
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::time::Instant;
@@ -28,7 +29,7 @@ impl Stage for Empty {
     fn inputs(&self) -> Vec<&'static str> {
         self.1.clone()
     }
-    fn run(&self, _ctx: &mut TaskCtx<'_>) -> Result<(), String> {
+    fn run(&self, _ctx: &mut TaskCtx<'_>) -> Result<(), hoiprior_jobs::engine::TaskError> {
         Ok(())
     }
 }
@@ -97,7 +98,7 @@ fn overhead() {
                 false,
             )
             .unwrap();
-            engine::run_local(&mut d, &p, 1).unwrap();
+            driver::run_local(&mut d, &p, 1).unwrap();
             d.finish().unwrap();
             out.push(t0.elapsed().as_secs_f64() / (n * 5) as f64);
         }

@@ -3,6 +3,8 @@
 //! (job, episode, stage), artifacts, lineage, and a cache of input-file hashes.
 
 use crate::JobError;
+use crate::task::{Prev, Reason, Recorded, Status};
+use hoiprior_schemas::stage::{Severity, StageWarning};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -12,18 +14,6 @@ use std::path::{Path, PathBuf};
 pub struct Catalog {
     conn: Connection,
     path: PathBuf,
-}
-
-/// The last result of one (job, episode, stage): what the planner compares against.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Prev {
-    pub key: String,
-    pub status: String,
-    pub version: String,
-    pub config_hash: String,
-    pub input_hash: String,
-    /// Upstream stage → its key.
-    pub upstream: BTreeMap<String, String>,
 }
 
 /// One finished task as recorded.
@@ -67,6 +57,22 @@ CREATE TABLE IF NOT EXISTS lineage(key TEXT NOT NULL, input TEXT NOT NULL, PRIMA
 CREATE TABLE IF NOT EXISTS file_hashes(path TEXT PRIMARY KEY, size INTEGER NOT NULL, mtime_ns INTEGER NOT NULL, sha256 TEXT NOT NULL);
 ";
 
+/// The catalog's format (`PRAGMA user_version`). 2: task warnings are structured
+/// ([`StageWarning`] JSON objects); 1 (or 0, before versioning): `"stage [code]: message"` strings,
+/// migrated on open.
+pub const CATALOG_VERSION: i64 = 2;
+
+/// A version-1 warning string (`"align [code]: message"`) as a structured warning; text that does
+/// not have that shape becomes the message of an `unknown` stage's `legacy` warning.
+pub fn legacy_warning(text: &str) -> StageWarning {
+    let parsed = text.split_once(" [").and_then(|(stage, rest)| {
+        let (code, message) = rest.split_once("]: ")?;
+        (!stage.contains(' ') && !code.contains(' ')).then(|| (stage.to_string(), code.to_string(), message.to_string()))
+    });
+    let (stage, code, message) = parsed.unwrap_or_else(|| ("unknown".into(), "legacy".into(), text.to_string()));
+    StageWarning { stage, severity: Severity::Warning, code, message, hand: None, frame: None }
+}
+
 fn now() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
@@ -82,7 +88,40 @@ impl Catalog {
             .and_then(|_| c.conn.busy_timeout(std::time::Duration::from_secs(30)))
             .and_then(|_| c.conn.execute_batch(SCHEMA))
             .map_err(|e| c.err(e))?;
+        c.migrate()?;
         Ok(c)
+    }
+
+    /// Bring an older catalog to [`CATALOG_VERSION`] in one transaction; refuse a newer one.
+    fn migrate(&self) -> Result<(), JobError> {
+        let version: i64 = self.conn.pragma_query_value(None, "user_version", |r| r.get(0)).map_err(|e| self.err(e))?;
+        if version > CATALOG_VERSION {
+            return Err(JobError::Catalog {
+                path: self.path.clone(),
+                reason: format!("catalog format {version} is newer than this hoiprior reads ({CATALOG_VERSION}): use a newer hoiprior"),
+            });
+        }
+        if version == CATALOG_VERSION {
+            return Ok(());
+        }
+        let tx = self.conn.unchecked_transaction().map_err(|e| self.err(e))?;
+        let rows: Vec<(String, String, String, String)> = {
+            let mut st =
+                tx.prepare("SELECT run_id, episode, stage, warnings FROM tasks WHERE warnings IS NOT NULL").map_err(|e| self.err(e))?;
+            let rows = st.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))).map_err(|e| self.err(e))?;
+            rows.collect::<Result<_, _>>().map_err(|e| self.err(e))?
+        };
+        for (run_id, episode, stage, text) in rows {
+            let Ok(old) = serde_json::from_str::<Vec<String>>(&text) else { continue };
+            let new: Vec<StageWarning> = old.iter().map(|w| legacy_warning(w)).collect();
+            tx.execute(
+                "UPDATE tasks SET warnings = ?4 WHERE run_id = ?1 AND episode = ?2 AND stage = ?3",
+                params![run_id, episode, stage, serde_json::to_string(&new).expect("warnings serialize")],
+            )
+            .map_err(|e| self.err(e))?;
+        }
+        tx.pragma_update(None, "user_version", CATALOG_VERSION).map_err(|e| self.err(e))?;
+        tx.commit().map_err(|e| self.err(e))
     }
 
     fn err(&self, e: rusqlite::Error) -> JobError {
@@ -141,7 +180,7 @@ impl Catalog {
 
     /// Record one episode's finished tasks in one transaction: task rows, the new state, the
     /// artifacts and their lineage.
-    pub fn record(&mut self, run_id: &str, job: &str, tasks: &[crate::engine::Recorded<'_>]) -> Result<(), JobError> {
+    pub fn record(&mut self, run_id: &str, job: &str, tasks: &[Recorded<'_>]) -> Result<(), JobError> {
         let path = self.path.clone();
         let err = |e: rusqlite::Error| JobError::Catalog { path: path.clone(), reason: e.to_string() };
         let tx = self.conn.transaction().map_err(err)?;
@@ -159,12 +198,12 @@ impl Catalog {
                     r.result.status.as_str(),
                     r.result.seconds,
                     r.result.error,
-                    serde_json::to_string(&r.result.warnings).expect("strings serialize"),
+                    serde_json::to_string(&r.result.warnings).expect("warnings serialize"),
                     t
                 ],
             )
             .map_err(err)?;
-            if r.result.status == crate::engine::Status::Skipped && r.task.reason == crate::engine::Reason::NotRequested {
+            if r.result.status == Status::Skipped && r.task.reason == Reason::NotRequested {
                 continue;
             }
             tx.execute(
@@ -175,7 +214,7 @@ impl Catalog {
                     r.episode,
                     r.task.stage,
                     r.task.key,
-                    if r.result.status == crate::engine::Status::Skipped { "ok" } else { r.result.status.as_str() },
+                    if r.result.status == Status::Skipped { "ok" } else { r.result.status.as_str() },
                     r.result.error,
                     r.task.version,
                     r.task.config_hash,
@@ -185,7 +224,7 @@ impl Catalog {
                 ],
             )
             .map_err(err)?;
-            if r.result.status == crate::engine::Status::Ok {
+            if r.result.status == Status::Ok {
                 tx.execute(
                     "INSERT OR REPLACE INTO artifacts(key, stage, episode, bytes, created, run_id) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
                     params![r.task.key, r.task.stage, r.episode, r.result.bytes as i64, t, run_id],
@@ -282,5 +321,42 @@ impl Catalog {
 
     pub fn forget_artifact(&self, key: &str) -> Result<(), JobError> {
         self.conn.execute("DELETE FROM artifacts WHERE key = ?1", [key]).map(|_| ()).map_err(|e| self.err(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_version_1_catalog_is_migrated_and_a_newer_one_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("catalog.sqlite");
+        {
+            let conn = Connection::open(&path).unwrap();
+            conn.execute_batch(SCHEMA).unwrap();
+            conn.execute(
+                "INSERT INTO tasks(run_id, episode, stage, key, reason, status, seconds, error, warnings, finished)
+                 VALUES ('r', 'e', 'align', 'k', 'new', 'ok', 1.0, NULL, ?1, 0.0)",
+                [r#"["align [no_contact_possible]: the right hand is far", "free text"]"#],
+            )
+            .unwrap();
+        }
+        let c = Catalog::open(&path).unwrap();
+        let text: String = c.conn.query_row("SELECT warnings FROM tasks", [], |r| r.get(0)).unwrap();
+        let w: Vec<StageWarning> = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            (w[0].stage.as_str(), w[0].code.as_str(), w[0].message.as_str()),
+            ("align", "no_contact_possible", "the right hand is far")
+        );
+        assert_eq!((w[1].stage.as_str(), w[1].code.as_str(), w[1].message.as_str()), ("unknown", "legacy", "free text"));
+        let v: i64 = c.conn.pragma_query_value(None, "user_version", |r| r.get(0)).unwrap();
+        assert_eq!(v, CATALOG_VERSION);
+        drop(c);
+        // Opening again changes nothing; a newer format is refused with a message naming the file.
+        Catalog::open(&path).unwrap();
+        Connection::open(&path).unwrap().pragma_update(None, "user_version", CATALOG_VERSION + 1).unwrap();
+        let e = Catalog::open(&path).unwrap_err().to_string();
+        assert!(e.contains("catalog.sqlite") && e.contains("newer"), "{e}");
     }
 }

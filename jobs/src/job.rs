@@ -4,7 +4,8 @@
 
 use crate::JobError;
 use crate::catalog::Catalog;
-use crate::engine::{self, Driver, EpisodeInput, Mode, Pipeline, Publisher, Summary, Unit};
+use crate::driver::{self, Driver, Publisher, Summary};
+use crate::engine::{self, EpisodeInput, Mode, Pipeline, Unit};
 use crate::job_stages as st;
 use crate::pipeline::Settings;
 use crate::spec::JobSpec;
@@ -29,14 +30,15 @@ pub fn settings(spec: &JobSpec) -> Settings {
 pub fn pipeline(spec: &JobSpec) -> Pipeline {
     let s = settings(spec);
     let lifted = spec.stages.lift.is_some();
+    let ingest = st::Ingest { config: hoiprior_datasets::ingest::IngestConfig { kind: spec.inputs.kind.clone() } };
     let mut stages: Vec<Box<dyn engine::Stage>> =
-        vec![Box::new(st::Ingest { kind: spec.inputs.kind.clone() }), Box::new(st::Transitions { settings: s.clone() })];
+        vec![Box::new(st::Task(ingest)), Box::new(st::Task(st::Transitions { settings: s.clone() }))];
     if let Some(l) = &spec.stages.lift {
-        stages.push(Box::new(st::Lift { config: l.clone() }));
+        stages.push(Box::new(st::Task(st::Lift { config: l.clone() })));
     }
-    stages.push(Box::new(st::Align { settings: s.clone(), lifted }));
-    stages.push(Box::new(st::Propagate { settings: s.clone() }));
-    stages.push(Box::new(st::Export { settings: s, lifted }));
+    stages.push(Box::new(st::Task(st::Align { settings: s.clone(), lifted })));
+    stages.push(Box::new(st::Task(st::Propagate { settings: s.clone() })));
+    stages.push(Box::new(st::Task(st::Export { settings: s, lifted })));
     Pipeline { stages }
 }
 
@@ -192,7 +194,7 @@ impl DatasetPublisher {
     pub fn open(root: &Path, export: &hoiprior_export::Config) -> Result<DatasetPublisher, JobError> {
         std::fs::create_dir_all(root)
             .map_err(|e| JobError::Io { path: root.into(), reason: format!("cannot create the dataset folder: {e}") })?;
-        let rows = hoiprior_export::dataset::read_manifest(root)?.into_iter().map(|r| (r.id.clone(), r)).collect();
+        let rows = hoiprior_datasets::prior::dataset::read_manifest(root)?.into_iter().map(|r| (r.id.clone(), r)).collect();
         // Temporary files a killed run left.
         remove_hidden_tmp(root);
         Ok(DatasetPublisher {
@@ -208,7 +210,7 @@ impl DatasetPublisher {
 
     fn write_manifest(&mut self) -> Result<(), JobError> {
         let rows: Vec<ManifestRow> = self.rows.values().cloned().collect();
-        hoiprior_export::dataset::write_manifest(&self.root, &rows)?;
+        hoiprior_datasets::prior::dataset::write_manifest(&self.root, &rows)?;
         self.last_write = std::time::Instant::now();
         self.dirty = false;
         Ok(())
@@ -240,7 +242,7 @@ impl Publisher for DatasetPublisher {
         let row: ManifestRow = serde_json::from_slice(&read("row.json")?).map_err(|e| bad("row.json", e))?;
         if !self.meta_checked {
             let info: PriorInfo = serde_json::from_slice(&read("info.json")?).map_err(|e| bad("info.json", e))?;
-            hoiprior_export::dataset::ensure_meta(&self.root, &self.export, &info)?;
+            hoiprior_datasets::prior::dataset::ensure_meta(&self.root, &self.export, &info)?;
             self.meta_checked = true;
         }
         let dst = self.root.join(&row.file);
@@ -281,7 +283,7 @@ impl Publisher for DatasetPublisher {
                 }
             }
         }
-        if self.dirty || !self.root.join(hoiprior_export::dataset::MANIFEST).exists() {
+        if self.dirty || !self.root.join(hoiprior_datasets::prior::dataset::MANIFEST).exists() {
             self.write_manifest()?;
         }
         Ok(removed)
@@ -313,7 +315,7 @@ pub fn start(spec: &JobSpec, o: &RunOptions) -> Result<Driver, JobError> {
         Box::new(publisher),
         o.mode,
         &o.executor,
-        engine::workers(o.workers),
+        driver::workers(o.workers),
         o.progress,
     )?;
     d.set_dataset(&spec.output.dataset);
@@ -331,9 +333,9 @@ pub fn finish(spec: &JobSpec, d: Driver) -> Result<Summary, JobError> {
     hoiprior_datasets::write_atomic(&path, &serde_json::to_vec_pretty(&s.quarantined).expect("serializes"))?;
     if let Some(q) = &spec.qa {
         let mut rep = hoiprior_core::stage::Collect::default();
-        let r = hoiprior_qa::run(&spec.output.dataset, &q.out, &q.config, q.against.as_deref(), &q.fail_on, &mut rep)?;
-        s.warnings.extend(rep.0.iter().map(|w| format!("qa [{}]: {}", w.code, w.message)));
-        s.qa = Some(engine::QaOutcome {
+        let r = hoiprior_qa::write_report(&spec.output.dataset, &q.out, &q.config, q.against.as_deref(), &q.fail_on, &mut rep)?;
+        s.warnings.extend(rep.0.into_iter().map(|warning| driver::EpisodeWarning { episode: String::new(), warning }));
+        s.qa = Some(driver::QaOutcome {
             report: q.out.join("index.html"),
             flagged: r.summary.flagged,
             gates_failed: r.gates.iter().filter(|g| g.failed).map(|g| g.gate.clone()).collect(),
@@ -345,7 +347,7 @@ pub fn finish(spec: &JobSpec, d: Driver) -> Result<Summary, JobError> {
 /// `hoi run` on the local executor.
 pub fn run_local(spec: &JobSpec, o: &RunOptions) -> Result<Summary, JobError> {
     let mut d = start(spec, o)?;
-    engine::run_local(&mut d, &pipeline(spec), engine::workers(o.workers))?;
+    driver::run_local(&mut d, &pipeline(spec), driver::workers(o.workers))?;
     finish(spec, d)
 }
 

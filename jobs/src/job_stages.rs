@@ -1,17 +1,75 @@
-//! The hoiprior stages as job-engine [`Stage`]s: `ingest` → `transitions` → [`lift`] → `align` →
-//! `propagate` → `export`. Each reads its inputs' artifact folders and writes its own (JSON
-//! records, or the lift folder, or the prior HDF5 with its manifest row); the computation is the
-//! same code as `hoi export` ([`crate::pipeline`]).
+//! The hoiprior stages as job-engine stages: `ingest` → `transitions` → [`lift`] → `align` →
+//! `propagate` → `export`.
+//!
+//! One generic adapter, [`Task`], turns a [`JobStage`] into an engine [`Stage`]: its name and
+//! version come from the stage contract ([`hoiprior_core::stage::Stage`]), and its warnings go
+//! through a [`Reporter`] into the task's structured warnings. A [`JobStage`] says only what is
+//! particular to the job: the config that keys the task, the upstream artifacts it reads, and
+//! the artifact it writes. The computation is the per-episode chain of [`crate::pipeline`], the
+//! same code `hoi export` and Python run.
 
-use crate::engine::{Stage, TaskCtx};
-use crate::pipeline::{self, Hands, Objects, Propagated, Settings};
+use crate::engine::{Stage, TaskCtx, TaskError};
+use crate::pipeline::{self, Hands, Objects, Propagated, Settings, Upstream};
+use hoiprior_core::stage::{Collect, Reporter, Stage as Contract};
+use hoiprior_datasets::LoadedEpisode;
+use hoiprior_datasets::ingest::{Ingest as IngestStage, IngestConfig, IngestInput};
 use hoiprior_schemas::prior::StageProvenance;
 use hoiprior_schemas::transitions::Transition;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Version of the `ingest` stage (the episode model's schema is part of it).
-pub const INGEST_VERSION: &str = "1.0.0";
+/// Version of the `ingest` stage as the job keys it (the episode model's schema is part of it).
+pub fn ingest_version() -> String {
+    format!("{}+schema.{}", hoiprior_datasets::ingest::VERSION, hoiprior_schemas::SCHEMA_VERSION)
+}
+
+/// What is particular to one stage in a job.
+pub trait JobStage: Send + Sync + std::fmt::Debug {
+    /// The pipeline stage the task runs (its name, version and `run`).
+    type Contract: Contract;
+    /// The version that keys the task (the stage's own, unless the job adds to it).
+    fn version(&self) -> String {
+        <Self::Contract as Contract>::VERSION.into()
+    }
+    /// The config the task key hashes.
+    fn config(&self) -> serde_json::Value;
+    /// Upstream stages whose artifacts it reads.
+    fn inputs(&self) -> Vec<&'static str>;
+    /// Read the inputs from `ctx`, run the stage through its contract, write the artifact into
+    /// `ctx.out`; warnings go to `reporter`.
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError>;
+}
+
+/// The generic adapter of a [`JobStage`] to the engine.
+#[derive(Debug)]
+pub struct Task<J>(pub J);
+
+impl<J: JobStage> Stage for Task<J> {
+    fn name(&self) -> &'static str {
+        <J::Contract as Contract>::NAME
+    }
+    fn version(&self) -> String {
+        self.0.version()
+    }
+    fn config(&self) -> serde_json::Value {
+        self.0.config()
+    }
+    fn inputs(&self) -> Vec<&'static str> {
+        self.0.inputs()
+    }
+    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), TaskError> {
+        let mut reporter = Collect::default();
+        let r = self.0.execute(ctx, &mut reporter);
+        ctx.warnings.extend(reporter.0);
+        r
+    }
+}
+
+/// The episode of the task's unit, loaded once for all its stages.
+fn episode<'a>(ctx: &TaskCtx<'a>) -> Result<&'a LoadedEpisode, String> {
+    let source = ctx.source;
+    ctx.cache.get_or_init(|| hoiprior_datasets::load_episode(source).map_err(|e| e.to_string()))
+}
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
@@ -23,39 +81,28 @@ fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<(), String> {
     std::fs::write(path, bytes).map_err(|e| format!("{}: cannot write: {e}", path.display()))
 }
 
-/// `ingest`: read the source into the episode model (unit and frame checks are the adapters'),
-/// check its kind, and record its summary (`inspect.json`).
+/// `ingest`: the summary of the source (`inspect.json`).
 #[derive(Debug)]
 pub struct Ingest {
-    pub kind: String,
+    pub config: IngestConfig,
 }
 
-impl Stage for Ingest {
-    fn name(&self) -> &'static str {
-        "ingest"
-    }
+impl JobStage for Ingest {
+    type Contract = IngestStage;
     fn version(&self) -> String {
-        format!("{INGEST_VERSION}+schema.{}", hoiprior_schemas::SCHEMA_VERSION)
+        ingest_version()
     }
     fn config(&self) -> serde_json::Value {
-        serde_json::json!({ "kind": self.kind })
+        serde_json::to_value(&self.config).expect("config serializes")
     }
     fn inputs(&self) -> Vec<&'static str> {
         vec![]
     }
-    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
-        let kind = hoiprior_datasets::detect_source(ctx.source).map_err(|e| e.to_string())?;
-        let k = kind.as_str();
-        if self.kind != "auto" && k != self.kind && !(self.kind == "mcap" && k == "synthetic") {
-            return Err(format!("{}: a {k} source, but the job reads {} inputs", ctx.source.display(), self.kind));
-        }
-        let loaded = ctx.episode()?;
-        if loaded.episode.is_empty() {
-            return Err(format!("{}: the episode has no frames", ctx.source.display()));
-        }
-        let report = hoiprior_datasets::inspect::summarize(loaded, ctx.source, kind);
-        ctx.warnings.extend(report.warnings.iter().cloned());
-        write_json(&ctx.out.join("inspect.json"), &report)
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
+        hoiprior_datasets::detect_source(ctx.source)?;
+        let loaded = episode(ctx)?;
+        let report = IngestStage::run(&self.config, &mut IngestInput { source: ctx.source, loaded }, reporter)?;
+        Ok(write_json(&ctx.out.join("inspect.json"), &report)?)
     }
 }
 
@@ -65,22 +112,17 @@ pub struct Transitions {
     pub settings: Settings,
 }
 
-impl Stage for Transitions {
-    fn name(&self) -> &'static str {
-        hoiprior_transitions::NAME
-    }
-    fn version(&self) -> String {
-        hoiprior_transitions::VERSION.into()
-    }
+impl JobStage for Transitions {
+    type Contract = hoiprior_transitions::Transitions;
     fn config(&self) -> serde_json::Value {
         serde_json::to_value(&self.settings.transitions).expect("config serializes")
     }
     fn inputs(&self) -> Vec<&'static str> {
         vec!["ingest"]
     }
-    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
-        let (t, _) = pipeline::detect_transitions(ctx.source, ctx.episode()?, &self.settings).map_err(|e| e.to_string())?;
-        write_json(&ctx.out.join("transitions.json"), &t)
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
+        let (t, _) = pipeline::detect_transitions(ctx.source, episode(ctx)?, &self.settings, reporter)?;
+        Ok(write_json(&ctx.out.join("transitions.json"), &t)?)
     }
 }
 
@@ -90,26 +132,20 @@ pub struct Lift {
     pub config: hoiprior_lift::Config,
 }
 
-impl Stage for Lift {
-    fn name(&self) -> &'static str {
-        hoiprior_lift::NAME
-    }
-    fn version(&self) -> String {
-        hoiprior_lift::VERSION.into()
-    }
+impl JobStage for Lift {
+    type Contract = hoiprior_lift::Lift;
     fn config(&self) -> serde_json::Value {
         serde_json::to_value(&self.config).expect("config serializes")
     }
     fn inputs(&self) -> Vec<&'static str> {
         vec!["transitions"]
     }
-    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
         let t: Vec<Transition> = read_json(&ctx.input("transitions")?.join("transitions.json"))?;
-        let loaded = ctx.episode()?;
-        let (out, key) = hoiprior_lift::files::run_loaded(ctx.source, loaded, &self.config, t.iter().map(|t| (t.hand, t.frame)).collect())
-            .map_err(|e| format!("{}: lift: {e}", ctx.source.display()))?;
-        ctx.warnings.extend(out.warnings.iter().map(|w| format!("lift [{}]: {}", w.code, w.message)));
-        hoiprior_lift::files::write(&ctx.out, loaded, &out, key).map_err(|e| e.to_string())?;
+        let loaded = episode(ctx)?;
+        let at = t.iter().map(|t| (t.hand, t.frame)).collect();
+        let (out, key) = pipeline::lift_episode(ctx.source, loaded, &self.config, Some(at), reporter)?;
+        hoiprior_lift::files::write(&ctx.out, loaded, &out, key)?;
         Ok(())
     }
 }
@@ -135,13 +171,8 @@ impl Align {
     }
 }
 
-impl Stage for Align {
-    fn name(&self) -> &'static str {
-        hoiprior_align::NAME
-    }
-    fn version(&self) -> String {
-        hoiprior_align::VERSION.into()
-    }
+impl JobStage for Align {
+    type Contract = hoiprior_align::Align;
     fn config(&self) -> serde_json::Value {
         serde_json::json!({
             "align": pipeline::align_config(&self.settings, &self.objects()),
@@ -152,19 +183,17 @@ impl Stage for Align {
     fn inputs(&self) -> Vec<&'static str> {
         if self.lifted { vec!["lift"] } else { vec!["transitions"] }
     }
-    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
-        let loaded = ctx.episode()?;
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
+        let loaded = episode(ctx)?;
         let (objects, transitions) = if self.lifted {
             (Objects::Lifted(ctx.input("lift")?.to_path_buf()), Vec::new())
         } else {
             (Objects::Episode, read_json::<Vec<Transition>>(&ctx.input("transitions")?.join("transitions.json"))?)
         };
-        let e = |e: pipeline::PipelineError| e.to_string();
-        let hands = Hands::load(&self.settings, ctx.source).map_err(e)?;
-        let grasps = pipeline::select_grasps(ctx.source, loaded, &objects, &self.settings, &transitions).map_err(e)?;
-        let (output, run_key) = pipeline::align_grasps(ctx.source, loaded, grasps, &objects, &self.settings, &hands).map_err(e)?;
-        ctx.warnings.extend(output.warnings.iter().map(|w| format!("align [{}]: {}", w.code, w.message)));
-        write_json(&ctx.out.join("align.json"), &Aligned { output, run_key })
+        let hands = Hands::load(&self.settings, ctx.source)?;
+        let grasps = pipeline::select_grasps(ctx.source, loaded, &objects, &self.settings, &transitions)?;
+        let (output, run_key) = pipeline::align_grasps(ctx.source, loaded, grasps, &objects, &self.settings, &hands, reporter)?;
+        Ok(write_json(&ctx.out.join("align.json"), &Aligned { output, run_key })?)
     }
 }
 
@@ -174,28 +203,19 @@ pub struct Propagate {
     pub settings: Settings,
 }
 
-impl Stage for Propagate {
-    fn name(&self) -> &'static str {
-        hoiprior_propagate::NAME
-    }
-    fn version(&self) -> String {
-        hoiprior_propagate::VERSION.into()
-    }
+impl JobStage for Propagate {
+    type Contract = hoiprior_propagate::Propagate;
     fn config(&self) -> serde_json::Value {
         serde_json::json!({ "propagate": pipeline::propagate_config(&self.settings), "model": self.settings.model })
     }
     fn inputs(&self) -> Vec<&'static str> {
         vec!["align"]
     }
-    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
         let a: Aligned = read_json(&ctx.input("align")?.join("align.json"))?;
-        let e = |e: pipeline::PipelineError| e.to_string();
-        let hands = Hands::load(&self.settings, ctx.source).map_err(e)?;
-        let p = pipeline::propagate_grasps(ctx.source, ctx.episode()?, &a.output, &self.settings, &hands).map_err(e)?;
-        for g in &p {
-            ctx.warnings.extend(g.output.warnings.iter().map(|w| format!("propagate [{}]: {}", w.code, w.message)));
-        }
-        write_json(&ctx.out.join("propagate.json"), &p)
+        let hands = Hands::load(&self.settings, ctx.source)?;
+        let p = pipeline::propagate_grasps(ctx.source, episode(ctx)?, &a.output, &self.settings, &hands, reporter)?;
+        Ok(write_json(&ctx.out.join("propagate.json"), &p)?)
     }
 }
 
@@ -207,13 +227,8 @@ pub struct Export {
     pub lifted: bool,
 }
 
-impl Stage for Export {
-    fn name(&self) -> &'static str {
-        hoiprior_export::NAME
-    }
-    fn version(&self) -> String {
-        hoiprior_export::VERSION.into()
-    }
+impl JobStage for Export {
+    type Contract = hoiprior_export::Export;
     fn config(&self) -> serde_json::Value {
         serde_json::json!({
             "export": self.settings.export,
@@ -229,12 +244,11 @@ impl Stage for Export {
         v.extend(["align", "propagate"]);
         v
     }
-    fn run(&self, ctx: &mut TaskCtx<'_>) -> Result<(), String> {
+    fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
         let p: Vec<Propagated> = read_json(&ctx.input("propagate")?.join("propagate.json"))?;
-        let e = |e: pipeline::PipelineError| e.to_string();
-        let hands = Hands::load(&self.settings, ctx.source).map_err(e)?;
+        let hands = Hands::load(&self.settings, ctx.source)?;
         let versions = BTreeMap::from([
-            ("ingest", INGEST_VERSION),
+            ("ingest", hoiprior_datasets::ingest::VERSION),
             ("transitions", hoiprior_transitions::VERSION),
             ("lift", hoiprior_lift::VERSION),
             ("align", hoiprior_align::VERSION),
@@ -248,11 +262,17 @@ impl Stage for Export {
             })
             .collect();
         let detected: Vec<Transition> = read_json(&ctx.input("transitions")?.join("transitions.json"))?;
-        let (prior, info, warnings) =
-            pipeline::export_prior(ctx.source, ctx.episode()?, &p, &self.settings, &hands, stages, Some(&detected)).map_err(e)?;
-        ctx.warnings.extend(warnings);
-        hoiprior_export::write(&prior, &ctx.out.join("prior.hdf5")).map_err(|e| e.to_string())?;
-        write_json(&ctx.out.join("row.json"), &hoiprior_export::dataset::row_of(&prior, &self.settings.export))?;
-        write_json(&ctx.out.join("info.json"), &info)
+        let (prior, info) = pipeline::export_prior(
+            ctx.source,
+            episode(ctx)?,
+            &p,
+            &self.settings,
+            &hands,
+            Upstream { stages, transitions: Some(&detected) },
+            reporter,
+        )?;
+        hoiprior_datasets::prior::write(&prior, &ctx.out.join("prior.hdf5"))?;
+        write_json(&ctx.out.join("row.json"), &hoiprior_datasets::prior::dataset::row_of(&prior, &self.settings.export))?;
+        Ok(write_json(&ctx.out.join("info.json"), &info)?)
     }
 }

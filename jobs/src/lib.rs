@@ -14,12 +14,16 @@
 //!   the Python package's executor, with this crate's driver owning the catalog).
 
 pub mod catalog;
+pub mod driver;
 pub mod engine;
+pub mod eval;
 pub mod job;
 pub mod job_stages;
 pub mod pipeline;
+pub mod reference;
 pub mod spec;
 pub mod store;
+pub mod task;
 
 use std::path::PathBuf;
 
@@ -38,7 +42,7 @@ pub enum JobError {
     #[error(transparent)]
     Dataset(#[from] hoiprior_datasets::DatasetError),
     #[error(transparent)]
-    Export(#[from] hoiprior_export::ExportError),
+    Prior(#[from] hoiprior_datasets::prior::PriorError),
     #[error("qa report: {0}")]
     Qa(#[from] hoiprior_qa::QaError),
     /// A result that does not fit the plan (an executor's bug).

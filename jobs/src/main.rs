@@ -276,6 +276,15 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write the generated references (`docs/reference/cli.md`, `docs/reference/config.md`);
+    /// `--check` fails when they are stale.
+    #[command(hide = true)]
+    Reference {
+        #[arg(long, default_value = "docs/reference")]
+        out: PathBuf,
+        #[arg(long)]
+        check: bool,
+    },
     /// Run the demo on embedded data: generate EgoDex- and GRAB-layout episodes and two synthetic
     /// episodes, convert them (and the HOT3D sample clips when `../shared/data/hot3d` is present)
     /// to MCAP, inspect all, and fit the open hand to every tracked hand.
@@ -353,7 +362,7 @@ enum EvalWhat {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Articulation noise added to the IK fit per joint axis (radians, standard deviation).
-        #[arg(long, default_value_t = align_cmd::POSE_NOISE_RAD)]
+        #[arg(long, default_value_t = hoiprior_jobs::eval::align::POSE_NOISE_RAD)]
         pose_noise_rad: f64,
         /// Start from the true hand pose, not the IK fit of the tracked keypoints with noise:
         /// the solver's own floor (no tracking, IK or pose error).
@@ -812,7 +821,7 @@ fn main() -> std::process::ExitCode {
             Ok(code) => std::process::ExitCode::from(code),
             Err(e) => {
                 eprintln!("error: {e:#}");
-                std::process::ExitCode::from(hoiprior_jobs::engine::EXIT_FATAL)
+                std::process::ExitCode::from(hoiprior_jobs::driver::EXIT_FATAL)
             }
         };
     }
@@ -845,6 +854,7 @@ fn main() -> std::process::ExitCode {
             );
         }),
         Command::Demo { out, hot3d } => demo(&out, &hot3d),
+        Command::Reference { out, check } => reference(&out, check),
         Command::Synth { out, episodes, seed, frames_per_episode, fps, no_render, jitter_mm, size_range, size, format, mistake } => {
             let opts = SynthOpts { episodes, seed, frames: frames_per_episode, fps, render: !no_render, jitter_m: jitter_mm / 1000.0 };
             parse_size_range(&size_range).and_then(|r| synth(&out, &opts, r, &size, &format, mistake.as_deref()))
@@ -864,7 +874,7 @@ fn main() -> std::process::ExitCode {
             } else {
                 transitions_cmd::parse_mode(&mode).map(|m| vec![m])
             };
-            modes.and_then(|m| transitions_cmd::eval(&dir, &m, tolerance)).map(|r| {
+            modes.and_then(|m| Ok(hoiprior_jobs::eval::transitions::eval(&dir, &m, tolerance)?)).map(|r| {
                 if json {
                     println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
                 } else {
@@ -881,15 +891,17 @@ fn main() -> std::process::ExitCode {
                 }
             })
         }
-        Command::Eval { what: EvalWhat::Lift { dir, opts, json } } => {
-            opts.opts(None, "right").and_then(|o| lift_cmd::config(&o)).and_then(|cfg| lift_cmd::eval(&dir, &cfg)).map(|r| {
+        Command::Eval { what: EvalWhat::Lift { dir, opts, json } } => opts
+            .opts(None, "right")
+            .and_then(|o| lift_cmd::config(&o))
+            .and_then(|cfg| Ok(hoiprior_jobs::eval::lift::eval(&dir, &cfg)?))
+            .map(|r| {
                 if json {
                     println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
                 } else {
                     lift_cmd::print_eval(&r);
                 }
-            })
-        }
+            }),
         Command::Align { path, object, pose, frame, hand, model, config, out, json } => (|| {
             let src = if object.as_os_str() == "episode" {
                 align_cmd::ObjectSource::Episode
@@ -925,18 +937,18 @@ fn main() -> std::process::ExitCode {
                     export_cmd::print(&r, &out);
                 }
             }),
-        Command::Eval { what: EvalWhat::Propagate { dir, config, json } } => {
-            export_cmd::settings(config.as_deref(), "open", None).and_then(|s| export_cmd::eval(&dir, &s)).map(|r| {
+        Command::Eval { what: EvalWhat::Propagate { dir, config, json } } => export_cmd::settings(config.as_deref(), "open", None)
+            .and_then(|s| Ok(hoiprior_jobs::eval::propagate::eval(&dir, &s)?))
+            .map(|r| {
                 if json {
                     println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
                 } else {
                     export_cmd::print_eval(&r);
                 }
-            })
-        }
+            }),
         Command::Eval { what: EvalWhat::Align { dir, max_offset_mm, seed, pose_noise_rad, true_hand, config, json } } => {
             align_cmd::config(config.as_deref())
-                .and_then(|cfg| align_cmd::eval(&dir, &cfg, max_offset_mm / 1000.0, pose_noise_rad, seed, true_hand))
+                .and_then(|cfg| Ok(hoiprior_jobs::eval::align::eval(&dir, &cfg, max_offset_mm / 1000.0, pose_noise_rad, seed, true_hand)?))
                 .map(|r| {
                     if json {
                         println!("{}", serde_json::to_string_pretty(&r).expect("report serializes"));
@@ -957,7 +969,16 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::from(hoiprior_jobs::engine::EXIT_FATAL)
+            std::process::ExitCode::from(hoiprior_jobs::driver::EXIT_FATAL)
         }
     }
+}
+
+fn reference(out: &Path, check: bool) -> Result<()> {
+    use clap::CommandFactory as _;
+    let stale = hoiprior_jobs::reference::write_or_check(out, &Cli::command(), check).with_context(|| out.display().to_string())?;
+    if !stale.is_empty() {
+        bail!("stale generated references (run `hoi reference`): {}", stale.join(", "));
+    }
+    Ok(())
 }

@@ -3,13 +3,14 @@
 
 use hoiprior_align::GraspObject;
 use hoiprior_core::hand::{HandModel, ModelSpec, SkinnedHand};
-use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::Stage as _;
+use hoiprior_core::stage::{Collect, Reporter};
+use hoiprior_datasets::prior::dataset::Added;
 use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_file};
-use hoiprior_export::dataset::Added;
-use hoiprior_propagate::AlignedGrasp;
 use hoiprior_schemas::prior::{PropagateReport, Provenance, StageProvenance};
+use hoiprior_schemas::stage::StageWarning;
 use hoiprior_schemas::{SCHEMA_VERSION, Side};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -23,33 +24,13 @@ pub enum Objects {
     Lifted(PathBuf),
 }
 
-/// `align`'s `coarse_prior_m` for objects at the source's own poses (mocap, synthetic) when the
-/// config leaves it at 0: those poses are near exact, so the coarse search should not slide the
-/// object along directions the contacts leave open.
-pub const SOURCE_POSE_PRIOR_M: f64 = 0.01;
-/// `align`'s `offset_weight` for those poses when the config leaves the default (0.01): a 1 mm
-/// offset costs three times a 1 mm contact residual, so the hand correction, not the object,
-/// takes up the tracking error, while contacts that demand it can still move the object by a
-/// millimetre or so. Measured with the true object as input (`hoi eval propagate`, 20 synthetic
-/// episodes of seed 3): `align`'s transition error 0.26 mm at 3.0, 0.03 mm at 10; at 1.0 it
-/// had been 1.53 mm on seed 11 (a mug held by its hook grasp moved 4.7 mm: its fingerpads are
-/// attracted although none truly touches). True contacts kept on all 20 at each weight.
-pub const SOURCE_POSE_OFFSET_WEIGHT: f64 = 3.0;
-
-/// The align config for `objects`: for the episode's own poses, [`SOURCE_POSE_PRIOR_M`] and
-/// [`SOURCE_POSE_OFFSET_WEIGHT`] where the config leaves those fields at their defaults.
+/// The align config for `objects`: for the episode's own poses,
+/// [`hoiprior_align::config_for_source_poses`].
 pub fn align_config(s: &Settings, objects: &Objects) -> hoiprior_align::Config {
-    let mut c = s.align.clone();
-    if matches!(objects, Objects::Episode) {
-        let d = hoiprior_align::Config::default();
-        if c.coarse_prior_m == d.coarse_prior_m {
-            c.coarse_prior_m = SOURCE_POSE_PRIOR_M;
-        }
-        if c.offset_weight == d.offset_weight {
-            c.offset_weight = SOURCE_POSE_OFFSET_WEIGHT;
-        }
+    match objects {
+        Objects::Episode => hoiprior_align::config_for_source_poses(&s.align),
+        Objects::Lifted(_) => s.align.clone(),
     }
-    c
 }
 
 /// Settings of every stage of the pipeline.
@@ -111,6 +92,8 @@ pub enum PipelineError {
     Dataset(#[from] hoiprior_datasets::DatasetError),
     #[error("{path}: transitions: {source}")]
     Transitions { path: PathBuf, source: hoiprior_transitions::Error },
+    #[error("{path}: lift: {source}")]
+    Lift { path: PathBuf, source: hoiprior_lift::LiftError },
     #[error("{path}: {source}")]
     Align { path: PathBuf, source: hoiprior_align::AlignError },
     #[error("{path}: {source}")]
@@ -127,7 +110,8 @@ pub struct EpisodeResult {
     pub id: String,
     pub added: Added,
     pub reports: Vec<PropagateReport>,
-    pub warnings: Vec<String>,
+    /// Every stage's warnings, structured.
+    pub warnings: Vec<StageWarning>,
 }
 
 /// SHA-256 of a source: the file, or a folder's `metadata.json` (HOT3D clips).
@@ -141,12 +125,35 @@ pub fn detect_transitions(
     path: &Path,
     loaded: &LoadedEpisode,
     s: &Settings,
+    reporter: &mut dyn Reporter,
 ) -> Result<(Vec<hoiprior_schemas::transitions::Transition>, String), PipelineError> {
-    let input = hoiprior_transitions::Input::from_episode(&loaded.episode);
-    let key = hoiprior_transitions::run_key(&s.transitions, &input.digest());
-    let out = hoiprior_transitions::run(&s.transitions, &input, &mut Collect::default())
+    let mut input = hoiprior_transitions::Input::from_episode(&loaded.episode);
+    let key = hoiprior_transitions::Transitions::run_key(&s.transitions, &input);
+    let out = hoiprior_transitions::Transitions::run(&s.transitions, &mut input, reporter)
         .map_err(|source| PipelineError::Transitions { path: path.into(), source })?;
     Ok((out.transitions(), key))
+}
+
+/// Stage `lift` on the episode loaded from `path`: at `transitions`, or (none given) at every
+/// transition stage `transitions` detects with its default config, by frame then hand. Returns
+/// the output and its run key. `hoi lift`, Python and the job's `lift` stage run this.
+pub fn lift_episode(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    cfg: &hoiprior_lift::Config,
+    transitions: Option<Vec<(Side, usize)>>,
+    reporter: &mut dyn Reporter,
+) -> Result<(hoiprior_lift::Output, String), PipelineError> {
+    let transitions = match transitions {
+        Some(t) => t,
+        None => {
+            let s = Settings::default();
+            let (t, _) = detect_transitions(path, loaded, &s, &mut Collect::default())?;
+            t.iter().map(|t| (t.hand, t.frame)).collect()
+        }
+    };
+    hoiprior_lift::files::run_loaded(path, loaded, cfg, transitions, reporter)
+        .map_err(|source| PipelineError::Lift { path: path.into(), source })
 }
 
 /// The grasps to align: per hand its first one (by frame). For [`Objects::Episode`], the object
@@ -219,19 +226,20 @@ pub fn align_grasps(
     objects: &Objects,
     s: &Settings,
     hands: &Hands,
+    reporter: &mut dyn Reporter,
 ) -> Result<(hoiprior_align::Output, String), PipelineError> {
-    let input = hoiprior_align::Input { episode: &loaded.episode, left: &hands.left, right: &hands.right, grasps };
+    let mut input = hoiprior_align::Input { episode: &loaded.episode, left: &hands.left, right: &hands.right, grasps };
     let acfg = align_config(s, objects);
-    let key = hoiprior_align::run_key(&acfg, &input);
+    let key = hoiprior_align::Align::run_key(&acfg, &input);
     let aligned =
-        hoiprior_align::run(&acfg, &input, &mut Collect::default()).map_err(|source| PipelineError::Align { path: path.into(), source })?;
+        hoiprior_align::Align::run(&acfg, &mut input, reporter).map_err(|source| PipelineError::Align { path: path.into(), source })?;
     Ok((aligned, key))
 }
 
 /// One grasp carried through the episode by stage `propagate`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Propagated {
-    pub grasp: AlignedGrasp,
+    pub grasp: hoiprior_datasets::prior::AlignedGrasp,
     pub output: hoiprior_propagate::Output,
     pub report: PropagateReport,
     pub run_key: String,
@@ -252,27 +260,18 @@ pub fn propagate_grasps(
     aligned: &hoiprior_align::Output,
     s: &Settings,
     hands: &Hands,
+    reporter: &mut dyn Reporter,
 ) -> Result<Vec<Propagated>, PipelineError> {
     let ep = &loaded.episode;
     let pcfg = propagate_config(s);
     let mut propagated = Vec::new();
     for (g, r) in aligned.grasps.iter().filter(|(_, r)| r.aligned) {
-        let moved = Isometry3::from_parts(Translation3::from(r.offset), UnitQuaternion::identity()) * g.world_from_object;
-        let grasp = AlignedGrasp {
-            hand: g.hand,
-            frame: g.frame,
-            uid: g.uid.clone(),
-            mesh: g.mesh.clone(),
-            world_from_object: moved,
-            offset: r.offset,
-            pose: r.pose.clone(),
-            attracted: r.attracted.clone(),
-        };
-        let pin = hoiprior_propagate::Input { episode: ep, model: hands.of(g.hand), grasp: grasp.clone() };
-        let key = hoiprior_propagate::run_key(&pcfg, &pin);
-        let output = hoiprior_propagate::run(&pcfg, &pin, &mut Collect::default())
+        let grasp = hoiprior_align::aligned_grasp(g, r);
+        let mut pin = hoiprior_propagate::Input { episode: ep, model: hands.of(g.hand), grasp: grasp.clone() };
+        let key = hoiprior_propagate::Propagate::run_key(&pcfg, &pin);
+        let output = hoiprior_propagate::Propagate::run(&pcfg, &mut pin, reporter)
             .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
-        let report = output.report(ep, &pcfg, key.clone());
+        let report = hoiprior_propagate::report(&output, ep, &pcfg, key.clone());
         propagated.push(Propagated { grasp, output, report, run_key: key, align_metrics: Some((r.before.clone(), r.after.clone())) });
     }
     if propagated.is_empty() {
@@ -284,31 +283,30 @@ pub fn propagate_grasps(
     Ok(propagated)
 }
 
-/// The warnings of the align and propagate outputs, prefixed by their stage.
-pub fn stage_warnings(aligned: &hoiprior_align::Output, propagated: &[Propagated]) -> Vec<String> {
-    let mut w: Vec<String> = aligned.warnings.iter().map(|w| format!("align [{}]: {}", w.code, w.message)).collect();
-    for p in propagated {
-        w.extend(p.output.warnings.iter().map(|w| format!("propagate [{}]: {}", w.code, w.message)));
-    }
-    w
-}
-
 /// Root attribute of a prior file listing every transition `transitions` detected
 /// (`[{"hand", "frame", ...}]`, JSON), also those not exported (only each hand's first is).
 pub const TRANSITIONS_ATTR: &str = "hoi_transitions";
 
-/// Stage `export`: the prior file's contents from the propagated grasps. `stages` holds the
-/// provenance of the stages before it; export adds its own. `transitions` (the detected ones,
-/// when known) are kept in the [`TRANSITIONS_ATTR`] attribute.
+/// What stage `export` records of the stages before it.
+#[derive(Debug, Clone, Default)]
+pub struct Upstream<'a> {
+    /// Their provenance (version and run or task key) by stage name; export adds its own.
+    pub stages: BTreeMap<String, StageProvenance>,
+    /// The transitions `transitions` detected, when known: kept in the [`TRANSITIONS_ATTR`]
+    /// attribute (only each hand's first is exported).
+    pub transitions: Option<&'a [hoiprior_schemas::transitions::Transition]>,
+}
+
+/// Stage `export`: the prior file's contents from the propagated grasps.
 pub fn export_prior(
     path: &Path,
     loaded: &LoadedEpisode,
     propagated: &[Propagated],
     s: &Settings,
     hands: &Hands,
-    mut stages: BTreeMap<String, StageProvenance>,
-    transitions: Option<&[hoiprior_schemas::transitions::Transition]>,
-) -> Result<(hoiprior_export::PriorEpisode, hoiprior_schemas::prior::PriorInfo, Vec<String>), PipelineError> {
+    upstream: Upstream<'_>,
+    reporter: &mut dyn Reporter,
+) -> Result<(hoiprior_datasets::prior::PriorEpisode, hoiprior_schemas::prior::PriorInfo), PipelineError> {
     let ep = &loaded.episode;
     let name_of = |uid: &str| ep.meta.objects.iter().find(|o| o.uid == uid).map(|o| o.name.clone()).unwrap_or_else(|| uid.to_string());
     let grasp_inputs: Vec<hoiprior_export::GraspInput<'_>> = propagated
@@ -336,46 +334,46 @@ pub fn export_prior(
         grasps: grasp_inputs,
         provenance: provenance.clone(),
     };
-    let export_key = hoiprior_export::run_key(&s.export, &xin);
+    let Upstream { mut stages, transitions } = upstream;
+    let export_key = hoiprior_export::Export::run_key(&s.export, &xin);
     stages.insert(hoiprior_export::NAME.into(), StageProvenance { version: hoiprior_export::VERSION.into(), run_key: export_key });
     provenance.stages = stages;
-    let xin = hoiprior_export::Input { provenance, ..xin };
-    let mut rep = Collect::default();
-    let mut prior =
-        hoiprior_export::run(&s.export, &xin, &mut rep).map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    let mut xin = hoiprior_export::Input { provenance, ..xin };
+    let mut prior = hoiprior_export::Export::run(&s.export, &mut xin, reporter)
+        .map_err(|source| PipelineError::Export { path: path.into(), source })?;
     if let Some(t) = transitions {
         prior.attrs.insert(TRANSITIONS_ATTR.into(), serde_json::to_string(t).expect("transitions serialize"));
     }
-    let warnings = rep.0.iter().map(|w| format!("export [{}]: {}", w.code, w.message)).collect();
-    let info = hoiprior_export::dataset::info(&s.export, &hands.right, s.propagate.metrics.contact_threshold_m);
-    Ok((prior, info, warnings))
+    let info = hoiprior_datasets::prior::dataset::info(&s.export, &hands.right, s.propagate.metrics.contact_threshold_m);
+    Ok((prior, info))
 }
 
 /// A built prior (nothing written yet).
 #[derive(Debug, Clone)]
 pub struct Built {
-    pub prior: hoiprior_export::PriorEpisode,
+    pub prior: hoiprior_datasets::prior::PriorEpisode,
     pub info: hoiprior_schemas::prior::PriorInfo,
     pub reports: Vec<PropagateReport>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<StageWarning>,
 }
 
 /// Run the pipeline on the episode at `path` and add it to the dataset at `root`.
 pub fn prior_episode(path: &Path, objects: &Objects, s: &Settings, root: &Path) -> Result<EpisodeResult, PipelineError> {
     let loaded = load_episode(path)?;
     let b = build_prior(path, &loaded, objects, s)?;
-    let added = hoiprior_export::dataset::add(root, &b.prior, &s.export, &b.info)
-        .map_err(|source| PipelineError::Export { path: path.into(), source })?;
+    let added = hoiprior_datasets::prior::dataset::add(root, &b.prior, &s.export, &b.info)
+        .map_err(|source| PipelineError::Export { path: path.into(), source: source.into() })?;
     Ok(EpisodeResult { id: b.prior.id.clone(), added, reports: b.reports, warnings: b.warnings })
 }
 
 /// The stages on an episode already loaded from `path`: the prior file's contents.
 pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &Settings) -> Result<Built, PipelineError> {
     let hands = Hands::load(s, path)?;
+    let mut rep = Collect::default();
     let mut stages = BTreeMap::new();
     let transitions = match objects {
         Objects::Episode => {
-            let (t, key) = detect_transitions(path, loaded, s)?;
+            let (t, key) = detect_transitions(path, loaded, s, &mut rep)?;
             stages
                 .insert(hoiprior_transitions::NAME.into(), StageProvenance { version: hoiprior_transitions::VERSION.into(), run_key: key });
             t
@@ -391,19 +389,17 @@ pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &S
         }
     };
     let grasps = select_grasps(path, loaded, objects, s, &transitions)?;
-    let (aligned, align_key) = align_grasps(path, loaded, grasps, objects, s, &hands)?;
+    let (aligned, align_key) = align_grasps(path, loaded, grasps, objects, s, &hands, &mut rep)?;
     stages.insert(hoiprior_align::NAME.into(), StageProvenance { version: hoiprior_align::VERSION.into(), run_key: align_key });
-    let propagated = propagate_grasps(path, loaded, &aligned, s, &hands)?;
+    let propagated = propagate_grasps(path, loaded, &aligned, s, &hands, &mut rep)?;
     let keys: Vec<String> = propagated.iter().map(|p| p.run_key.clone()).collect();
     stages.insert(
         hoiprior_propagate::NAME.into(),
         StageProvenance { version: hoiprior_propagate::VERSION.into(), run_key: hoiprior_core::stage::RunKey::combine(&keys) },
     );
-    let mut warnings = stage_warnings(&aligned, &propagated);
     let detected = matches!(objects, Objects::Episode).then_some(transitions.as_slice());
-    let (prior, info, w) = export_prior(path, loaded, &propagated, s, &hands, stages, detected)?;
-    warnings.extend(w);
-    Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.report).collect(), warnings })
+    let (prior, info) = export_prior(path, loaded, &propagated, s, &hands, Upstream { stages, transitions: detected }, &mut rep)?;
+    Ok(Built { prior, info, reports: propagated.into_iter().map(|p| p.report).collect(), warnings: rep.0 })
 }
 
 /// Propagation of one synthetic episode against its truth: the true grasp (the episode's object
@@ -423,24 +419,15 @@ pub fn propagate_truth(
     let g = hoiprior_align::episode_grasp(ep, &meshes, Side::Right, frame, s.align.max_contact_distance_m)
         .ok_or_else(|| bad(format!("no object near the right hand at the true transition {frame}")))?;
     let (left, right) = s.hand_models(path)?;
-    let input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
-    let aligned = hoiprior_align::run(&align_config(s, &Objects::Episode), &input, &mut Collect::default())
+    let mut input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
+    let aligned = hoiprior_align::Align::run(&align_config(s, &Objects::Episode), &mut input, &mut Collect::default())
         .map_err(|source| PipelineError::Align { path: path.into(), source })?;
     let (g, r) = aligned.grasps.first().ok_or_else(|| bad("the grasp was not aligned (hand not tracked)".into()))?;
-    let grasp = AlignedGrasp {
-        hand: Side::Right,
-        frame,
-        uid: g.uid.clone(),
-        mesh: g.mesh.clone(),
-        world_from_object: Isometry3::from_parts(Translation3::from(r.offset), UnitQuaternion::identity()) * g.world_from_object,
-        offset: r.offset,
-        pose: r.pose.clone(),
-        attracted: r.attracted.clone(),
-    };
+    let grasp = hoiprior_align::aligned_grasp(g, r);
     let cfg = hoiprior_propagate::Config { object_motion: hoiprior_propagate::ObjectMotion::Hand, ..s.propagate.clone() };
-    let pin = hoiprior_propagate::Input { episode: ep, model: &right, grasp };
-    let key = hoiprior_propagate::run_key(&cfg, &pin);
-    let out = hoiprior_propagate::run(&cfg, &pin, &mut Collect::default())
+    let mut pin = hoiprior_propagate::Input { episode: ep, model: &right, grasp };
+    let key = hoiprior_propagate::Propagate::run_key(&cfg, &pin);
+    let out = hoiprior_propagate::Propagate::run(&cfg, &mut pin, &mut Collect::default())
         .map_err(|source| PipelineError::Propagate { path: path.into(), source })?;
     let poses: Vec<Isometry3<f64>> = truth
         .object_poses
@@ -466,5 +453,5 @@ pub fn propagate_truth(
         deepest = deepest.max(m.penetration_depth_m);
     }
     score.true_approach_penetration_cm = 100.0 * deepest;
-    Ok((score, out.report(ep, &cfg, key)))
+    Ok((score, hoiprior_propagate::report(&out, ep, &cfg, key)))
 }

@@ -45,7 +45,7 @@ fn config(path: Option<&Path>, model: &str) -> Result<hoiprior_qa::Config> {
 pub fn qa(a: &QaArgs) -> Result<u8> {
     let cfg = config(a.config.as_deref(), &a.model)?;
     let mut rep = Collect::default();
-    let r = hoiprior_qa::run(&a.dataset, &a.out, &cfg, a.against.as_deref(), &a.fail_on, &mut rep)?;
+    let r = hoiprior_qa::write_report(&a.dataset, &a.out, &cfg, a.against.as_deref(), &a.fail_on, &mut rep)?;
     for w in &rep.0 {
         eprintln!("warning: qa [{}]: {}", w.code, w.message);
     }
@@ -82,5 +82,5 @@ pub fn qa(a: &QaArgs) -> Result<u8> {
         }
         println!("report: {}", a.out.join("index.html").display());
     }
-    Ok(if r.gates.iter().any(|g| g.failed) { hoiprior_jobs::engine::EXIT_GATE } else { 0 })
+    Ok(if r.gates.iter().any(|g| g.failed) { hoiprior_jobs::driver::EXIT_GATE } else { 0 })
 }

@@ -1,7 +1,8 @@
 //! `hoi run`, `hoi retry`, `hoi plan`, `hoi status` and `hoi gc`: printing around [`hoiprior_jobs::job`].
 
 use anyhow::{Context, Result, bail};
-use hoiprior_jobs::engine::{EXIT_FATAL, Mode, Summary};
+use hoiprior_jobs::driver::{EXIT_FATAL, Summary};
+use hoiprior_jobs::engine::Mode;
 use hoiprior_jobs::job::{self, RunOptions};
 use hoiprior_jobs::spec::JobSpec;
 use std::io::IsTerminal;

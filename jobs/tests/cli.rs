@@ -387,7 +387,7 @@ fn align_takes_a_lift_folder_and_eval_reports_before_and_after() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let lift: serde_json::Value = serde_json::from_slice(&std::fs::read(lifted.join("summary.json")).unwrap()).unwrap();
     assert_eq!(v["row"]["grasps"][0]["object"], lift["objects"][0]["uid"]);
-    let prov = hoiprior_export::read(std::path::Path::new(v["file"].as_str().unwrap())).unwrap().provenance;
+    let prov = hoiprior_datasets::prior::read(std::path::Path::new(v["file"].as_str().unwrap())).unwrap().provenance;
     assert!(prov.stages.contains_key("lift") && prov.stages.contains_key("export"), "{prov:?}");
 
     // A mesh file needs its pose; a bad pose is a clear error.

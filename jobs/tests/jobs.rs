@@ -77,7 +77,7 @@ fn incremental_runs_redo_exactly_what_is_stale() {
         assert!(first.get(k).is_some(), "summary key {k} missing");
     }
     assert_eq!((first["tasks_run"].as_u64(), first["episodes_ok"].as_u64()), (Some(15), Some(3)), "{first}");
-    let rows = hoiprior_export::dataset::read_manifest(&d.join("out")).unwrap();
+    let rows = hoiprior_datasets::prior::dataset::read_manifest(&d.join("out")).unwrap();
     assert_eq!(rows.len(), 3);
     let reference = files(&d.join("out"));
 
@@ -189,7 +189,7 @@ fn bad_episodes_are_quarantined_and_the_rest_finish() {
     assert!(q["truncated"].contains("truncated.mcap") && q["truncated"].contains("truncated"), "{}", q["truncated"]);
     assert!(q["egodex/mm"].contains("mm.hdf5") && q["egodex/mm"].contains("millimetres"), "{}", q["egodex/mm"]);
     // The good ones are in the dataset; the quarantine is in the catalog and the dataset's meta.
-    assert_eq!(hoiprior_export::dataset::read_manifest(&d.join("out")).unwrap().len(), 2);
+    assert_eq!(hoiprior_datasets::prior::dataset::read_manifest(&d.join("out")).unwrap().len(), 2);
     let meta: Value = serde_json::from_slice(&std::fs::read(d.join("out/meta/quarantine.json")).unwrap()).unwrap();
     assert_eq!(meta.as_array().unwrap().len(), 3);
     let out = hoi().args(["status", "--store"]).arg(d.join("store")).output().unwrap();
@@ -232,7 +232,7 @@ fn assert_no_partial_files(root: &Path) {
             continue;
         }
         if rel.ends_with(".hdf5") {
-            hoiprior_export::read(&root.join(&rel)).unwrap_or_else(|e| panic!("partial file visible: {rel}: {e}"));
+            hoiprior_datasets::prior::read(&root.join(&rel)).unwrap_or_else(|e| panic!("partial file visible: {rel}: {e}"));
         } else if rel.ends_with(".jsonl") {
             for line in String::from_utf8(bytes).unwrap().lines() {
                 serde_json::from_str::<Value>(line).unwrap_or_else(|e| panic!("partial manifest: {e}"));

@@ -6,6 +6,7 @@
 //! Does not: hold state, cache episodes, or duplicate any logic of the Rust crates.
 
 use hoiprior_core::hand::{HandModel, HandPose, ModelSpec, SkinnedHand, ik};
+use hoiprior_core::stage::Stage as _;
 use hoiprior_datasets::{DatasetError, arrays, fixtures, inspect, load_episode, mcap_io};
 use hoiprior_schemas::Side;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
@@ -271,10 +272,10 @@ fn detect_transitions<'py>(
     let report = py.detach(|| {
         let left = arrays::hand_frames(&ts, Side::Left, &lk, &lc).map_err(to_py_err)?;
         let right = arrays::hand_frames(&ts, Side::Right, &rk, &rc).map_err(to_py_err)?;
-        let input = hoiprior_transitions::Input { timestamps_ns: &ts, fps_hint: fps, left: &left, right: &right };
+        let mut input = hoiprior_transitions::Input { timestamps_ns: &ts, fps_hint: fps, left: &left, right: &right };
         let mut rep = hoiprior_core::stage::Collect::default();
-        let out = hoiprior_transitions::run(&cfg, &input, &mut rep).map_err(stage_err)?;
-        let key = hoiprior_transitions::run_key(&cfg, &input.digest());
+        let out = hoiprior_transitions::Transitions::run(&cfg, &mut input, &mut rep).map_err(stage_err)?;
+        let key = hoiprior_transitions::Transitions::run_key(&cfg, &input);
         Ok::<_, PyErr>(out.report(episode_id, rep.0, key))
     })?;
     Ok(serde_json::to_string(&report).expect("report serializes"))
@@ -305,24 +306,9 @@ fn lift(py: Python<'_>, path: PathBuf, out_dir: PathBuf, config_json: &str, tran
         transitions.map(|t| t.into_iter().map(|(s, f)| parse_side(&s).map(|s| (s, f))).collect::<PyResult<Vec<_>>>()).transpose()?;
     let report = py.detach(|| {
         let loaded = load_episode(&path).map_err(to_py_err)?;
-        let transitions = match transitions {
-            Some(t) => t,
-            None => {
-                let ep = &loaded.episode;
-                let input = hoiprior_transitions::Input::from_episode(ep);
-                let out = hoiprior_transitions::run(
-                    &hoiprior_transitions::Config::default(),
-                    &input,
-                    &mut hoiprior_core::stage::Collect::default(),
-                )
-                .map_err(stage_err)?;
-                let mut t: Vec<(Side, usize)> =
-                    out.hands.iter().flat_map(|(s, h)| h.transitions.iter().map(move |t| (*s, t.frame))).collect();
-                t.sort_by_key(|(s, f)| (*f, s.as_str()));
-                t
-            }
-        };
-        let (out, key) = hoiprior_lift::files::run_loaded(&path, &loaded, &cfg, transitions).map_err(lift_err)?;
+        let (out, key) =
+            hoiprior_jobs::pipeline::lift_episode(&path, &loaded, &cfg, transitions, &mut hoiprior_core::stage::Collect::default())
+                .map_err(pipeline_err)?;
         hoiprior_lift::files::write(&out_dir, &loaded, &out, key).map_err(lift_err)
     })?;
     Ok(serde_json::to_string(&report).expect("report serializes"))
@@ -347,19 +333,26 @@ fn write_rendered_synth_fixture(py: Python<'_>, path: PathBuf, seed: u64, index:
 fn align_err(e: hoiprior_align::AlignError) -> PyErr {
     use hoiprior_align::AlignError as A;
     match e {
-        A::Config(_) => InvalidInputError::new_err(e.to_string()),
+        A::Config(_) | A::Contact(hoiprior_core::contact::ContactError::Config(_)) => InvalidInputError::new_err(e.to_string()),
         A::Dataset(d) => to_py_err(d),
         A::Input { .. } => NeedsInputError::new_err(e.to_string()),
-        A::Object { .. } | A::Episode { .. } => HoipriorError::new_err(e.to_string()),
+        A::Contact(_) | A::Episode { .. } => HoipriorError::new_err(e.to_string()),
+    }
+}
+
+fn prior_err(e: hoiprior_datasets::prior::PriorError) -> PyErr {
+    use hoiprior_datasets::prior::PriorError as X;
+    match e {
+        X::Config(_) => InvalidInputError::new_err(e.to_string()),
+        X::File { ref reason, .. } if reason.contains("no such file") => pyo3::exceptions::PyFileNotFoundError::new_err(e.to_string()),
+        X::File { .. } | X::SchemaVersion { .. } => CorruptFileError::new_err(e.to_string()),
     }
 }
 
 fn export_err(e: hoiprior_export::ExportError) -> PyErr {
     use hoiprior_export::ExportError as X;
     match e {
-        X::Config(_) => InvalidInputError::new_err(e.to_string()),
-        X::File { ref reason, .. } if reason.contains("no such file") => pyo3::exceptions::PyFileNotFoundError::new_err(e.to_string()),
-        X::File { .. } | X::SchemaVersion { .. } => CorruptFileError::new_err(e.to_string()),
+        X::Prior(p) => prior_err(p),
         X::Episode { .. } => HoipriorError::new_err(e.to_string()),
     }
 }
@@ -368,6 +361,7 @@ fn pipeline_err(e: hoiprior_jobs::pipeline::PipelineError) -> PyErr {
     use hoiprior_jobs::pipeline::PipelineError as P;
     match e {
         P::Dataset(d) => to_py_err(d),
+        P::Lift { source, .. } => lift_err(source),
         P::Align { source, .. } => align_err(source),
         P::Export { source, .. } => export_err(source),
         P::Input { .. } => NeedsInputError::new_err(e.to_string()),
@@ -388,8 +382,8 @@ fn export_episode(py: Python<'_>, path: PathBuf, out_dir: PathBuf, object: &str,
     Ok(serde_json::json!({ "file": r.added.file, "row": r.added.row, "propagate": r.reports, "warnings": r.warnings }).to_string())
 }
 
-fn array_to_py<'py>(py: Python<'py>, a: hoiprior_export::Array) -> PyResult<Bound<'py, PyAny>> {
-    use hoiprior_export::Data;
+fn array_to_py<'py>(py: Python<'py>, a: hoiprior_datasets::prior::Array) -> PyResult<Bound<'py, PyAny>> {
+    use hoiprior_datasets::prior::Data;
     let shape = a.shape.clone();
     Ok(match a.data {
         Data::F32(v) => PyArray1::from_vec(py, v).reshape(shape)?.into_any(),
@@ -412,7 +406,7 @@ fn read_prior_grasp<'py>(
     fields: Option<Vec<String>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let side = parse_side(hand)?;
-    let g = py.detach(|| hoiprior_export::read_grasp(&path, side, part, fields.as_deref())).map_err(export_err)?;
+    let g = py.detach(|| hoiprior_datasets::prior::read_grasp(&path, side, part, fields.as_deref())).map_err(prior_err)?;
     let d = PyDict::new(py);
     let f = PyDict::new(py);
     for (k, a) in g.fields {
@@ -556,7 +550,7 @@ fn job_err(e: hoiprior_jobs::JobError) -> PyErr {
 #[pyclass(unsendable)]
 struct JobDriver {
     spec: hoiprior_jobs::spec::JobSpec,
-    driver: Option<hoiprior_jobs::engine::Driver>,
+    driver: Option<hoiprior_jobs::driver::Driver>,
 }
 
 #[pymethods]
@@ -636,7 +630,7 @@ fn qa(
     let r = py
         .detach(|| {
             let mut rep = hoiprior_core::stage::Collect::default();
-            hoiprior_qa::run(&dataset, &out, &cfg, against.as_deref(), &fail_on, &mut rep)
+            hoiprior_qa::write_report(&dataset, &out, &cfg, against.as_deref(), &fail_on, &mut rep)
         })
         .map_err(|e| match e {
             hoiprior_qa::QaError::Config(_) | hoiprior_qa::QaError::Gate { .. } => InvalidInputError::new_err(e.to_string()),

@@ -17,8 +17,8 @@
 //! Run: `cargo bench -p hoiprior-align --bench align [-- GRASPS]` (default 12).
 
 use hoiprior_align::eval::perturbed_grasp;
-use hoiprior_align::solve::Problem;
-use hoiprior_align::{Config, align_grasp, coarse_offset, coarse_offset_reference};
+use hoiprior_core::contact::solve::Problem;
+use hoiprior_core::contact::{Config, align_grasp, coarse_offset, coarse_offset_reference};
 use hoiprior_core::hand::mano::{ManoOptions, mano_hand, synthetic_data};
 use hoiprior_core::hand::open::open_hand_cached;
 use hoiprior_core::hand::{HandModel, HandPose};

@@ -114,7 +114,9 @@ pub fn evaluate(
     true_contacts: &[String],
     perturbation: Vector3<f64>,
 ) -> Result<(GraspResult, f64, usize, f64), crate::AlignError> {
-    let bad = |e: hoiprior_core::CoreError| crate::AlignError::Object { uid: "truth".into(), reason: e.to_string() };
+    let bad = |e: hoiprior_core::CoreError| {
+        crate::AlignError::Contact(hoiprior_core::contact::ContactError::Object { uid: "truth".into(), reason: e.to_string() })
+    };
     let truth = Solid::new(mesh, *world_from_object).map_err(bad)?;
     let (proj, k) = constrained_projector(model, true_pose, &truth, true_contacts);
     let moved = Solid::new(mesh, Translation3::from(perturbation) * world_from_object).map_err(bad)?;

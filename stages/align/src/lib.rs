@@ -15,32 +15,28 @@
 //! * Does not: read files ([`files`] is the I/O edge the CLI and Python share), detect transitions, reconstruct objects, or
 //!   align frames other than the grasps (propagation is the next stage).
 //!
-//! Which fingerpads to attract is chosen from the data, not all five blindly: a translation-only
-//! pre-alignment with robust (Geman–McClure) weights on every fingerpad moves the object to
-//! where the hand closes around it; the fingerpads then within `select_distance_m` are
-//! attracted (at least `min_attracted`, the nearest ones, when they lie within
-//! `max_contact_distance_m`). A hand with no fingerpad within `max_contact_distance_m` is not
-//! aligned: reported, not forced. The full solve ([`solve`]) starts from a few deterministic
-//! offsets and keeps the lowest cost.
+//! The solver itself ([`hoiprior_core::contact`]) is shared with `propagate` (repairs) and the
+//! generators (SNS-Grasp refinement).
 
 pub mod eval;
 pub mod files;
-pub mod solve;
 
+use hoiprior_core::contact::{ContactError, align_grasp, grasp_targets, hold_frames};
 use hoiprior_core::frames::pose_from_iso;
-use hoiprior_core::hand::ik::{IkConfig, IkTargets, fit};
-use hoiprior_core::hand::{HandModel, HandPose};
+use hoiprior_core::hand::HandModel;
+use hoiprior_core::hand::ik::{IkConfig, fit};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::metrics::{BOUND_MARGIN_M, HandObjectMetrics, MetricsConfig, Solid, hand_object, nearest, query_band, query_band_bound};
-use hoiprior_core::stage::{Reporter, RunKey, Warn};
-use hoiprior_schemas::NUM_KEYPOINTS;
-use hoiprior_schemas::align::{AlignReport, AlignedGrasp, GraspMetrics};
+use hoiprior_core::metrics::{Solid, query_band};
+use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage, Warn};
+use hoiprior_schemas::align::{AlignReport, AlignedGrasp};
 use hoiprior_schemas::stage::{Severity, StageWarning};
-use hoiprior_schemas::{Episode, HandFrame, SCHEMA_VERSION, Side};
+use hoiprior_schemas::{Episode, SCHEMA_VERSION, Side};
 use nalgebra::{Isometry3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
-use solve::{Problem, offset_of, pose_of};
 use std::collections::BTreeMap;
+
+/// The stage's config (the contact solver's settings), its per-grasp result and helpers.
+pub use hoiprior_core::contact::{Config, GraspResult, SolveTiming, grasp_metrics, targets};
 
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "align";
@@ -49,181 +45,56 @@ pub const VERSION: &str = "1.2.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
-/// Solver settings. Lengths in metres. Residual weights are relative: contact and keypoint
-/// residuals are metres, prior residuals are standard deviations, limits radians.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Config {
-    /// Contact threshold and voxel pitch of the reported metrics.
-    pub metrics: MetricsConfig,
-    /// Weight of the fingerpad attraction (signed distance of the pad's closest vertex).
-    pub contact_weight: f64,
-    /// Weight of the penetration hinge on every hand vertex.
-    pub penetration_weight: f64,
-    /// Weight of the keypoints' closeness to the IK fit.
-    pub keypoint_weight: f64,
-    /// Weight of the model's pose prior.
-    pub prior_weight: f64,
-    /// Weight of the joint-limit hinges.
-    pub limit_weight: f64,
-    /// Weight of the offset's own prior (keeps an unconstrained direction at 0).
-    pub offset_weight: f64,
-    /// Also correct the wrist rotation and translation (else articulation only).
-    pub correct_wrist: bool,
-    /// After the pre-alignment, fingerpads within this of the surface are attracted.
-    pub select_distance_m: f64,
-    /// Attract at least this many fingerpads (the nearest) when they are close enough.
-    pub min_attracted: usize,
-    /// No fingerpad within this after the pre-alignment: no contact is possible.
-    pub max_contact_distance_m: f64,
-    /// Robust scale of the pre-alignment's fingerpad weights.
-    pub robust_scale_m: f64,
-    /// Reweighting rounds of the translation-only pre-alignment.
-    pub prealign_rounds: usize,
-    /// Hand vertices farther than this from the object at the start are left out of the
-    /// penetration term (they cannot reach it).
-    pub candidate_distance_m: f64,
-    /// The penetration term and the fingerpads use at most this many hand vertices (an even
-    /// subsample of a dense mesh: the open hand has 10 842; MANO's 778 are all kept). The
-    /// reported metrics always use every vertex.
-    pub max_solver_vertices: usize,
-    /// Levenberg–Marquardt iterations per start, and the stopping tolerance (relative cost
-    /// decrease).
-    pub max_iterations: usize,
-    pub tolerance: f64,
-    /// Deterministic starts (pre-aligned offset, zero offset, halfway).
-    pub restarts: usize,
-    /// With the episode's own object poses: a frame is aligned when a confident fingertip of a
-    /// hand is within this of an object's surface.
-    pub contact_frame_distance_m: f64,
-    /// Step of the coarse offset search before the pre-alignment (0: none), and its levels
-    /// (a 3 × 3 × 3 grid, then one at half the step around the winner).
-    pub coarse_step_m: f64,
-    pub coarse_levels: usize,
-    /// In that search each penetrating vertex costs its depth over this (a touching
-    /// fingerpad scores 1).
-    pub grip_penetration_scale_m: f64,
-    /// In that search an offset of this length from the given pose costs one touching
-    /// fingerpad (quadratic; 0: free): the search only moves the object where the grip gains
-    /// from it, not along directions the contacts leave open.
-    pub coarse_prior_m: f64,
-    /// The IK targets of a grasp average its frame with the tracked frames of the next
-    /// `hold_window_s` seconds (0: the grasp frame alone). The grasp holds its shape while the
-    /// hand starts to carry the object, so each later frame is registered rigidly onto the
-    /// grasp frame (Kabsch on the keypoints both track) before it is averaged: independent
-    /// tracking noise shrinks by √(frames), the hand's own motion does not enter.
-    pub hold_window_s: f64,
-    /// A frame of that window whose keypoints do not fit the grasp's rigidly within this RMS
-    /// (the grasp changed: fingers closing further or opening, a glitch) is left out.
-    pub hold_max_rms_m: f64,
-    /// An attracted fingerpad touches when its closest vertex lies within this of the surface
-    /// (outside): the contact term pulls only from beyond it (and from inside, where the
-    /// penetration term pushes too). 0: pulled onto the surface itself.
-    pub contact_band_m: f64,
-    /// A grasp that already holds as given is polished, not searched: when at least
-    /// `min_attracted` fingerpads are in contact (the metrics' threshold) at the given offset
-    /// and the hand penetrates the object by at most this, the coarse search and the
-    /// pre-alignment are skipped, the fingerpads are chosen as after a pre-alignment (those
-    /// within `select_distance_m`, at least `min_attracted`) and the full solve starts from the
-    /// given offset. Their long-range pulls would otherwise slide the object
-    /// along a direction its contacts leave open, towards a pad that does not touch. Negative:
-    /// always search.
-    pub polish_max_penetration_m: f64,
-}
+/// `coarse_prior_m` for objects at the source's own poses (mocap, synthetic) when the config
+/// leaves it at 0: those poses are near exact, so the coarse search should not slide the object
+/// along directions the contacts leave open.
+pub const SOURCE_POSE_PRIOR_M: f64 = 0.01;
+/// `offset_weight` for those poses when the config leaves the default (0.01): a 1 mm offset
+/// costs three times a 1 mm contact residual, so the hand correction, not the object, takes up
+/// the tracking error (`docs/decisions/0012-source-pose-prior.md`).
+pub const SOURCE_POSE_OFFSET_WEIGHT: f64 = 3.0;
 
-impl Default for Config {
-    fn default() -> Self {
-        Config {
-            metrics: MetricsConfig::default(),
-            contact_weight: 1.0,
-            penetration_weight: 3.0,
-            keypoint_weight: 0.5,
-            prior_weight: 1e-3,
-            limit_weight: 0.05,
-            offset_weight: 0.01,
-            correct_wrist: true,
-            select_distance_m: 0.01,
-            min_attracted: 2,
-            max_contact_distance_m: 0.03,
-            robust_scale_m: 0.01,
-            prealign_rounds: 2,
-            candidate_distance_m: 0.05,
-            max_solver_vertices: 1000,
-            max_iterations: 30,
-            tolerance: 1e-4,
-            restarts: 1,
-            contact_frame_distance_m: 0.01,
-            coarse_step_m: 0.015,
-            coarse_levels: 2,
-            grip_penetration_scale_m: 0.03,
-            coarse_prior_m: 0.0,
-            hold_window_s: 0.2,
-            hold_max_rms_m: 0.012,
-            contact_band_m: 0.002,
-            polish_max_penetration_m: 0.002,
-        }
+/// The config for objects at the source's own poses: [`SOURCE_POSE_PRIOR_M`] and
+/// [`SOURCE_POSE_OFFSET_WEIGHT`] where `cfg` leaves those fields at their defaults.
+pub fn config_for_source_poses(cfg: &Config) -> Config {
+    let mut c = cfg.clone();
+    let d = Config::default();
+    if c.coarse_prior_m == d.coarse_prior_m {
+        c.coarse_prior_m = SOURCE_POSE_PRIOR_M;
     }
+    if c.offset_weight == d.offset_weight {
+        c.offset_weight = SOURCE_POSE_OFFSET_WEIGHT;
+    }
+    c
 }
 
-impl Config {
-    pub fn validate(&self) -> Result<(), AlignError> {
-        let pos = |name: &str, v: f64| {
-            if v > 0.0 && v.is_finite() { Ok(()) } else { Err(AlignError::Config(format!("{name} must be positive, got {v}"))) }
-        };
-        pos("metrics.contact_threshold_m", self.metrics.contact_threshold_m)?;
-        pos("metrics.voxel_pitch_m", self.metrics.voxel_pitch_m)?;
-        pos("contact_weight", self.contact_weight)?;
-        pos("penetration_weight", self.penetration_weight)?;
-        pos("select_distance_m", self.select_distance_m)?;
-        pos("max_contact_distance_m", self.max_contact_distance_m)?;
-        pos("robust_scale_m", self.robust_scale_m)?;
-        pos("candidate_distance_m", self.candidate_distance_m)?;
-        pos("contact_frame_distance_m", self.contact_frame_distance_m)?;
-        pos("grip_penetration_scale_m", self.grip_penetration_scale_m)?;
-        pos("hold_max_rms_m", self.hold_max_rms_m)?;
-        if !(self.contact_band_m >= 0.0 && self.contact_band_m < self.metrics.contact_threshold_m) {
-            return Err(AlignError::Config(format!(
-                "contact_band_m must be zero or positive and below metrics.contact_threshold_m ({}), got {}",
-                self.metrics.contact_threshold_m, self.contact_band_m
-            )));
-        }
-        if !self.polish_max_penetration_m.is_finite() {
-            return Err(AlignError::Config(format!("polish_max_penetration_m must be finite, got {}", self.polish_max_penetration_m)));
-        }
-        for (name, v) in [
-            ("coarse_prior_m", self.coarse_prior_m),
-            ("hold_window_s", self.hold_window_s),
-            ("coarse_step_m", self.coarse_step_m),
-            ("keypoint_weight", self.keypoint_weight),
-            ("prior_weight", self.prior_weight),
-            ("limit_weight", self.limit_weight),
-            ("offset_weight", self.offset_weight),
-        ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(AlignError::Config(format!("{name} must be zero or positive, got {v}")));
-            }
-        }
-        if self.max_iterations == 0 || self.restarts == 0 {
-            return Err(AlignError::Config("max_iterations and restarts must be at least 1".into()));
-        }
-        Ok(())
+/// The record stage `propagate` reads: the grasp with the offset applied to the object.
+pub fn aligned_grasp(g: &GraspObject, r: &GraspResult) -> hoiprior_datasets::prior::AlignedGrasp {
+    hoiprior_datasets::prior::AlignedGrasp {
+        hand: g.hand,
+        frame: g.frame,
+        uid: g.uid.clone(),
+        mesh: g.mesh.clone(),
+        world_from_object: Isometry3::from_parts(Translation3::from(r.offset), nalgebra::UnitQuaternion::identity()) * g.world_from_object,
+        offset: r.offset,
+        pose: r.pose.clone(),
+        attracted: r.attracted.clone(),
     }
 }
 
 /// Parse a JSON config (unknown fields are refused).
 pub fn config_from_json(text: &str) -> Result<Config, AlignError> {
-    let cfg: Config = serde_json::from_str(text).map_err(|e| AlignError::Config(e.to_string()))?;
-    cfg.validate()?;
-    Ok(cfg)
+    Ok(hoiprior_core::contact::config_from_json(text)?)
 }
 
 /// Errors of the stage.
 #[derive(Debug, thiserror::Error)]
 pub enum AlignError {
+    /// The solver's config or an object it cannot measure.
+    #[error(transparent)]
+    Contact(#[from] ContactError),
     #[error("align config: {0}")]
     Config(String),
-    #[error("object {uid}: {reason}")]
-    Object { uid: String, reason: String },
     #[error("episode {episode}: {reason}")]
     Episode { episode: String, reason: String },
     #[error("{path}: {reason}")]
@@ -252,475 +123,11 @@ pub struct Input<'a> {
     pub grasps: Vec<GraspObject>,
 }
 
-/// One aligned grasp with the poses as nalgebra values.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct GraspResult {
-    pub ik_pose: HandPose,
-    pub pose: HandPose,
-    pub offset: Vector3<f64>,
-    pub before: HandObjectMetrics,
-    pub after: HandObjectMetrics,
-    pub attracted: Vec<String>,
-    pub iterations: usize,
-    pub restart: usize,
-    pub converged: bool,
-    pub cost_before: f64,
-    pub cost_after: f64,
-    pub contact_residual_m: f64,
-    pub keypoint_change_m: f64,
-    pub aligned: bool,
-    /// Tracked frames averaged into the IK targets ([`grasp_targets`]; 1 where the caller gave
-    /// the IK pose).
-    pub ik_frames: usize,
-    /// The grasp held as given and was polished without the offset search.
-    pub polished: bool,
-    /// Time spent choosing fingerpads and solving (s), without the before/after metrics.
-    pub solve_seconds: f64,
-    /// Where that time went.
-    pub timing: SolveTiming,
-}
-
-/// The parts of [`GraspResult::solve_seconds`] (s): the problem's set-up (posing the hand,
-/// choosing the penetration candidates), the coarse offset search, the translation-only
-/// pre-alignment with the fingerpad choice, and the full solve.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct SolveTiming {
-    pub setup: f64,
-    pub search: f64,
-    pub prealign: f64,
-    pub solve: f64,
-}
-
 /// Stage output.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Output {
     pub grasps: Vec<(GraspObject, GraspResult)>,
     pub warnings: Vec<StageWarning>,
-}
-
-fn geman_mcclure(d: f64, s: f64) -> f64 {
-    let u = d / s;
-    1.0 / (1.0 + u * u)
-}
-
-/// Per fingerpad, the signed distance of its closest vertex to the object moved by `t`;
-/// `positions` gives the posed vertices of ids.
-fn pad_distances(
-    pads: &BTreeMap<String, Vec<u32>>,
-    positions: impl Fn(&[u32]) -> Vec<Vector3<f64>>,
-    object: &Solid,
-    t: &Vector3<f64>,
-) -> Vec<(String, Vec<u32>, f64)> {
-    pads.iter()
-        .map(|(name, ids)| {
-            let moved: Vec<Vector3<f64>> = positions(ids).iter().map(|v| v - t).collect();
-            let d = nearest(object, &moved).map_or(f64::INFINITY, |(_, h)| h.distance);
-            (name.clone(), ids.clone(), d)
-        })
-        .collect()
-}
-
-/// The coarse search's step per level (the grid, then one at half the step), while positive.
-fn search_steps(cfg: &Config) -> impl Iterator<Item = f64> {
-    [cfg.coarse_step_m, 0.5 * cfg.coarse_step_m].into_iter().take(cfg.coarse_levels).take_while(|&s| s > 0.0)
-}
-
-/// The 26 offsets of a 3 × 3 × 3 grid of `step` around `center` (not the centre), in a fixed
-/// order: ties go to the first.
-fn grid_offsets(center: Vector3<f64>, step: f64) -> Vec<Vector3<f64>> {
-    let mut out = Vec::with_capacity(26);
-    for i in -1..=1 {
-        for j in -1..=1 {
-            for k in -1..=1 {
-                if (i, j, k) != (0, 0, 0) {
-                    out.push(center + Vector3::new(i as f64, j as f64, k as f64) * step);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// The search's quadratic prior on the offset from the given pose (`coarse_prior_m`; 0: none).
-fn offset_prior(cfg: &Config, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
-    if cfg.coarse_prior_m > 0.0 { -((t - t0).norm() / cfg.coarse_prior_m).powi(2) } else { 0.0 }
-}
-
-/// The coarse offset search: how well the hand, fixed at its IK pose, grips the object moved
-/// by `t` (the grip score: the fingerpads' Geman–McClure weights, 1 touching, → 0 far, minus a
-/// penetration penalty: every penetrating solver vertex costs its depth in units of
-/// `grip_penetration_scale_m`), over a 3 × 3 × 3 grid (±`coarse_step_m` around the start),
-/// refined by a second grid at half the step around the winner.
-///
-/// Scores are exact, but most of their queries are skipped (the search's cost was 54 scores ×
-/// ~300 distance queries). Each point keeps a lower bound on its signed distance at the last
-/// offset it was queried at; the signed distance is 1-Lipschitz, so at an offset `Δ` away the
-/// bound less `|Δ|` still holds. A vertex it proves outside cannot penetrate, one it proves
-/// beyond the fingerpad band or no nearer than its pad's best so far cannot change the pad's
-/// distance: those queries are not made. A score that falls to the best so far stops (the
-/// penalties only lower it). The winner is the one the plain search picks.
-struct GripSearch<'a, 'b> {
-    cfg: &'a Config,
-    problem: &'a Problem<'b>,
-    t0: Vector3<f64>,
-    /// Per fingerpad, its vertices; then the penetration vertices (every 4th solver vertex:
-    /// the score ranks offsets, it does not need every vertex).
-    pads: Vec<Vec<u32>>,
-    penetration: Vec<u32>,
-    /// Per point (pads' vertices first, in order, then the penetration vertices): the offset
-    /// of its last query, a lower bound on its signed distance there and an upper bound on the
-    /// distance's magnitude (infinite when only a lower bound is known).
-    known: Vec<(Vector3<f64>, f64, f64)>,
-    /// Queries made and skipped (for the tests).
-    queries: usize,
-    skipped: usize,
-}
-
-impl<'a, 'b> GripSearch<'a, 'b> {
-    fn new(cfg: &'a Config, problem: &'a Problem<'b>, t0: Vector3<f64>) -> Self {
-        let pads: Vec<Vec<u32>> = problem.pads.values().cloned().collect();
-        let penetration: Vec<u32> = problem.candidates.iter().copied().step_by(4).collect();
-        let n = pads.iter().map(Vec::len).sum::<usize>() + penetration.len();
-        GripSearch { cfg, problem, t0, pads, penetration, known: vec![(t0, f64::NEG_INFINITY, f64::INFINITY); n], queries: 0, skipped: 0 }
-    }
-
-    /// Point `k` (vertex `v`) at offset `t`: `Ok` with its signed distance, or `Err` with a
-    /// lower bound of it when that bound decides `decided` (no query made) or the query finds
-    /// the point outside and beyond `band`. A point whose distance was known exactly before
-    /// is queried with the search radius bounded by that distance plus the move (it cannot
-    /// be farther): the same closest point, found sooner.
-    fn point(&mut self, k: usize, v: u32, t: &Vector3<f64>, band: f64, decided: impl Fn(f64) -> bool) -> Result<f64, f64> {
-        let (at, lo, hi) = self.known[k];
-        let step = (t - at).norm();
-        let bound = lo - step - BOUND_MARGIN_M;
-        if decided(bound) {
-            self.skipped += 1;
-            return Err(bound);
-        }
-        self.queries += 1;
-        let p = self.problem.ik_vertices[v as usize] - t;
-        let reach = hi + step + BOUND_MARGIN_M;
-        if reach.is_finite()
-            && let Some(h) = self.problem.object.query_within(&p, reach)
-            && (h.distance < 0.0 || h.distance <= band)
-        {
-            self.known[k] = (*t, h.distance, h.distance.abs());
-            return Ok(h.distance);
-        }
-        match query_band_bound(self.problem.object, &p, band) {
-            Ok(h) => {
-                self.known[k] = (*t, h.distance, h.distance.abs());
-                Ok(h.distance)
-            }
-            Err(lb) => {
-                self.known[k] = (*t, lb, f64::INFINITY);
-                Err(lb)
-            }
-        }
-    }
-
-    /// The grip score's prior and fingerpad part at `t` (an upper bound of the score: the
-    /// penetration part is never positive).
-    fn pad_part(&mut self, t: &Vector3<f64>) -> f64 {
-        let cfg = self.cfg;
-        let far = 2.0 * cfg.max_contact_distance_m;
-        let mut score = offset_prior(cfg, t, &self.t0);
-        let mut base = 0;
-        for p in 0..self.pads.len() {
-            let n = self.pads[p].len();
-            if n == 0 {
-                score += geman_mcclure(f64::INFINITY, cfg.robust_scale_m);
-                continue;
-            }
-            // The seed: the vertex the bounds predict nearest, queried in full (band `far`).
-            let predicted = |k: usize| self.known[k].1 - (t - self.known[k].0).norm();
-            let c = (0..n).min_by(|&a, &b| predicted(base + a).total_cmp(&predicted(base + b)).then(a.cmp(&b))).expect("n > 0");
-            let vc = self.pads[p][c];
-            let pc = self.problem.ik_vertices[vc as usize] - t;
-            // A vertex beyond the band reads `far`, so the pad's distance is at most `far`.
-            let (dc, mut d) = match self.point(base + c, vc, t, far, |_| false) {
-                Ok(dist) => (dist, dist.min(far)),
-                Err(lb) => (lb, far),
-            };
-            for j in 0..n {
-                if j == c {
-                    continue;
-                }
-                let v = self.pads[p][j];
-                let pj = self.problem.ik_vertices[v as usize] - t;
-                // Bounds from the seed (`r` away) and from the vertex's own last query.
-                let r = (pj - pc).norm();
-                let (at, lo, _) = self.known[base + j];
-                let lb = (dc - r).max(lo - (t - at).norm()) - BOUND_MARGIN_M;
-                if lb >= d {
-                    self.skipped += 1;
-                    continue;
-                }
-                // Only a vertex nearer than `d` (or inside deeper than it can be, `−lb`)
-                // changes the pad's distance: the search radius is bounded by both. No surface
-                // within it: the vertex is outside and farther than `d`.
-                let radius = d.max(0.0).max(-lb) + BOUND_MARGIN_M;
-                self.queries += 1;
-                match self.problem.object.query_within(&pj, radius) {
-                    Some(h) => {
-                        self.known[base + j] = (*t, h.distance, h.distance.abs());
-                        d = d.min(h.distance);
-                    }
-                    None => self.known[base + j] = (*t, radius - BOUND_MARGIN_M, f64::INFINITY),
-                }
-            }
-            base += n;
-            score += geman_mcclure(d, cfg.robust_scale_m);
-        }
-        score
-    }
-
-    /// The grip score at `t` from its `pad_part`, or `None` when it cannot exceed `beat`. The
-    /// penetration vertices are taken deepest-first by their bounds, so a losing offset stops
-    /// after few queries; once the bounds prove the rest outside, they are skipped.
-    fn with_penetration(&mut self, t: &Vector3<f64>, pad_part: f64, beat: f64) -> Option<f64> {
-        let k0: usize = self.pads.iter().map(Vec::len).sum();
-        let mut order: Vec<(f64, usize)> = (0..self.penetration.len())
-            .map(|j| {
-                let (at, lo, _) = self.known[k0 + j];
-                (lo - (t - at).norm(), j)
-            })
-            .collect();
-        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut score = pad_part;
-        for (n, &(_, j)) in order.iter().enumerate() {
-            let v = self.penetration[j];
-            match self.point(k0 + j, v, t, 0.0, |lb| lb > 0.0) {
-                Ok(dist) if dist < 0.0 => {
-                    score += 4.0 * dist / self.cfg.grip_penetration_scale_m;
-                    if score <= beat {
-                        return None;
-                    }
-                }
-                Ok(_) => {}
-                Err(lb) if lb > 0.0 && n + 1 < order.len() && order[n + 1].0 - BOUND_MARGIN_M > 0.0 => {
-                    // Sorted by bound: every later vertex is proven outside too.
-                    self.skipped += order.len() - n - 1;
-                    break;
-                }
-                Err(_) => {}
-            }
-        }
-        Some(score)
-    }
-
-    /// The best offset of the two grids. Per grid the fingerpad parts (upper bounds of the
-    /// scores) come first; an offset whose bound cannot beat the best so far is not scored.
-    fn run(&mut self) -> Vector3<f64> {
-        let t0 = self.t0;
-        let part = self.pad_part(&t0);
-        let mut best = (self.with_penetration(&t0, part, f64::NEG_INFINITY).expect("no bound to beat"), t0);
-        let mut center = t0;
-        for step in search_steps(self.cfg) {
-            let offsets = grid_offsets(center, step);
-            // In the plain search's order, so that ties (flat faces give them) go the same way.
-            let parts: Vec<f64> = offsets.iter().map(|t| self.pad_part(t)).collect();
-            for (n, part) in parts.into_iter().enumerate() {
-                if part <= best.0 + 1e-9 {
-                    continue;
-                }
-                if let Some(s) = self.with_penetration(&offsets[n], part, best.0 + 1e-9)
-                    && s > best.0 + 1e-9
-                {
-                    best = (s, offsets[n]);
-                }
-            }
-            center = best.1;
-        }
-        best.1
-    }
-}
-
-/// The coarse offset search (see [`GripSearch`]): the offset the hand, fixed at the IK pose,
-/// grips best.
-pub fn coarse_offset(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> Vector3<f64> {
-    GripSearch::new(cfg, problem, t0).run()
-}
-
-/// The grip score as defined, every query made.
-fn reference_score(cfg: &Config, problem: &Problem<'_>, t: &Vector3<f64>, t0: &Vector3<f64>) -> f64 {
-    let far = 2.0 * cfg.max_contact_distance_m;
-    let mut score = offset_prior(cfg, t, t0);
-    for ids in problem.pads.values() {
-        let d = ids
-            .iter()
-            .map(|&i| query_band(problem.object, &(problem.ik_vertices[i as usize] - t), far).map_or(far, |h| h.distance))
-            .fold(f64::INFINITY, f64::min);
-        score += geman_mcclure(d, cfg.robust_scale_m);
-    }
-    for &i in problem.candidates.iter().step_by(4) {
-        if let Some(h) = query_band(problem.object, &(problem.ik_vertices[i as usize] - t), 0.0)
-            && h.distance < 0.0
-        {
-            score += 4.0 * h.distance / cfg.grip_penetration_scale_m;
-        }
-    }
-    score
-}
-
-/// The coarse offset search as defined, every query made: the reference [`coarse_offset`]
-/// must match (unit test) and the benchmark times it against. Returns the best score and its
-/// offset.
-pub fn coarse_offset_reference(cfg: &Config, problem: &Problem<'_>, t0: Vector3<f64>) -> (f64, Vector3<f64>) {
-    let mut best = (reference_score(cfg, problem, &t0, &t0), t0);
-    let mut center = t0;
-    for step in search_steps(cfg) {
-        for t in grid_offsets(center, step) {
-            let s = reference_score(cfg, problem, &t, &t0);
-            if s > best.0 + 1e-9 {
-                best = (s, t);
-            }
-        }
-        center = best.1;
-    }
-    best
-}
-
-/// Align one grasp: `ik_pose` is the IK fit of `model` at the grasp, `object` the object as
-/// given. `fixed_offset`: an offset already decided (the other hand on the same object).
-pub fn align_grasp(
-    cfg: &Config,
-    model: &dyn HandModel,
-    ik_pose: &HandPose,
-    object: &Solid,
-    fixed_offset: Option<Vector3<f64>>,
-) -> Result<GraspResult, AlignError> {
-    let faces = model.faces();
-    let pads = model.fingerpads();
-    let metrics = |pose: &HandPose, t: &Vector3<f64>| -> Result<HandObjectMetrics, AlignError> {
-        let verts: Vec<Vector3<f64>> = model.vertices(pose).iter().map(|v| v - t).collect();
-        hand_object(&verts, faces, pads, object, &cfg.metrics).map_err(|e| AlignError::Object { uid: String::new(), reason: e.to_string() })
-    };
-    let started = std::time::Instant::now();
-    let t0 = fixed_offset.unwrap_or_else(Vector3::zeros);
-    let mut problem = Problem::new(cfg, model, ik_pose, object, fixed_offset);
-    let ik_keypoints = problem.ik_keypoints;
-    let pads_thin = problem.pads.clone();
-    // The hand stays at the IK pose until the full solve: its vertices are computed once.
-    let ik_vertices = problem.ik_vertices.clone();
-    let at_ik = |ids: &[u32]| ids.iter().map(|&i| ik_vertices[i as usize]).collect::<Vec<_>>();
-    let mut metric_seconds = 0.0;
-    let tm = std::time::Instant::now();
-    let before = metrics(ik_pose, &t0)?;
-    metric_seconds += tm.elapsed().as_secs_f64();
-
-    // Pre-alignment: a coarse search over offsets with the hand fixed (where do the most
-    // fingerpads close around the object without going into it?), then translation only with
-    // robust weights on every fingerpad (IRLS).
-    let mut t = t0;
-    let mut iterations = 0;
-    let mut timing = SolveTiming { setup: started.elapsed().as_secs_f64() - metric_seconds, ..Default::default() };
-    let phase = std::time::Instant::now();
-    let holds = fixed_offset.is_none()
-        && before.fingerpads_in_contact.len() >= cfg.min_attracted.max(1)
-        && before.penetration_depth_m <= cfg.polish_max_penetration_m;
-    if fixed_offset.is_none() && !holds {
-        t = coarse_offset(cfg, &problem, t0);
-        timing.search = phase.elapsed().as_secs_f64();
-        for _ in 0..cfg.prealign_rounds {
-            let d = pad_distances(&pads_thin, at_ik, object, &t);
-            problem.attracted = d
-                .into_iter()
-                .filter(|(_, _, d)| d.abs() <= 2.0 * cfg.max_contact_distance_m)
-                .map(|(n, ids, d)| (n, ids, geman_mcclure(d, cfg.robust_scale_m)))
-                .collect();
-            let s = problem.solve(problem.start(t));
-            iterations += s.iterations;
-            t = offset_of(&s.z);
-        }
-    }
-    // Choose the fingerpads to attract.
-    let mut dist = pad_distances(&pads_thin, at_ik, object, &t);
-    dist.sort_by(|a, b| a.2.abs().total_cmp(&b.2.abs()).then(a.0.cmp(&b.0)));
-    let mut chosen: Vec<(String, Vec<u32>, f64)> =
-        dist.iter().filter(|(_, _, d)| d.abs() <= cfg.select_distance_m).map(|(n, ids, _)| (n.clone(), ids.clone(), 1.0)).collect();
-    for (n, ids, d) in &dist {
-        if chosen.len() >= cfg.min_attracted {
-            break;
-        }
-        if d.abs() <= cfg.max_contact_distance_m && !chosen.iter().any(|c| &c.0 == n) {
-            chosen.push((n.clone(), ids.clone(), 1.0));
-        }
-    }
-    problem.translation_only = false;
-    let cost_of = |p: &Problem<'_>, t: Vector3<f64>| p.cost(&p.start(t));
-    if chosen.is_empty() {
-        timing.prealign = phase.elapsed().as_secs_f64() - timing.search;
-        problem.attracted = Vec::new();
-        let cost = cost_of(&problem, t0);
-        return Ok(GraspResult {
-            ik_pose: ik_pose.clone(),
-            pose: ik_pose.clone(),
-            offset: t0,
-            after: before.clone(),
-            before,
-            attracted: Vec::new(),
-            iterations,
-            restart: 0,
-            converged: false,
-            cost_before: cost,
-            cost_after: cost,
-            contact_residual_m: f64::NAN,
-            keypoint_change_m: 0.0,
-            aligned: false,
-            ik_frames: 1,
-            polished: holds,
-            solve_seconds: started.elapsed().as_secs_f64() - metric_seconds,
-            timing,
-        });
-    }
-    chosen.sort_by(|a, b| a.0.cmp(&b.0));
-    problem.attracted = chosen;
-    let cost_before = cost_of(&problem, t0);
-
-    // Full solve from deterministic starts; keep the lowest cost.
-    timing.prealign = phase.elapsed().as_secs_f64() - timing.search;
-    let starts: Vec<Vector3<f64>> = [t, t0, (t + t0) * 0.5].into_iter().take(cfg.restarts).collect();
-    let mut best: Option<(usize, solve::Solved)> = None;
-    for (i, s0) in starts.iter().enumerate() {
-        let s = problem.solve(problem.start(*s0));
-        iterations += s.iterations;
-        if best.as_ref().is_none_or(|(_, b)| s.cost < b.cost) {
-            best = Some((i, s));
-        }
-    }
-    let (restart, s) = best.expect("at least one start");
-    let pose = pose_of(&s.z);
-    let offset = offset_of(&s.z);
-    let solve_seconds = started.elapsed().as_secs_f64() - metric_seconds;
-    timing.solve = phase.elapsed().as_secs_f64() - timing.search - timing.prealign;
-    let after = metrics(&pose, &offset)?;
-    let pd = pad_distances(&pads_thin, |ids| model.vertices_of(&pose, ids), object, &offset);
-    let attracted: Vec<String> = problem.attracted.iter().map(|a| a.0.clone()).collect();
-    let sq: Vec<f64> = pd.iter().filter(|p| attracted.contains(&p.0)).map(|p| p.2 * p.2).collect();
-    let contact_residual_m = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();
-    let kp = model.keypoints(&pose);
-    let keypoint_change_m = kp.iter().zip(&ik_keypoints).map(|(a, b)| (a - b).norm()).sum::<f64>() / NUM_KEYPOINTS as f64;
-    Ok(GraspResult {
-        ik_pose: ik_pose.clone(),
-        pose,
-        offset,
-        before,
-        after,
-        attracted,
-        iterations,
-        restart,
-        converged: s.converged,
-        cost_before,
-        cost_after: s.cost,
-        contact_residual_m,
-        keypoint_change_m,
-        aligned: true,
-        ik_frames: 1,
-        polished: holds,
-        solve_seconds,
-        timing,
-    })
 }
 
 /// Every (hand, frame, object) where a confident fingertip keypoint (confidence ≥ 0.3) is
@@ -755,93 +162,9 @@ pub fn contact_frames(episode: &Episode, meshes: &[(String, TriMesh)], max_dista
     out
 }
 
-/// IK targets of one tracked frame.
-pub fn targets(frame: &HandFrame) -> IkTargets {
-    let mut t = IkTargets { keypoints: [None; NUM_KEYPOINTS], confidence: [0.0; NUM_KEYPOINTS] };
-    for i in 0..NUM_KEYPOINTS {
-        t.keypoints[i] = frame.keypoints.get(i).copied().flatten().map(Vector3::from);
-        t.confidence[i] = frame.confidence.get(i).copied().unwrap_or(0.0) as f64;
-    }
-    t
-}
-
-/// The tracked frames [`grasp_targets`] reads for a grasp of `hand` at `frame`: the frame and
-/// those within `cfg.hold_window_s` after it.
-pub fn hold_frames(cfg: &Config, frames: &[HandFrame], frame: usize) -> std::ops::Range<usize> {
-    let Some(t0) = frames.get(frame).map(|h| h.timestamp_ns) else { return frame..frame };
-    let window_ns = (cfg.hold_window_s * 1e9).round() as i64;
-    let end = frame + 1 + frames[frame + 1..].iter().take_while(|h| h.timestamp_ns - t0 <= window_ns).count();
-    frame..end
-}
-
-/// The IK targets of a grasp of `hand` at `frame`, and how many tracked frames went into them.
-///
-/// The grasp frame's keypoints are averaged with those of the frames of [`hold_frames`]
-/// ([`Config::hold_window_s`]): each frame is registered rigidly (confidence-weighted Kabsch
-/// on the keypoints both track, at least 6) onto the grasp frame, then onto the first round's
-/// average; a frame whose registration leaves an RMS above [`Config::hold_max_rms_m`] is left
-/// out, and so is one with fewer than 6 shared keypoints. The average stays where the grasp
-/// frame puts the hand. A keypoint missing at the grasp frame is filled from the later frames
-/// that track it. `None`: the frame is past the episode.
-pub fn grasp_targets(cfg: &Config, episode: &Episode, hand: Side, frame: usize) -> Option<(IkTargets, usize)> {
-    let frames = episode.hand(hand);
-    let base = targets(frames.get(frame)?);
-    if base.valid() < 6 {
-        return Some((base, 1));
-    }
-    let window: Vec<IkTargets> = hold_frames(cfg, frames, frame).map(|f| targets(&frames[f])).collect();
-    if window.len() == 1 {
-        return Some((base, 1));
-    }
-    let mut reference = base.clone();
-    let mut used = 1;
-    for _round in 0..2 {
-        let mut sum = [Vector3::zeros(); NUM_KEYPOINTS];
-        let (mut weight, mut count) = ([0.0; NUM_KEYPOINTS], [0usize; NUM_KEYPOINTS]);
-        used = 0;
-        for t in &window {
-            let shared: Vec<usize> = (0..NUM_KEYPOINTS).filter(|&i| t.tracks(i) && reference.tracks(i)).collect();
-            if shared.len() < 6 {
-                continue;
-            }
-            let src: Vec<Vector3<f64>> = shared.iter().filter_map(|&i| t.keypoints[i]).collect();
-            let dst: Vec<Vector3<f64>> = shared.iter().filter_map(|&i| reference.keypoints[i]).collect();
-            let w: Vec<f64> = shared.iter().map(|&i| t.confidence[i].min(reference.confidence[i])).collect();
-            let Some(iso) = hoiprior_core::frames::rigid_fit(&src, &dst, Some(&w)) else { continue };
-            let residual = src
-                .iter()
-                .zip(&dst)
-                .zip(&w)
-                .map(|((s, d), w)| w * (iso * nalgebra::Point3::from(*s) - nalgebra::Point3::from(*d)).norm_squared())
-                .sum::<f64>();
-            if (residual / w.iter().sum::<f64>()).sqrt() > cfg.hold_max_rms_m {
-                continue;
-            }
-            used += 1;
-            for i in (0..NUM_KEYPOINTS).filter(|&i| t.tracks(i)) {
-                let p = iso * nalgebra::Point3::from(t.keypoints[i].unwrap_or_default());
-                sum[i] += p.coords * t.confidence[i];
-                weight[i] += t.confidence[i];
-                count[i] += 1;
-            }
-        }
-        if used == 0 {
-            return Some((base, 1));
-        }
-        for i in 0..NUM_KEYPOINTS {
-            if weight[i] > 0.0 {
-                reference.keypoints[i] = Some(sum[i] / weight[i]);
-                // The mean confidence of the frames averaged.
-                reference.confidence[i] = weight[i] / count[i] as f64;
-            }
-        }
-    }
-    Some((reference, used))
-}
-
 /// The run key: config, stage version, the grasps' frames, meshes and poses, and the tracked
 /// keypoints of the frames their IK targets read ([`hold_frames`]).
-pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
+fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     let mut k = RunKey::new(NAME, VERSION, cfg);
     k.bytes(input.episode.meta.id.as_bytes());
     k.bytes(input.left.name().as_bytes()).bytes(input.right.name().as_bytes());
@@ -862,10 +185,32 @@ pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     k.finish()
 }
 
+/// Stage `align`: IK at each grasp, then the contact solver ([`hoiprior_core::contact`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Align;
+
+impl Stage for Align {
+    const NAME: &'static str = NAME;
+    const VERSION: &'static str = VERSION;
+    const SCOPE: Scope = Scope::Episode;
+    type Config = Config;
+    type Input<'a> = Input<'a>;
+    type Output = Output;
+    type Error = AlignError;
+
+    fn run_key(config: &Config, input: &Input<'_>) -> String {
+        run_key(config, input)
+    }
+
+    fn run(config: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, AlignError> {
+        run(config, input, reporter)
+    }
+}
+
 /// Run the stage: IK at each grasp, then alignment. Grasps of the same object at the same
 /// frame by both hands share one offset: the first (left before right) decides it, the other is
 /// aligned with it fixed (and a `both_hands` info warning says so).
-pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, AlignError> {
+fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, AlignError> {
     cfg.validate()?;
     let ep = input.episode;
     let mut warnings = Vec::new();
@@ -897,7 +242,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
         }
         let ik = fit(model, &t, &IkConfig::default());
         let object =
-            Solid::new(&g.mesh, g.world_from_object).map_err(|e| AlignError::Object { uid: g.uid.clone(), reason: e.to_string() })?;
+            Solid::new(&g.mesh, g.world_from_object).map_err(|e| ContactError::Object { uid: g.uid.clone(), reason: e.to_string() })?;
         if !object.watertight() {
             warnings.push(WARN.make(
                 Severity::Warning,
@@ -911,7 +256,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
         let fixed = decided.get(&key).copied();
         // Two hands on one object at one frame: the second keeps the first's offset.
         let mut r = align_grasp(cfg, model, &ik.pose, &object, fixed).map_err(|e| match e {
-            AlignError::Object { reason, .. } => AlignError::Object { uid: g.uid.clone(), reason },
+            ContactError::Object { reason, .. } => ContactError::Object { uid: g.uid.clone(), reason },
             e => e,
         })?;
         r.ik_frames = ik_frames;
@@ -961,17 +306,6 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
         reporter.report(w.clone());
     }
     Ok(Output { grasps, warnings })
-}
-
-/// Metrics in the report's units (cm, cm³).
-pub fn grasp_metrics(m: &HandObjectMetrics) -> GraspMetrics {
-    GraspMetrics {
-        penetration_depth_cm: 100.0 * m.penetration_depth_m,
-        intersection_volume_cm3: 1e6 * m.intersection_volume_m3,
-        contact_ratio: m.contact_ratio,
-        fingerpads_in_contact: m.fingerpads_in_contact.clone(),
-        fingerpad_distance_cm: m.fingerpad_distance_m.iter().map(|(k, v)| (k.clone(), 100.0 * v)).collect(),
-    }
 }
 
 impl Output {
@@ -1050,7 +384,11 @@ pub fn episode_grasp(episode: &Episode, meshes: &[(String, TriMesh)], hand: Side
 mod tests {
     use super::*;
     use crate::eval::perturbed_grasp;
+    use hoiprior_core::contact::solve::Problem;
+    use hoiprior_core::contact::{GripSearch, coarse_offset_reference};
+    use hoiprior_core::hand::ik::IkTargets;
     use hoiprior_core::hand::open::open_hand_cached;
+    use hoiprior_schemas::NUM_KEYPOINTS;
 
     fn keypoint_error(t: &IkTargets, truth: &[[f64; 3]]) -> f64 {
         t.keypoints.iter().zip(truth).map(|(k, p)| (k.unwrap() - Vector3::from(*p)).norm()).sum::<f64>() / NUM_KEYPOINTS as f64

@@ -2,7 +2,14 @@
 //! to the tracked (noisy) keypoints; degenerate inputs.
 
 use hoiprior_align::eval::{evaluate, perturbation};
-use hoiprior_align::{Config, GraspObject, Input, run};
+use hoiprior_align::{Align, AlignError, Config, GraspObject, Input, Output};
+use hoiprior_core::stage::{Reporter, Stage};
+
+/// The stage through its contract.
+fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, AlignError> {
+    let mut input = Input { episode: input.episode, left: input.left, right: input.right, grasps: input.grasps.clone() };
+    Align::run(cfg, &mut input, reporter)
+}
 use hoiprior_core::frames::iso_from_pose;
 use hoiprior_core::hand::HandPose;
 use hoiprior_core::hand::ik::{IkConfig, fit};
@@ -26,7 +33,7 @@ fn grasp(ep: &SynthEpisode) -> (usize, HandPose, HandPose, TriMesh, Isometry3<f6
     let t = &ep.truth;
     let frame = t.transitions["right"][0];
     let hand = open_hand_cached(Side::Right);
-    let (targets, _) = hoiprior_align::grasp_targets(&Config::default(), &ep.loaded.episode, Side::Right, frame).unwrap();
+    let (targets, _) = hoiprior_core::contact::grasp_targets(&Config::default(), &ep.loaded.episode, Side::Right, frame).unwrap();
     let ik = fit(hand, &targets, &IkConfig::default());
     (frame, ik.pose, t.hand_poses["right"][frame].pose(), kind(ep).mesh(), iso_from_pose(&t.object_poses[&t.target][frame]))
 }
@@ -201,9 +208,10 @@ fn a_grasp_that_holds_as_given_is_polished_not_slid() {
     let given = pose * nalgebra::Translation3::new(-0.009, 0.0, 0.0);
     let object = hoiprior_core::metrics::Solid::new(&mesh, given).unwrap();
     let along = |offset: &Vector3<f64>| given.rotation.inverse_transform_vector(offset).x;
-    let polished = hoiprior_align::align_grasp(&Config::default(), hand, &ik, &object, None).unwrap();
+    let polished = hoiprior_core::contact::align_grasp(&Config::default(), hand, &ik, &object, None).unwrap();
     let searched =
-        hoiprior_align::align_grasp(&Config { polish_max_penetration_m: -1.0, ..Config::default() }, hand, &ik, &object, None).unwrap();
+        hoiprior_core::contact::align_grasp(&Config { polish_max_penetration_m: -1.0, ..Config::default() }, hand, &ik, &object, None)
+            .unwrap();
     assert!(polished.before.fingerpads_in_contact.len() >= 2 && polished.before.penetration_depth_m <= 0.002);
     assert!(along(&polished.offset).abs() < 0.005, "slid {:?}", polished.offset);
     assert!(polished.after.penetration_depth_m < 0.002, "penetration {}", polished.after.penetration_depth_m);

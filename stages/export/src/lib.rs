@@ -1,54 +1,32 @@
 //! # hoiprior-export — stage `export`
 //!
-//! Turns propagated grasps into the **prior dataset**: one HDF5 per episode in an EgoDex-style
-//! layout (`task/N.hdf5`) with the FlowHOI representation of each grasp, a manifest, and
-//! `meta/info.json`. Also the Rust reader of those files.
+//! Turns propagated grasps into one episode of the **prior dataset**, in the layout of
+//! [`hoiprior_datasets::prior`] (EgoDex-style HDF5 with the FlowHOI representation of each grasp).
 //!
 //! * Input ([`Input`]): the episode, the hand model, the propagated grasps (stage `propagate`)
 //!   with their object meshes, and the provenance (source hash, stage versions, run keys).
 //! * Output ([`PriorEpisode`]): every array of the file, typed ([`Array`]), built by the pure
-//!   [`run`]; [`write`] stores it (temporary file, then rename), [`read`] loads it back with the
-//!   schema version checked, [`dataset`] adds it to a dataset folder (manifest row, info, split).
+//!   [`run`]; [`hoiprior_datasets::prior`] writes it, reads it back and adds it to a dataset
+//!   folder (manifest row, info, split).
 //! * Does not: align or propagate (earlier stages), train (generators), or decide quality gates
 //!   (QA); the manifest carries the figures QA reads.
-//!
-//! The file (all lengths in metres, world frame z up, our conventions):
-//! ```text
-//! /                       attrs: llm_description (the instruction), llm_* / task / environment
-//!                         copied from the source where it has them, fps, episode_id,
-//!                         hoiprior_format, hoiprior_schema_version, conventions, provenance (JSON)
-//! /transforms/camera      N×4×4 float32 T_world_from_camera (OpenCV axes), row-major
-//! /transforms/<joint>     N×4×4 tracked joints, EgoDex names (rightIndexFingerTip, ...): the
-//!                         keypoint and the source's joint rotation (else the wrist's)
-//! /confidences/<joint>    N tracked confidence (0 where the source had no keypoint)
-//! /hoi/<side>/            attrs: object, object_name, transition_frame, release_frame,
-//!                         release_source, window_start, window, object_motion, quality (JSON),
-//!                         propagate_report (JSON: per-frame metrics)
-//! /hoi/<side>/full/*      the fields of `PRIOR_FIELDS`, N frames
-//! /hoi/<side>/grasp/*     the same for the grasp window: W frames ending at the transition,
-//!                         padded at the start (valid = 0) when the episode is shorter
-//! /hoi/<side>/object/*    vertices V×3, faces F×3 (uint32), bps B, bps_basis B×3, bps_centre 3
-//! ```
-
-pub mod dataset;
-mod hdf;
 
 use hoiprior_core::frames::{iso_from_pose, rotation_6d};
 use hoiprior_core::hand::HandModel;
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::metrics::{HandObjectMetrics, Solid};
-use hoiprior_core::rng::Lcg;
-use hoiprior_core::stage::{Reporter, RunKey, Warn};
-use hoiprior_propagate::Output as Propagated;
+use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage, Warn};
+use hoiprior_datasets::prior::{
+    Array, Data, PriorEpisode, PriorError, PriorGrasp, Propagated, bps_basis, bps_encode, qa_metrics, sanitize,
+};
 use hoiprior_schemas::prior::{GraspQuality, Phase, PropagateReport, Provenance};
 use hoiprior_schemas::stage::Severity;
 use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION, Side};
 use nalgebra::{Isometry3, Point3, Vector3};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 
-pub use hdf::{read, read_grasp, write};
+/// The stage's config: the prior's layout settings.
+pub use hoiprior_datasets::prior::PriorConfig as Config;
 
 /// Stage name (provenance, run keys).
 pub const NAME: &str = "export";
@@ -56,160 +34,6 @@ pub const NAME: &str = "export";
 pub const VERSION: &str = "1.0.0";
 
 const WARN: Warn = Warn { stage: NAME };
-
-/// Stage settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Config {
-    /// Grasp-window length in frames (FlowHOI: 50).
-    pub window_frames: usize,
-    /// Basis points of the object encoding.
-    pub bps_points: usize,
-    /// Radius of the ball the basis points are drawn in (m), around the object's box centre.
-    pub bps_radius_m: f64,
-    /// Seed of the basis (fixed: every file of a dataset shares one basis).
-    pub bps_seed: u64,
-    /// Split fractions by the hash of `task/object` (the rest is `test`).
-    pub train_fraction: f64,
-    pub val_fraction: f64,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Config { window_frames: 50, bps_points: 1024, bps_radius_m: 0.15, bps_seed: 7, train_fraction: 0.8, val_fraction: 0.1 }
-    }
-}
-
-impl Config {
-    pub fn validate(&self) -> Result<(), ExportError> {
-        let bad = |m: String| Err(ExportError::Config(m));
-        if self.window_frames == 0 || self.bps_points == 0 {
-            return bad("window_frames and bps_points must be at least 1".into());
-        }
-        if !(self.bps_radius_m.is_finite() && self.bps_radius_m > 0.0) {
-            return bad(format!("bps_radius_m must be > 0 (got {})", self.bps_radius_m));
-        }
-        let (t, v) = (self.train_fraction, self.val_fraction);
-        if !(0.0..=1.0).contains(&t) || !(0.0..=1.0).contains(&v) || t + v > 1.0 + 1e-12 {
-            return bad(format!("split fractions must lie in [0, 1] and sum to at most 1 (train {t}, val {v})"));
-        }
-        Ok(())
-    }
-}
-
-/// Parse a JSON config (unknown fields refused).
-pub fn config_from_json(text: &str) -> Result<Config, ExportError> {
-    let c: Config = serde_json::from_str(text).map_err(|e| ExportError::Config(e.to_string()))?;
-    c.validate()?;
-    Ok(c)
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum ExportError {
-    #[error("export config: {0}")]
-    Config(String),
-    #[error("episode {episode}: {reason}")]
-    Episode { episode: String, reason: String },
-    /// A prior file that cannot be read or written (the path first).
-    #[error("{path}: {reason}")]
-    File { path: PathBuf, reason: String },
-    /// Written by a different major schema version.
-    #[error("{path}: written with prior schema {found}, this reader reads {expected}.x; re-export it or use a matching hoiprior")]
-    SchemaVersion { path: PathBuf, found: String, expected: String },
-}
-
-impl ExportError {
-    pub(crate) fn file(path: &Path, reason: impl std::fmt::Display) -> Self {
-        ExportError::File { path: path.into(), reason: reason.to_string() }
-    }
-}
-
-/// Typed values of one array.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Data {
-    F32(Vec<f32>),
-    U8(Vec<u8>),
-    U32(Vec<u32>),
-    I64(Vec<i64>),
-}
-
-impl Data {
-    pub fn len(&self) -> usize {
-        match self {
-            Data::F32(v) => v.len(),
-            Data::U8(v) => v.len(),
-            Data::U32(v) => v.len(),
-            Data::I64(v) => v.len(),
-        }
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
-/// An n-dimensional array (row-major).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Array {
-    pub shape: Vec<usize>,
-    pub data: Data,
-}
-
-impl Array {
-    pub fn f32(shape: Vec<usize>, v: Vec<f32>) -> Self {
-        debug_assert_eq!(shape.iter().product::<usize>(), v.len());
-        Array { shape, data: Data::F32(v) }
-    }
-    pub fn f32_values(&self) -> Option<&[f32]> {
-        match &self.data {
-            Data::F32(v) => Some(v),
-            _ => None,
-        }
-    }
-}
-
-/// One exported grasp.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PriorGrasp {
-    pub hand: Side,
-    pub object: String,
-    pub object_name: String,
-    pub transition_frame: usize,
-    pub release_frame: usize,
-    pub release_source: String,
-    pub window_start: usize,
-    pub window: usize,
-    pub object_motion: String,
-    pub quality: GraspQuality,
-    pub report: PropagateReport,
-    /// `full` and `grasp` parts: field name → array (frame axis first).
-    pub full: BTreeMap<String, Array>,
-    pub grasp: BTreeMap<String, Array>,
-    /// vertices, faces, bps, bps_basis, bps_centre.
-    pub object_arrays: BTreeMap<String, Array>,
-}
-
-/// Everything one prior file holds.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PriorEpisode {
-    pub id: String,
-    pub schema_version: String,
-    pub fps: f64,
-    /// Root string attributes (EgoDex `llm_*`, `task`, `environment`), sorted.
-    pub attrs: BTreeMap<String, String>,
-    pub provenance: Provenance,
-    /// `camera` and the tracked joints (N×4×4).
-    pub transforms: BTreeMap<String, Array>,
-    /// Tracked joints' confidence (N).
-    pub confidences: BTreeMap<String, Array>,
-    pub grasps: Vec<PriorGrasp>,
-}
-
-impl PriorEpisode {
-    /// The dataset task (`task` attribute).
-    pub fn task(&self) -> &str {
-        self.attrs.get("task").map(String::as_str).unwrap_or("unknown")
-    }
-}
 
 /// One grasp to export.
 #[derive(Debug)]
@@ -224,14 +48,19 @@ pub struct GraspInput<'a> {
     pub align_metrics: Option<(HandObjectMetrics, HandObjectMetrics)>,
 }
 
-/// Metrics in the report units (cm, cm³).
-pub fn qa_metrics(m: &HandObjectMetrics) -> hoiprior_schemas::qa::QaMetrics {
-    hoiprior_schemas::qa::QaMetrics {
-        penetration_depth_cm: 100.0 * m.penetration_depth_m,
-        intersection_volume_cm3: 1e6 * m.intersection_volume_m3,
-        contact_ratio: m.contact_ratio,
-        fingerpads_in_contact: m.fingerpads_in_contact.clone(),
-    }
+/// Errors of stage `export`.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// A config or prior-format error (the setting or path first).
+    #[error(transparent)]
+    Prior(#[from] PriorError),
+    #[error("episode {episode}: {reason}")]
+    Episode { episode: String, reason: String },
+}
+
+/// Parse a JSON config (unknown fields refused).
+pub fn config_from_json(text: &str) -> Result<Config, ExportError> {
+    Ok(hoiprior_datasets::prior::config_from_json(text)?)
 }
 
 /// Stage input.
@@ -249,31 +78,8 @@ pub struct Input<'a> {
 /// EgoDex adapter's table.
 pub use hoiprior_datasets::egodex::ARKIT_JOINTS as EGODEX_JOINTS;
 
-/// The basis point set: `points` uniform in a ball of `radius` (seeded, the same on every
-/// machine).
-pub fn bps_basis(points: usize, radius: f64, seed: u64) -> Vec<Vector3<f64>> {
-    let mut rng = Lcg::new(seed);
-    let mut out = Vec::with_capacity(points);
-    while out.len() < points {
-        let p = Vector3::new(rng.centered(), rng.centered(), rng.centered());
-        if p.norm_squared() <= 1.0 {
-            out.push(p * radius);
-        }
-    }
-    out
-}
-
-/// BPS encoding of `mesh` (object frame; `solid` its solid, built once by the caller): per basis
-/// point (around the bounding-box centre) the distance to the surface. Returns the encoding and
-/// the centre.
-pub fn bps_encode(solid: &Solid, mesh: &TriMesh, basis: &[Vector3<f64>]) -> Result<(Vec<f64>, Vector3<f64>), String> {
-    let (lo, hi) = mesh.bbox().ok_or("the object mesh is empty")?;
-    let centre = (Vector3::from(lo) + Vector3::from(hi)) / 2.0;
-    Ok((basis.iter().map(|b| solid.query(&(centre + b)).distance.abs()).collect(), centre))
-}
-
 /// The run key of an export: config, stage version, and the propagate run keys of its grasps.
-pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
+fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     let mut k = RunKey::new(NAME, VERSION, cfg);
     k.bytes(input.episode.meta.id.as_bytes());
     k.bytes(input.provenance.source_sha256.as_bytes());
@@ -447,14 +253,30 @@ pub fn task_of(ep: &Episode) -> String {
     ep.meta.source.as_str().to_string()
 }
 
-/// A file-name-safe version of `s` (letters, digits, `-`, `_`, `.`; others become `_`).
-pub fn sanitize(s: &str) -> String {
-    let t: String = s.chars().map(|c| if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') { c } else { '_' }).collect();
-    if t.is_empty() || t.starts_with('.') { format!("_{t}") } else { t }
+/// Stage `export`: the prior file of one episode (pure: [`hoiprior_datasets::prior`] writes it).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Export;
+
+impl Stage for Export {
+    const NAME: &'static str = NAME;
+    const VERSION: &'static str = VERSION;
+    const SCOPE: Scope = Scope::Episode;
+    type Config = Config;
+    type Input<'a> = Input<'a>;
+    type Output = PriorEpisode;
+    type Error = ExportError;
+
+    fn run_key(config: &Config, input: &Input<'_>) -> String {
+        run_key(config, input)
+    }
+
+    fn run(config: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> Result<PriorEpisode, ExportError> {
+        run(config, input, reporter)
+    }
 }
 
 /// Build the prior file of one episode (pure: nothing is written).
-pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<PriorEpisode, ExportError> {
+fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<PriorEpisode, ExportError> {
     cfg.validate()?;
     let ep = input.episode;
     let err = |reason: String| ExportError::Episode { episode: ep.meta.id.clone(), reason };
@@ -559,14 +381,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn basis_is_seeded_and_inside_the_ball() {
-        let a = bps_basis(256, 0.15, 7);
-        assert_eq!(a, bps_basis(256, 0.15, 7));
-        assert_ne!(a, bps_basis(256, 0.15, 8));
-        assert!(a.iter().all(|p| p.norm() <= 0.15));
-    }
-
-    #[test]
     fn window_pads_before_the_first_frame() {
         let mut full = BTreeMap::new();
         full.insert("x".to_string(), Array::f32(vec![4, 2], (0..8).map(|v| v as f32).collect()));
@@ -575,18 +389,5 @@ mod tests {
         assert_eq!(w["x"].shape, vec![5, 2]);
         assert_eq!(w["x"].f32_values().unwrap(), &[0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
         assert_eq!(w["valid"].data, Data::U8(vec![0, 0, 1, 1, 1]));
-    }
-
-    #[test]
-    fn splits_are_stable_and_proportional() {
-        let cfg = Config::default();
-        let counts = (0..2000).map(|i| dataset::split_of(&format!("task{i}/mug"), &cfg)).fold([0usize; 3], |mut c, s| {
-            c[["train", "val", "test"].iter().position(|x| *x == s).unwrap()] += 1;
-            c
-        });
-        assert!((1500..1700).contains(&counts[0]) && (140..260).contains(&counts[1]), "{counts:?}");
-        assert_eq!(dataset::split_of("pick/mug", &cfg), dataset::split_of("pick/mug", &cfg));
-        assert_eq!(sanitize("a b/c"), "a_b_c");
-        assert!(config_from_json(r#"{"train_fraction": 0.9, "val_fraction": 0.2}"#).is_err());
     }
 }

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The whole file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     pub data: DataConfig,
@@ -23,7 +23,7 @@ pub struct TrainConfig {
     pub sns: SnsConfig,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {
     /// The prior dataset (from `hoi run` / `hoi export`).
@@ -44,7 +44,7 @@ fn default_train_splits() -> Vec<String> {
 /// Intent labels from the instruction: the first intent (in `names` order) one of whose
 /// keywords the lower-cased instruction contains, else `default`. EgoDex has no intent labels;
 /// these rules make them from `llm_description` and are saved with the checkpoint.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct IntentRules {
     pub names: Vec<String>,
@@ -94,7 +94,7 @@ impl IntentRules {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrainSettings {
     /// Which models to train, of `flow`, `ddpm`, `sns`.
@@ -118,7 +118,7 @@ fn default_every() -> usize {
 }
 
 /// The FlowHOI grasp generator.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct FlowConfig {
     pub steps: usize,
@@ -152,7 +152,7 @@ impl Default for FlowConfig {
 }
 
 /// The distribution of the flow path's time t in training (t = 0 noise, t = 1 data).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum FlowTime {
     /// t uniform in [0, 1).
@@ -180,7 +180,7 @@ pub fn flow_input_scale(input_scaling: bool, t: f32) -> f32 {
 }
 
 /// The DDPM baseline on the flow model's representation and conditioning.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdpmConfig {
     pub steps: usize,
@@ -199,7 +199,7 @@ impl Default for DdpmConfig {
 }
 
 /// SNS-Grasp.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SnsConfig {
     pub steps: usize,

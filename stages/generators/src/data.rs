@@ -9,7 +9,7 @@ use crate::repr::{FRAME_DIM, GRASP_DIM, frame_of, grasp_of};
 use crate::{GenError, IntentRules};
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_export::{Array, Data};
+use hoiprior_datasets::prior::{Array, Data};
 use hoiprior_schemas::Side;
 use nalgebra::{Isometry3, Translation3, Vector3};
 use sha2::Digest as _;
@@ -75,7 +75,7 @@ pub fn hand_point_ids(model: &dyn HandModel) -> Vec<u32> {
 
 /// Read the grasps of one prior file.
 pub fn read_file(path: &Path, split: &str, rules: &IntentRules) -> Result<Vec<Sample>, GenError> {
-    let ep = hoiprior_export::read(path).map_err(|e| GenError::data(path, e.to_string()))?;
+    let ep = hoiprior_datasets::prior::read(path).map_err(|e| GenError::data(path, e.to_string()))?;
     let instruction = ep.attrs.get("llm_description").cloned().unwrap_or_default();
     let intent = rules.intent_of(&instruction);
     let mut out = Vec::new();
@@ -119,7 +119,7 @@ pub fn read_file(path: &Path, split: &str, rules: &IntentRules) -> Result<Vec<Sa
             window.extend(frame_of(&pose_at(f.max(first)), &world_from_object));
         }
         let pose = pose_at(last);
-        let mesh = hoiprior_qa::object_mesh(g).ok_or_else(|| GenError::data(path, "object mesh missing"))?;
+        let mesh = hoiprior_datasets::prior::object_mesh(g).ok_or_else(|| GenError::data(path, "object mesh missing"))?;
         let bps = f32s(field(&g.object_arrays, "bps", path)?, path, "bps")?.to_vec();
         out.push(Sample {
             episode: ep.id.clone(),
@@ -146,7 +146,7 @@ pub fn read_file(path: &Path, split: &str, rules: &IntentRules) -> Result<Vec<Sa
 /// The samples of a dataset's `splits` (all when empty), sorted by episode and hand, and the
 /// files that could not be read (path: reason) — one bad file does not stop training.
 pub fn load(root: &Path, splits: &[&str], rules: &IntentRules) -> Result<(Vec<Sample>, Vec<String>), GenError> {
-    let rows = hoiprior_export::dataset::read_manifest(root).map_err(|e| GenError::data(root, e.to_string()))?;
+    let rows = hoiprior_datasets::prior::dataset::read_manifest(root).map_err(|e| GenError::data(root, e.to_string()))?;
     let mut out = Vec::new();
     let mut skipped = Vec::new();
     for row in rows {
@@ -167,11 +167,11 @@ pub fn load(root: &Path, splits: &[&str], rules: &IntentRules) -> Result<(Vec<Sa
 /// manifest order (the checkpoint records it; validation warns when it differs).
 pub fn dataset_hash(root: &Path) -> Result<String, GenError> {
     let mut h = sha2::Sha256::new();
-    for f in [hoiprior_export::dataset::MANIFEST, hoiprior_export::dataset::INFO] {
+    for f in [hoiprior_datasets::prior::dataset::MANIFEST, hoiprior_datasets::prior::dataset::INFO] {
         let p = root.join(f);
         h.update(std::fs::read(&p).map_err(|e| GenError::data(&p, format!("cannot read: {e}")))?);
     }
-    let rows = hoiprior_export::dataset::read_manifest(root).map_err(|e| GenError::data(root, e.to_string()))?;
+    let rows = hoiprior_datasets::prior::dataset::read_manifest(root).map_err(|e| GenError::data(root, e.to_string()))?;
     for row in rows {
         let p = root.join(&row.file);
         h.update(row.file.as_bytes());

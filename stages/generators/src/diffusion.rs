@@ -33,7 +33,7 @@ pub struct Condition {
 }
 
 /// What a DDPM network predicts.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Prediction {
     /// The clean sample x₀.

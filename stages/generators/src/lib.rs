@@ -31,6 +31,12 @@ pub mod text;
 pub mod train;
 
 pub use config::{IntentRules, TrainConfig};
+pub use run::{Train, TrainInput};
+
+/// Stage name (run keys, provenance).
+pub const NAME: &str = "generators";
+/// Stage version: bump when trained models change for the same config and dataset.
+pub const VERSION: &str = "1.0.0";
 
 /// Errors of the generators stage; messages start with the path involved.
 #[derive(Debug, thiserror::Error)]

@@ -13,6 +13,7 @@ use crate::train::{self, CheckpointMeta, FORMAT, Tables};
 use hoiprior_core::hand::{HandModel, HandPose};
 use hoiprior_core::metrics::MetricsConfig;
 use hoiprior_core::sim::SimConfig;
+use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -69,9 +70,53 @@ pub struct TrainSummary {
     pub resumed: bool,
 }
 
-/// Train (or resume) the models of the config at `config_path`.
+/// Train (or resume) the models of the config at `config_path` (paths in it are relative to
+/// the file), through [`Train`].
 pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainSummary, GenError> {
     let cfg = TrainConfig::load(config_path)?;
+    Train::run(&cfg, &mut TrainInput { progress }, &mut hoiprior_core::stage::Collect::default())
+}
+
+/// What training reads besides its config (which names the dataset and the checkpoint folder):
+/// where progress goes.
+pub struct TrainInput<'a> {
+    pub progress: train::Progress<'a>,
+}
+
+impl std::fmt::Debug for TrainInput<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TrainInput").finish_non_exhaustive()
+    }
+}
+
+/// Stage `generators`: train (or resume) the grasp generators on a whole prior dataset
+/// ([`Scope::Dataset`]). Training is resumable, so the checkpoint folder of the config is both
+/// read and written; its output is the summary of what was trained.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Train;
+
+impl Stage for Train {
+    const NAME: &'static str = crate::NAME;
+    const VERSION: &'static str = crate::VERSION;
+    const SCOPE: Scope = Scope::Dataset;
+    type Config = TrainConfig;
+    type Input<'a> = TrainInput<'a>;
+    type Output = TrainSummary;
+    type Error = GenError;
+
+    /// Stage, version, config and the dataset's hash.
+    fn run_key(config: &TrainConfig, _input: &TrainInput<'_>) -> String {
+        let mut k = RunKey::new(crate::NAME, crate::VERSION, config);
+        k.bytes(data::dataset_hash(&config.data.dataset).unwrap_or_default().as_bytes());
+        k.finish()
+    }
+
+    fn run(config: &TrainConfig, input: &mut TrainInput<'_>, _reporter: &mut dyn Reporter) -> Result<TrainSummary, GenError> {
+        train_with(config, &mut *input.progress)
+    }
+}
+
+fn train_with(cfg: &TrainConfig, progress: train::Progress<'_>) -> Result<TrainSummary, GenError> {
     let dir = cfg.train.out.clone();
     std::fs::create_dir_all(&dir).map_err(|e| GenError::checkpoint(&dir, format!("cannot create: {e}")))?;
     let splits: Vec<&str> = cfg.data.train_splits.iter().map(String::as_str).collect();
@@ -97,7 +142,7 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
                 c.train.out = Default::default();
                 c
             };
-            if strip(&m.config) != strip(&cfg) {
+            if strip(&m.config) != strip(cfg) {
                 return Err(GenError::checkpoint(
                     &dir,
                     "was trained with a different config (only models and step counts may change on resume): use another train.out",
@@ -127,7 +172,7 @@ pub fn train(config_path: &Path, progress: train::Progress<'_>) -> Result<TrainS
                 dataset_hash: hash.clone(),
                 window: samples[0].valid.len(),
                 bps: samples[0].bps.len(),
-                bps_basis: hoiprior_export::dataset::read_info(&cfg.data.dataset)
+                bps_basis: hoiprior_datasets::prior::dataset::read_info(&cfg.data.dataset)
                     .map_err(|e| GenError::data(&cfg.data.dataset, e.to_string()))?
                     .bps,
                 intents: cfg.intents.clone(),
@@ -313,8 +358,8 @@ pub fn object_pose(p: &HandPose, world_from_object: &Isometry3<f64>) -> HandPose
 /// Refine an object-frame pose with the alignment solver (object fixed at the origin, hand
 /// corrected); left as is when the solver finds no contact to make.
 pub fn refine_pose(g: &Generators, p: &mut HandPose, object: &hoiprior_core::metrics::Solid) {
-    let cfg = hoiprior_align::Config::default();
-    if let Ok(r) = hoiprior_align::align_grasp(&cfg, &g.hand, p, object, Some(nalgebra::Vector3::zeros()))
+    let cfg = hoiprior_core::contact::Config::default();
+    if let Ok(r) = hoiprior_core::contact::align_grasp(&cfg, &g.hand, p, object, Some(nalgebra::Vector3::zeros()))
         && r.aligned
     {
         *p = r.pose;

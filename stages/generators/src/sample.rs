@@ -43,9 +43,9 @@ pub struct Sampled {
 /// Sample grasps of `mesh` (object frame) from the checkpoint's models.
 pub fn sample(g: &Generators, mesh: &TriMesh, mesh_path: &Path, req: &SampleRequest) -> Result<Sampled, GenError> {
     let info = &g.meta.bps_basis;
-    let basis = hoiprior_export::bps_basis(info.points, info.radius_m, info.seed);
+    let basis = hoiprior_datasets::prior::bps_basis(info.points, info.radius_m, info.seed);
     let solid = Solid::new(mesh, Isometry3::identity()).map_err(|e| GenError::data(mesh_path, e.to_string()))?;
-    let (bps, _) = hoiprior_export::bps_encode(&solid, mesh, &basis).map_err(|e| GenError::data(mesh_path, e))?;
+    let (bps, _) = hoiprior_datasets::prior::bps_encode(&solid, mesh, &basis).map_err(|e| GenError::data(mesh_path, e))?;
     let bps: Vec<f32> = bps.iter().map(|v| *v as f32).collect();
     let intent = match &req.intent {
         Some(name) => g

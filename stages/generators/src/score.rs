@@ -1,5 +1,5 @@
 //! Scoring generated grasps with the metric code QA uses (`core::metrics::hand_object` and the
-//! simulation of `hoiprior_qa::simulate`), and the summary figures of a validation run.
+//! simulation of `hoiprior_core::sim::simulate_grasp`), and the summary figures of a validation run.
 
 use crate::data::Sample;
 use hoiprior_core::hand::{HandPose, SkinnedHand};
@@ -36,7 +36,8 @@ pub fn score_pose(
     let verts = model.vertices(pose);
     let m = hand_object(&verts, model.faces(), model.fingerpads(), &solid, metrics).map_err(|e| e.to_string())?;
     let hand_mesh = TriMesh { vertices: verts.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: model.faces().to_vec() };
-    let s = hoiprior_qa::simulate(&hand_mesh, parts, &sample.mesh, &sample.world_from_object, sim).map_err(|e| e.to_string())?;
+    let s =
+        hoiprior_core::sim::simulate_grasp(&hand_mesh, parts, &sample.mesh, &sample.world_from_object, sim).map_err(|e| e.to_string())?;
     Ok(GraspScore {
         penetration_depth_cm: 100.0 * m.penetration_depth_m,
         intersection_volume_cm3: 1e6 * m.intersection_volume_m3,

@@ -517,10 +517,10 @@ pub fn curves_svg(meta: &CheckpointMeta) -> String {
             (format!("{k} log10 loss (every {} steps)", s.curve_every), s.curve.iter().map(|v| (*v as f64).max(1e-12).log10()).collect())
         })
         .collect();
-    let series: Vec<hoiprior_qa::plots::Series<'_>> = logs
+    let series: Vec<hoiprior_core::charts::Series<'_>> = logs
         .iter()
         .enumerate()
-        .map(|(i, (n, v))| hoiprior_qa::plots::Series { name: n, color: colors[i % colors.len()], values: v })
+        .map(|(i, (n, v))| hoiprior_core::charts::Series { name: n, color: colors[i % colors.len()], values: v })
         .collect();
-    hoiprior_qa::plots::timeline("training loss", &series, &[])
+    hoiprior_core::charts::timeline("training loss", &series, &[])
 }

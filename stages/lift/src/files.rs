@@ -3,9 +3,9 @@
 //! object frame), the fused points (PLY, world), the masks (PNG) and the fused depth (16-bit
 //! PNG, mm). Every file is written to a temporary name and renamed into place.
 
-use crate::{Config, Input, LiftError, LiftedObject, Output};
+use crate::{Config, Input, Lift, LiftError, LiftedObject, Output};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::{Reporter, Stage as _};
 use hoiprior_datasets::LoadedEpisode;
 use hoiprior_schemas::Side;
 use hoiprior_schemas::lift::LiftReport;
@@ -23,13 +23,14 @@ pub fn run_loaded(
     loaded: &LoadedEpisode,
     cfg: &Config,
     transitions: Vec<(Side, usize)>,
+    reporter: &mut dyn Reporter,
 ) -> Result<(Output, String), LiftError> {
     cfg.validate()?;
     let catalog = if cfg.mesh == "tsdf" || cfg.mesh.starts_with("python:") { Vec::new() } else { catalog(loaded, path)? };
     let mut frames = crate::source::open_frames(path, &loaded.episode)?;
     let mut input = Input { episode: &loaded.episode, frames: frames.as_mut(), transitions, catalog };
-    let key = crate::run_key(cfg, &input);
-    let out = crate::run(cfg, &mut input, &mut Collect::default())?;
+    let key = Lift::run_key(cfg, &input);
+    let out = Lift::run(cfg, &mut input, reporter)?;
     Ok((out, key))
 }
 

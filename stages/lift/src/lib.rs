@@ -35,6 +35,7 @@
 //! Everything is in metres, in the world frame of the episode (z up), through
 //! `T_world_from_camera`.
 
+mod contract;
 pub mod depth;
 pub mod files;
 pub mod geometry;
@@ -47,6 +48,8 @@ pub mod register;
 pub mod silhouette;
 pub mod source;
 pub mod tsdf;
+
+pub use contract::Lift;
 
 use geometry::{Pinhole, Plane, hand_segments, plane_frame, pt, ransac_plane};
 use hoiprior_core::frames::{iso_from_pose, pose_from_iso};
@@ -104,7 +107,7 @@ pub enum LiftError {
 }
 
 /// How the mesh is made.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Completion {
     /// Revolve when the observed surface is rotationally symmetric, extrude otherwise.
@@ -117,7 +120,7 @@ pub enum Completion {
 }
 
 /// Stage settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// Depth provider: `auto` (depth channel, else multi-view stereo), `channel`, `mvs`, or

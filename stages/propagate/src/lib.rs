@@ -28,16 +28,19 @@
 //! penetrates the object deeper than `repair_threshold_m` is pushed out by the align solver
 //! (penetration hinge, closeness to the frame's keypoints, prior; object fixed).
 
-use hoiprior_align::solve::{Problem, pose_of};
+use hoiprior_core::contact::solve::{Problem, pose_of};
+use hoiprior_datasets::prior::PropagatedFrame as Frame;
+
 use hoiprior_core::frames::{pose_from_iso, rigid_fit};
 use hoiprior_core::hand::ik::{IkConfig, fit_sequence};
 use hoiprior_core::hand::{HandModel, HandPose};
-use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object};
-use hoiprior_core::stage::{Reporter, RunKey, Warn};
+use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage, Warn};
+/// The stage's input grasp and its output record (shared with `export` through `datasets`).
+pub use hoiprior_datasets::prior::{AlignedGrasp, Propagated as Output};
 use hoiprior_schemas::prior::{FrameMetrics, Phase, PropagateReport};
-use hoiprior_schemas::stage::{Severity, StageWarning};
-use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION, Side};
+use hoiprior_schemas::stage::Severity;
+use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -58,7 +61,7 @@ const WARN: Warn = Warn { stage: NAME };
 const PALM: [usize; 6] = [0, 1, 5, 9, 13, 17];
 
 /// Where the object's poses through manipulation come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ObjectMotion {
     /// The source's object poses when it has them at the transition, else [`ObjectMotion::Hand`].
@@ -70,7 +73,7 @@ pub enum ObjectMotion {
 }
 
 /// Stage settings (lengths in metres, times in seconds).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// Grasp-window length in frames, ending at the transition (FlowHOI: 50); the correction
@@ -96,7 +99,7 @@ pub struct Config {
     /// Frames penetrating deeper than this are pushed out.
     pub repair_threshold_m: f64,
     /// Solver settings of the repair (the align solver; nothing is attracted).
-    pub repair: hoiprior_align::Config,
+    pub repair: hoiprior_core::contact::Config,
     /// Contact threshold and voxel pitch of the per-frame metrics.
     pub metrics: MetricsConfig,
 }
@@ -115,7 +118,7 @@ impl Default for Config {
             fade_out_s: 0.3,
             object_motion: ObjectMotion::Auto,
             repair_threshold_m: 0.002,
-            repair: hoiprior_align::Config { max_iterations: 15, ..hoiprior_align::Config::default() },
+            repair: hoiprior_core::contact::Config { max_iterations: 15, ..hoiprior_core::contact::Config::default() },
             metrics: MetricsConfig::default(),
         }
     }
@@ -168,25 +171,6 @@ pub enum PropagateError {
     Object { uid: String, reason: String },
 }
 
-/// The aligned grasp to propagate (stage `align`'s result).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct AlignedGrasp {
-    pub hand: Side,
-    /// The transition frame.
-    pub frame: usize,
-    pub uid: String,
-    /// Object mesh in its own frame.
-    pub mesh: TriMesh,
-    /// Aligned `T_world_from_object` (the offset applied).
-    pub world_from_object: Isometry3<f64>,
-    /// The align offset (world translation applied to the object).
-    pub offset: Vector3<f64>,
-    /// Aligned hand pose at the transition.
-    pub pose: HandPose,
-    /// Fingerpads align attracted (the gripping digits).
-    pub attracted: Vec<String>,
-}
-
 /// Stage input.
 #[derive(Debug)]
 pub struct Input<'a> {
@@ -194,31 +178,6 @@ pub struct Input<'a> {
     /// Hand model of the grasping side.
     pub model: &'a dyn HandModel,
     pub grasp: AlignedGrasp,
-}
-
-/// One propagated frame.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Frame {
-    pub pose: HandPose,
-    pub world_from_object: Isometry3<f64>,
-    pub phase: Phase,
-    pub repaired: bool,
-    pub metrics: HandObjectMetrics,
-}
-
-/// Stage output.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Output {
-    pub hand: Side,
-    pub uid: String,
-    pub frames: Vec<Frame>,
-    pub transition: usize,
-    /// First frame after the grip (`frames.len()` when held to the end).
-    pub release: usize,
-    pub release_source: String,
-    pub window_start: usize,
-    pub object_motion: String,
-    pub warnings: Vec<StageWarning>,
 }
 
 fn smoothstep(x: f64) -> f64 {
@@ -368,7 +327,7 @@ fn push_out(model: &dyn HandModel, pose: &HandPose, world_from_object: &Isometry
 }
 
 /// The run key: config, stage version, model, the grasp (frame, mesh, poses) and the track.
-pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
+fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     let g = &input.grasp;
     let mut k = RunKey::new(NAME, VERSION, cfg);
     k.bytes(input.episode.meta.id.as_bytes()).bytes(input.model.name().as_bytes());
@@ -394,7 +353,7 @@ pub fn run_key(cfg: &Config, input: &Input<'_>) -> String {
 }
 
 /// Run the stage.
-pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, PropagateError> {
+fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, PropagateError> {
     cfg.validate()?;
     let ep = input.episode;
     let g = &input.grasp;
@@ -409,7 +368,7 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
     }
     let mut warnings = Vec::new();
     let track = ep.hand(g.hand);
-    let targets: Vec<_> = track.iter().map(hoiprior_align::targets).collect();
+    let targets: Vec<_> = track.iter().map(hoiprior_core::contact::targets).collect();
 
     // The hand model through the whole track; unfitted frames hold the nearest fit.
     let fits = fit_sequence(model, &targets, ep.meta.fps.max(1.0), &IkConfig::default());
@@ -743,49 +702,68 @@ pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resu
     })
 }
 
-impl Output {
-    /// The `summary.json` record.
-    pub fn report(&self, episode: &Episode, cfg: &Config, run_key: String) -> PropagateReport {
-        let max_in = |phase: Phase| {
-            100.0 * self.frames.iter().filter(|f| f.phase == phase).map(|f| f.metrics.penetration_depth_m).fold(0.0, f64::max)
-        };
-        let approach = 100.0
-            * self.frames[..self.transition]
-                .iter()
-                .filter(|f| f.phase == Phase::Approach)
-                .map(|f| f.metrics.penetration_depth_m)
-                .fold(0.0, f64::max);
-        PropagateReport {
-            schema_version: SCHEMA_VERSION.to_string(),
-            episode: episode.meta.id.clone(),
-            stage_version: VERSION.to_string(),
-            run_key,
-            hand: self.hand,
-            object: self.uid.clone(),
-            transition_frame: self.transition,
-            release_frame: self.release,
-            release_source: self.release_source.to_string(),
-            window_start: self.window_start,
-            object_motion: self.object_motion.to_string(),
-            contact_threshold_m: cfg.metrics.contact_threshold_m,
-            repaired_frames: self.frames.iter().filter(|f| f.repaired).count(),
-            max_approach_penetration_cm: approach,
-            max_manipulation_penetration_cm: max_in(Phase::Manipulation),
-            frames: self
-                .frames
-                .iter()
-                .enumerate()
-                .map(|(i, f)| FrameMetrics {
-                    frame: i,
-                    phase: f.phase,
-                    penetration_depth_cm: 100.0 * f.metrics.penetration_depth_m,
-                    contact_ratio: f.metrics.contact_ratio,
-                    fingerpads_in_contact: f.metrics.fingerpads_in_contact.clone(),
-                    repaired: f.repaired,
-                })
-                .collect(),
-            warnings: self.warnings.clone(),
-        }
+/// Stage `propagate`: the aligned grasp carried through the whole episode.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Propagate;
+
+impl Stage for Propagate {
+    const NAME: &'static str = NAME;
+    const VERSION: &'static str = VERSION;
+    const SCOPE: Scope = Scope::Episode;
+    type Config = Config;
+    type Input<'a> = Input<'a>;
+    type Output = Output;
+    type Error = PropagateError;
+
+    fn run_key(config: &Config, input: &Input<'_>) -> String {
+        run_key(config, input)
+    }
+
+    fn run(config: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, PropagateError> {
+        run(config, input, reporter)
+    }
+}
+
+/// The `summary.json` record of one propagated grasp.
+pub fn report(output: &Output, episode: &Episode, cfg: &Config, run_key: String) -> PropagateReport {
+    let max_in =
+        |phase: Phase| 100.0 * output.frames.iter().filter(|f| f.phase == phase).map(|f| f.metrics.penetration_depth_m).fold(0.0, f64::max);
+    let approach = 100.0
+        * output.frames[..output.transition]
+            .iter()
+            .filter(|f| f.phase == Phase::Approach)
+            .map(|f| f.metrics.penetration_depth_m)
+            .fold(0.0, f64::max);
+    PropagateReport {
+        schema_version: SCHEMA_VERSION.to_string(),
+        episode: episode.meta.id.clone(),
+        stage_version: VERSION.to_string(),
+        run_key,
+        hand: output.hand,
+        object: output.uid.clone(),
+        transition_frame: output.transition,
+        release_frame: output.release,
+        release_source: output.release_source.to_string(),
+        window_start: output.window_start,
+        object_motion: output.object_motion.to_string(),
+        contact_threshold_m: cfg.metrics.contact_threshold_m,
+        repaired_frames: output.frames.iter().filter(|f| f.repaired).count(),
+        max_approach_penetration_cm: approach,
+        max_manipulation_penetration_cm: max_in(Phase::Manipulation),
+        frames: output
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| FrameMetrics {
+                frame: i,
+                phase: f.phase,
+                penetration_depth_cm: 100.0 * f.metrics.penetration_depth_m,
+                contact_ratio: f.metrics.contact_ratio,
+                fingerpads_in_contact: f.metrics.fingerpads_in_contact.clone(),
+                repaired: f.repaired,
+            })
+            .collect(),
+        warnings: output.warnings.clone(),
     }
 }
 

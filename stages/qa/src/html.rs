@@ -4,8 +4,8 @@
 //! local (inline CSS and SVG, PNG files beside): it opens offline. Each page sets
 //! `data-images-ok="loaded/total"` on `<body>` once loaded, which the browser test reads.
 
-use crate::plots::{Series, esc, histogram, timeline};
 use crate::{FIGURES, QaError};
+use hoiprior_core::charts::{Series, esc, histogram, timeline};
 use hoiprior_schemas::qa::{QaEpisode, QaMetrics, QaReport};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -30,7 +30,7 @@ fn page(title: &str, body: &str) -> String {
 }
 
 fn num(v: f64) -> String {
-    crate::plots::fmt_num(v)
+    hoiprior_core::charts::fmt_num(v)
 }
 
 fn write_file(path: &Path, text: &str) -> Result<(), QaError> {
@@ -317,7 +317,7 @@ pub fn write(out: &Path, r: &QaReport) -> Result<(), QaError> {
     let root = Path::new(&r.dataset);
     let mut all = Vec::new();
     for e in &r.episodes {
-        let ep = hoiprior_export::read(&root.join(&e.file))?;
+        let ep = hoiprior_datasets::prior::read(&root.join(&e.file))?;
         let per: Vec<_> = ep
             .grasps
             .iter()

@@ -18,19 +18,18 @@
 pub mod compare;
 pub mod gates;
 pub mod html;
-pub mod plots;
 pub mod render;
 
-use hoiprior_core::hand::{HandModel, HandPose, ModelSpec, SkinnedHand};
+use hoiprior_core::hand::{HandModel, ModelSpec, SkinnedHand};
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::metrics::{MetricsConfig, Solid};
 use hoiprior_core::sim::SimConfig;
-use hoiprior_core::stage::Reporter;
-use hoiprior_export::{Array, Data, PriorGrasp};
+use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage};
+use hoiprior_datasets::prior::{Array, PriorGrasp, object_mesh, pose_at};
 use hoiprior_schemas::prior::ManifestRow;
 use hoiprior_schemas::qa::{FigureStats, QaEpisode, QaFlag, QaGrasp, QaMetrics, QaReport, QaSettings, QaSim, QaSummary, ReasonGroup};
 use hoiprior_schemas::{SCHEMA_VERSION, Side};
-use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use nalgebra::{Point3, Vector3};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -40,7 +39,7 @@ pub const VERSION: &str = "1.0.0";
 #[derive(Debug, thiserror::Error)]
 pub enum QaError {
     #[error(transparent)]
-    Export(#[from] hoiprior_export::ExportError),
+    Prior(#[from] hoiprior_datasets::prior::PriorError),
     #[error("{path}: {reason}")]
     File { path: PathBuf, reason: String },
     #[error("bad config: {0}")]
@@ -50,7 +49,7 @@ pub enum QaError {
 }
 
 /// Settings of the report.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// Figure → `[op, threshold]`: an episode is flagged where a grasp's figure compares so.
@@ -183,48 +182,7 @@ pub fn figure_stats(episodes: &[QaEpisode]) -> BTreeMap<String, FigureStats> {
 }
 
 fn f32s(a: &Array) -> Option<&[f32]> {
-    match &a.data {
-        Data::F32(v) => Some(v),
-        _ => None,
-    }
-}
-
-fn row_of(a: &BTreeMap<String, Array>, name: &str, frame: usize) -> Option<Vec<f64>> {
-    let arr = a.get(name)?;
-    let width: usize = arr.shape.iter().skip(1).product();
-    f32s(arr)?.get(frame * width..(frame + 1) * width).map(|s| s.iter().map(|v| *v as f64).collect())
-}
-
-/// The object mesh of a grasp (object frame).
-pub fn object_mesh(g: &PriorGrasp) -> Option<TriMesh> {
-    let v = f32s(g.object_arrays.get("vertices")?)?;
-    let f = match &g.object_arrays.get("faces")?.data {
-        Data::U32(f) => f.clone(),
-        _ => return None,
-    };
-    Some(TriMesh {
-        vertices: v.chunks(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect(),
-        triangles: f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
-    })
-}
-
-/// The hand pose and `T_world_from_object` of a grasp at `frame` of its `full` part, from the
-/// exported fields (root translation is relative to the object's position at the transition).
-pub fn pose_at(g: &PriorGrasp, frame: usize) -> Option<(HandPose, Isometry3<f64>)> {
-    let full = &g.full;
-    let origin = row_of(full, "object_translation", g.transition_frame)?;
-    let root = row_of(full, "root_translation", frame)?;
-    let global = row_of(full, "global_orient", frame)?;
-    let art = row_of(full, "pose", frame)?;
-    let ot = row_of(full, "object_translation", frame)?;
-    let or: [f64; 6] = row_of(full, "object_rot_6d", frame)?.try_into().ok()?;
-    let rot = hoiprior_core::frames::rotation_from_6d(&or)?;
-    let pose = HandPose {
-        global: Vector3::new(global[0], global[1], global[2]),
-        translation: Vector3::new(root[0] + origin[0], root[1] + origin[1], root[2] + origin[2]),
-        articulation: art,
-    };
-    Some((pose, Isometry3::from_parts(Translation3::new(ot[0], ot[1], ot[2]), rot)))
+    a.f32_values()
 }
 
 fn side_name(s: Side) -> &'static str {
@@ -285,7 +243,7 @@ pub fn grasp_figures(g: &PriorGrasp, fps: f64, model: &SkinnedHand, parts: &[u32
     let m =
         hoiprior_core::metrics::hand_object(&verts, model.faces(), model.fingerpads(), &solid, &cfg.metrics).map_err(|e| e.to_string())?;
     let hand_mesh = TriMesh { vertices: verts.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: model.faces().to_vec() };
-    let sim = simulate(&hand_mesh, parts, &mesh, &world_from_object, &cfg.sim).map_err(|e| e.to_string())?;
+    let sim = hoiprior_core::sim::simulate_grasp(&hand_mesh, parts, &mesh, &world_from_object, &cfg.sim).map_err(|e| e.to_string())?;
     let (lo, hi) = mesh.bbox().ok_or("empty object mesh")?;
     let q = &g.quality;
     let object_world: Vec<Vector3<f64>> =
@@ -298,7 +256,7 @@ pub fn grasp_figures(g: &PriorGrasp, fps: f64, model: &SkinnedHand, parts: &[u32
             transition_frame: g.transition_frame,
             release_frame: g.release_frame,
             grasp_duration_s: g.release_frame.saturating_sub(g.transition_frame) as f64 / fps.max(1e-9),
-            metrics: hoiprior_export::qa_metrics(&m),
+            metrics: hoiprior_datasets::prior::qa_metrics(&m),
             align_before: q.align_before.clone(),
             align_after: q.align_after.clone(),
             align_offset_mm: q.align_offset_mm,
@@ -314,22 +272,6 @@ pub fn grasp_figures(g: &PriorGrasp, fps: f64, model: &SkinnedHand, parts: &[u32
         hand_world: (verts, model.faces().to_vec()),
         object_world: (object_world, mesh.triangles.clone()),
     })
-}
-
-/// The report's simulation of one grasp: the object prepared once (convex decomposition), the
-/// hand as convex pieces split by bone (`SimHand::convex_pieces`, 1.5 cm cells): about 30 ms per
-/// grasp against 0.4–0.9 s for the hand as one triangle mesh, with the same held / not-held
-/// verdicts and displacements within 1.2 mm on the core benchmark's grasps.
-pub fn simulate(
-    hand: &TriMesh,
-    parts: &[u32],
-    object: &TriMesh,
-    world_from_object: &Isometry3<f64>,
-    cfg: &SimConfig,
-) -> Result<hoiprior_core::sim::SimResult, hoiprior_core::CoreError> {
-    let obj = hoiprior_core::sim::SimObject::new(object, cfg.max_convex_hulls)?;
-    let hand = hoiprior_core::sim::SimHand::convex_pieces(hand, Some(parts), hoiprior_core::sim::HAND_CELL_M)?;
-    hoiprior_core::sim::simulate_with(&obj, &hand, world_from_object, cfg)
 }
 
 /// Flags of an episode against `thresholds`, worst first.
@@ -415,10 +357,10 @@ pub fn page_name(id: &str) -> String {
 
 /// Compute the report of the dataset at `dataset`. With `images`, views of every grasp are
 /// rendered into that folder (`images/<page>-<hand>-<k>.png`, names relative to its parent).
-pub fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &mut dyn Reporter) -> Result<QaReport, QaError> {
+fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &mut dyn Reporter) -> Result<QaReport, QaError> {
     cfg.validate()?;
-    let rows: Vec<ManifestRow> = hoiprior_export::dataset::read_manifest(dataset)?;
-    let info = hoiprior_export::dataset::read_info(dataset).ok();
+    let rows: Vec<ManifestRow> = hoiprior_datasets::prior::dataset::read_manifest(dataset)?;
+    let info = hoiprior_datasets::prior::dataset::read_info(dataset).ok();
     let spec = ModelSpec::parse(&cfg.model).map_err(|e| QaError::Config(format!("model: {e}")))?;
     let left = spec.load(Side::Left).map_err(|e| QaError::Config(format!("model: {e}")))?;
     let right = spec.load(Side::Right).map_err(|e| QaError::Config(format!("model: {e}")))?;
@@ -441,7 +383,7 @@ pub fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &m
     for row in &rows {
         let path = dataset.join(&row.file);
         let sha = hoiprior_datasets::sha256_file(&path).map_err(|e| QaError::File { path: path.clone(), reason: e.to_string() })?;
-        let ep = hoiprior_export::read(&path)?;
+        let ep = hoiprior_datasets::prior::read(&path)?;
         let mut grasps = Vec::new();
         for g in &ep.grasps {
             let (model, parts) = if g.hand == Side::Left { (&left, &left_parts) } else { (&right, &right_parts) };
@@ -534,9 +476,44 @@ pub fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &m
     })
 }
 
-/// `hoi qa`: compute the report of `dataset` (and of `against`), evaluate `gates`, write
-/// `report.json`, `index.html`, the episode pages and the images into `out`.
-pub fn run(
+/// What the QA stage reads: a whole prior dataset (the stage runs over the dataset, not per
+/// episode), and where to render the grasp views (none: no images).
+#[derive(Debug, Clone, Copy)]
+pub struct QaInput<'a> {
+    pub dataset: &'a Path,
+    pub images: Option<&'a Path>,
+}
+
+/// Stage `qa`: the data-quality report of a prior dataset ([`Scope::Dataset`]). Its input is
+/// the dataset folder, which it reads; [`write_report`] is the edge that also writes the pages.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Qa;
+
+impl Stage for Qa {
+    const NAME: &'static str = NAME;
+    const VERSION: &'static str = VERSION;
+    const SCOPE: Scope = Scope::Dataset;
+    type Config = Config;
+    type Input<'a> = QaInput<'a>;
+    type Output = QaReport;
+    type Error = QaError;
+
+    /// Stage, version, config and the dataset's manifest (its rows carry every file's hash).
+    fn run_key(config: &Config, input: &QaInput<'_>) -> String {
+        let mut k = RunKey::new(NAME, VERSION, config);
+        let manifest = input.dataset.join(hoiprior_datasets::prior::dataset::MANIFEST);
+        k.bytes(&std::fs::read(manifest).unwrap_or_default());
+        k.finish()
+    }
+
+    fn run(config: &Config, input: &mut QaInput<'_>, reporter: &mut dyn Reporter) -> Result<QaReport, QaError> {
+        compute(input.dataset, config, input.images, reporter)
+    }
+}
+
+/// `hoi qa`: the report of `dataset` (and of `against`) by [`Qa`], `gates` evaluated, and
+/// `report.json`, `index.html`, the episode pages and the images written into `out`.
+pub fn write_report(
     dataset: &Path,
     out: &Path,
     cfg: &Config,
@@ -547,9 +524,10 @@ pub fn run(
     let parsed: Vec<gates::Gate> = gates.iter().map(|g| gates::Gate::parse(g)).collect::<Result<_, _>>()?;
     std::fs::create_dir_all(out)
         .map_err(|e| QaError::File { path: out.into(), reason: format!("cannot create the report folder: {e}") })?;
-    let mut report = compute(dataset, cfg, Some(&out.join("images")), reporter)?;
+    let images = out.join("images");
+    let mut report = Qa::run(cfg, &mut QaInput { dataset, images: Some(&images) }, reporter)?;
     if let Some(other) = against {
-        let o = compute(other, cfg, None, reporter)?;
+        let o = Qa::run(cfg, &mut QaInput { dataset: other, images: None }, reporter)?;
         report.comparison = Some(compare::compare(&report, &o));
     }
     report.gates = parsed.iter().map(|g| g.evaluate(&report)).collect();
@@ -560,7 +538,7 @@ pub fn run(
 /// The QA metrics of one hand–object pair (what the report shows), for callers that check it
 /// against the library.
 pub fn metrics_of(m: &hoiprior_core::metrics::HandObjectMetrics) -> QaMetrics {
-    hoiprior_export::qa_metrics(m)
+    hoiprior_datasets::prior::qa_metrics(m)
 }
 
 #[cfg(test)]

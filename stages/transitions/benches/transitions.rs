@@ -10,9 +10,15 @@
 //! Prints a table and one JSON line.
 
 use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::{Reporter, Stage};
 use hoiprior_datasets::synth::{SynthConfig, generate};
 use hoiprior_schemas::{Episode, HandFrame};
-use hoiprior_transitions::{Config, Input, run};
+use hoiprior_transitions::{Config, Error, Input, Output, Transitions};
+
+/// The stage through its contract.
+fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, Error> {
+    Transitions::run(cfg, &mut { *input }, reporter)
+}
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 

@@ -27,7 +27,7 @@ pub mod eval;
 pub mod plot;
 pub mod track;
 
-use hoiprior_core::stage::{Reporter, RunKey, Warn};
+use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage, Warn};
 use hoiprior_schemas::stage::{Severity, StageWarning};
 use hoiprior_schemas::transitions::{RejectedCandidate, TrackStats, Transition, TransitionFeatures, TransitionsReport};
 use hoiprior_schemas::{Episode, HandFrame, SCHEMA_VERSION, Side};
@@ -47,7 +47,7 @@ const WARN: Warn = Warn { stage: NAME };
 const NOISY_CURL_DEG: f64 = 5.0;
 
 /// Detector settings. Durations are seconds, so 30 Hz and 60 Hz tracks behave the same.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// `default` (scored, cleaned tracks) or `paper` (FlowHOI's heuristic).
@@ -281,8 +281,9 @@ impl Output {
     }
 }
 
-/// The run key of a result: stage, version, config and the input digest ([`Input::digest`]).
-pub fn run_key(cfg: &Config, input_digest: &str) -> String {
+/// The run key of a result from the input digest ([`Input::digest`]), for callers that keep
+/// the digest: stage, version, config and the digest.
+pub fn run_key_of_digest(cfg: &Config, input_digest: &str) -> String {
     let mut k = RunKey::new(NAME, VERSION, cfg);
     k.bytes(input_digest.as_bytes());
     k.finish()
@@ -311,8 +312,30 @@ fn frame_rate(ts: &[i64], hint: f64) -> Option<(f64, bool)> {
     Some((1e9 * count as f64 / sum, tiny * 5 >= count))
 }
 
+/// Stage `transitions`: the grasp-to-manipulation frames of both hands from the hand tracks.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Transitions;
+
+impl Stage for Transitions {
+    const NAME: &'static str = NAME;
+    const VERSION: &'static str = VERSION;
+    const SCOPE: Scope = Scope::Episode;
+    type Config = Config;
+    type Input<'a> = Input<'a>;
+    type Output = Output;
+    type Error = Error;
+
+    fn run_key(config: &Config, input: &Input<'_>) -> String {
+        run_key_of_digest(config, &input.digest())
+    }
+
+    fn run(config: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, Error> {
+        detect(config, input, reporter)
+    }
+}
+
 /// Detect the transitions of both hands.
-pub fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, Error> {
+fn detect(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, Error> {
     cfg.validate()?;
     let n = input.timestamps_ns.len();
     for side in Side::BOTH {

@@ -3,11 +3,17 @@
 //! dropouts, short episodes, and the F1 bar of the issue on 50 episodes.
 
 use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::{Reporter, Stage};
 use hoiprior_datasets::synth::{SynthConfig, SynthEpisode, generate};
 use hoiprior_schemas::stage::Severity;
 use hoiprior_schemas::{Episode, HandFrame, Side};
 use hoiprior_transitions::eval::{HandTruth, Summary, match_hand};
-use hoiprior_transitions::{Config, Input, Output, TransitionMode, config_from_json, run};
+use hoiprior_transitions::{Config, Error, Input, Output, TransitionMode, Transitions, config_from_json};
+
+/// The stage through its contract.
+fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, Error> {
+    Transitions::run(cfg, &mut { *input }, reporter)
+}
 
 fn synth(seed: u64, index: usize, fps: f64) -> SynthEpisode {
     let frames = (5.0 * fps) as usize;
@@ -253,12 +259,12 @@ fn outputs_are_deterministic_and_keys_track_config_and_input() {
     let (b, _) = detect(&ep.loaded.episode, &Config::default());
     assert_eq!(a, b);
     let input = Input::from_episode(&ep.loaded.episode);
-    let k = hoiprior_transitions::run_key(&Config::default(), &input.digest());
-    assert_eq!(k, hoiprior_transitions::run_key(&Config::default(), &input.digest()));
-    assert_ne!(k, hoiprior_transitions::run_key(&Config::paper(), &input.digest()));
+    let k = hoiprior_transitions::run_key_of_digest(&Config::default(), &input.digest());
+    assert_eq!(k, hoiprior_transitions::run_key_of_digest(&Config::default(), &input.digest()));
+    assert_ne!(k, hoiprior_transitions::run_key_of_digest(&Config::paper(), &input.digest()));
     let mut e2 = ep.loaded.episode.clone();
     e2.right[10].keypoints[3] = Some([0.0, 0.0, 0.0]);
-    assert_ne!(k, hoiprior_transitions::run_key(&Config::default(), &Input::from_episode(&e2).digest()));
+    assert_ne!(k, hoiprior_transitions::run_key_of_digest(&Config::default(), &Input::from_episode(&e2).digest()));
 }
 
 #[test]

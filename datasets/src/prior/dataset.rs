@@ -6,7 +6,7 @@
 //! (SHA-256), so every episode of one task and object lands in the same split and a new
 //! episode never moves an old one.
 
-use crate::{Config, ExportError, PriorEpisode, sanitize};
+use super::{PriorConfig, PriorEpisode, PriorError, sanitize};
 use hoiprior_core::hand::HandModel;
 use hoiprior_schemas::SCHEMA_VERSION;
 use hoiprior_schemas::prior::{BpsInfo, FieldInfo, HandModelInfo, ManifestRow, PRIOR_FIELDS, PRIOR_FORMAT, PriorInfo, SplitInfo};
@@ -21,7 +21,7 @@ pub const INFO: &str = "meta/info.json";
 pub const BASIS: &str = "meta/bps_basis.json";
 
 /// The split of a group: the first 8 bytes of its SHA-256 as a fraction in [0, 1).
-pub fn split_of(group: &str, cfg: &Config) -> &'static str {
+pub fn split_of(group: &str, cfg: &PriorConfig) -> &'static str {
     let h = sha2::Sha256::digest(group.as_bytes());
     let u = u64::from_be_bytes(h[..8].try_into().expect("8 bytes")) as f64 / 2f64.powi(64);
     if u < cfg.train_fraction {
@@ -34,7 +34,7 @@ pub fn split_of(group: &str, cfg: &Config) -> &'static str {
 }
 
 /// `meta/info.json` for a dataset made with `cfg` and `model`.
-pub fn info(cfg: &Config, model: &dyn HandModel, contact_threshold_m: f64) -> PriorInfo {
+pub fn info(cfg: &PriorConfig, model: &dyn HandModel, contact_threshold_m: f64) -> PriorInfo {
     let pads: Vec<String> = model.fingerpads().keys().cloned().collect();
     let width = |shape: &str| -> Vec<usize> {
         match shape {
@@ -65,7 +65,7 @@ pub fn info(cfg: &Config, model: &dyn HandModel, contact_threshold_m: f64) -> Pr
         contact_threshold_m,
         bps: BpsInfo { points: cfg.bps_points, radius_m: cfg.bps_radius_m, seed: cfg.bps_seed, file: BASIS.to_string() },
         splits: SplitInfo { train: cfg.train_fraction, val: cfg.val_fraction, by: "sha256(task/object of the first grasp)".to_string() },
-        conventions: crate::hdf::CONVENTIONS.to_string(),
+        conventions: super::CONVENTIONS.to_string(),
         fields: PRIOR_FIELDS
             .iter()
             .map(|f| FieldInfo {
@@ -79,30 +79,30 @@ pub fn info(cfg: &Config, model: &dyn HandModel, contact_threshold_m: f64) -> Pr
     }
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
-    hoiprior_datasets::write_atomic(path, bytes).map_err(|e| ExportError::file(path, e))
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PriorError> {
+    crate::write_atomic(path, bytes).map_err(|e| PriorError::file(path, e))
 }
 
 /// Read `manifest.jsonl` of a dataset (empty when there is none yet).
-pub fn read_manifest(root: &Path) -> Result<Vec<ManifestRow>, ExportError> {
+pub fn read_manifest(root: &Path) -> Result<Vec<ManifestRow>, PriorError> {
     let p = root.join(MANIFEST);
     let text = match std::fs::read_to_string(&p) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(ExportError::file(&p, format!("cannot read: {e}"))),
+        Err(e) => return Err(PriorError::file(&p, format!("cannot read: {e}"))),
     };
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| serde_json::from_str(l).map_err(|e| ExportError::file(&p, format!("line {}: not a manifest row: {e}", i + 1))))
+        .map(|(i, l)| serde_json::from_str(l).map_err(|e| PriorError::file(&p, format!("line {}: not a manifest row: {e}", i + 1))))
         .collect()
 }
 
 /// Read `meta/info.json` of a dataset.
-pub fn read_info(root: &Path) -> Result<PriorInfo, ExportError> {
+pub fn read_info(root: &Path) -> Result<PriorInfo, PriorError> {
     let p = root.join(INFO);
-    let text = std::fs::read_to_string(&p).map_err(|e| ExportError::file(&p, format!("cannot read (not a prior dataset?): {e}")))?;
-    serde_json::from_str(&text).map_err(|e| ExportError::file(&p, format!("not a prior dataset info: {e}")))
+    let text = std::fs::read_to_string(&p).map_err(|e| PriorError::file(&p, format!("cannot read (not a prior dataset?): {e}")))?;
+    serde_json::from_str(&text).map_err(|e| PriorError::file(&p, format!("not a prior dataset info: {e}")))
 }
 
 /// What [`add`] wrote.
@@ -114,14 +114,14 @@ pub struct Added {
 
 /// Create the dataset folder with its `meta/info.json` and basis on first use; refuse a dataset
 /// made with another hand model, window, basis, splits or schema major.
-pub fn ensure_meta(root: &Path, cfg: &Config, info: &PriorInfo) -> Result<(), ExportError> {
-    std::fs::create_dir_all(root.join("meta")).map_err(|e| ExportError::file(root, format!("cannot create the dataset folder: {e}")))?;
+pub fn ensure_meta(root: &Path, cfg: &PriorConfig, info: &PriorInfo) -> Result<(), PriorError> {
+    std::fs::create_dir_all(root.join("meta")).map_err(|e| PriorError::file(root, format!("cannot create the dataset folder: {e}")))?;
     match read_info(root) {
         Ok(old) => {
             let same = old.hand == info.hand && old.window == info.window && old.bps == info.bps && old.splits == info.splits;
             let major = |v: &str| v.split('.').next().unwrap_or("").to_string();
             if !same || major(&old.schema_version) != major(&info.schema_version) {
-                return Err(ExportError::file(
+                return Err(PriorError::file(
                     &root.join(INFO),
                     format!(
                         "the dataset was made with hand {} (window {}, {} basis points, schema {}); this export uses hand {} (window {}, {} basis points, schema {}) with other settings: export into a new folder",
@@ -141,7 +141,7 @@ pub fn ensure_meta(root: &Path, cfg: &Config, info: &PriorInfo) -> Result<(), Ex
         Err(_) if !root.join(INFO).exists() => {
             write_atomic(&root.join(INFO), &serde_json::to_vec_pretty(info).expect("info serializes"))?;
             let basis: Vec<[f64; 3]> =
-                crate::bps_basis(cfg.bps_points, cfg.bps_radius_m, cfg.bps_seed).iter().map(|b| [b.x, b.y, b.z]).collect();
+                super::bps_basis(cfg.bps_points, cfg.bps_radius_m, cfg.bps_seed).iter().map(|b| [b.x, b.y, b.z]).collect();
             write_atomic(&root.join(BASIS), &serde_json::to_vec(&basis).expect("basis serializes"))
         }
         Err(e) => Err(e),
@@ -149,7 +149,7 @@ pub fn ensure_meta(root: &Path, cfg: &Config, info: &PriorInfo) -> Result<(), Ex
 }
 
 /// The manifest row of `ep` (its file at `row.file`, relative to the dataset root).
-pub fn row_of(ep: &PriorEpisode, cfg: &Config) -> ManifestRow {
+pub fn row_of(ep: &PriorEpisode, cfg: &PriorConfig) -> ManifestRow {
     let task = ep.task().to_string();
     let stem = sanitize(ep.id.rsplit('/').next().unwrap_or(&ep.id));
     let first = ep.grasps.first();
@@ -168,7 +168,7 @@ pub fn row_of(ep: &PriorEpisode, cfg: &Config) -> ManifestRow {
 }
 
 /// Write `manifest.jsonl` (rows sorted by id) in one rename.
-pub fn write_manifest(root: &Path, rows: &[ManifestRow]) -> Result<(), ExportError> {
+pub fn write_manifest(root: &Path, rows: &[ManifestRow]) -> Result<(), PriorError> {
     let mut rows: Vec<&ManifestRow> = rows.iter().collect();
     rows.sort_by(|a, b| a.id.cmp(&b.id));
     let mut text = String::new();
@@ -182,12 +182,12 @@ pub fn write_manifest(root: &Path, rows: &[ManifestRow]) -> Result<(), ExportErr
 /// Add (or replace) `ep` in the dataset at `root`: writes `task/N.hdf5`, the info and basis on
 /// first use (a dataset made with another hand model, window or basis is refused), and the
 /// manifest row.
-pub fn add(root: &Path, ep: &PriorEpisode, cfg: &Config, info: &PriorInfo) -> Result<Added, ExportError> {
+pub fn add(root: &Path, ep: &PriorEpisode, cfg: &PriorConfig, info: &PriorInfo) -> Result<Added, PriorError> {
     ensure_meta(root, cfg, info)?;
     let row = row_of(ep, cfg);
     let file = root.join(&row.file);
-    std::fs::create_dir_all(file.parent().expect("task folder")).map_err(|e| ExportError::file(&file, format!("cannot create: {e}")))?;
-    crate::write(ep, &file)?;
+    std::fs::create_dir_all(file.parent().expect("task folder")).map_err(|e| PriorError::file(&file, format!("cannot create: {e}")))?;
+    super::write(ep, &file)?;
     let mut rows: Vec<ManifestRow> = read_manifest(root)?.into_iter().filter(|r| r.id != row.id).collect();
     rows.push(row.clone());
     write_manifest(root, &rows)?;

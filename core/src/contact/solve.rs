@@ -16,9 +16,9 @@
 //! (outward), so a residual row is `gᵀ [−I | ∂v/∂pose]`. Normal equations are accumulated
 //! row by row (the problem is ~50 unknowns); the damping is Marquardt's (diagonal scaled).
 
-use crate::Config;
-use hoiprior_core::hand::{HandModel, HandPose};
-use hoiprior_core::metrics::{BOUND_MARGIN_M, RecentBounds, Solid, nearest, query_band_bound};
+use super::Config;
+use crate::hand::{HandModel, HandPose};
+use crate::metrics::{BOUND_MARGIN_M, RecentBounds, Solid, nearest, query_band_bound};
 use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
 use std::cell::RefCell;
@@ -284,7 +284,7 @@ impl<'a> Problem<'a> {
         }
 
         // Penetration of every candidate vertex.
-        let mut pen: Vec<(usize, hoiprior_core::metrics::SdfHit)> = Vec::new();
+        let mut pen: Vec<(usize, crate::metrics::SdfHit)> = Vec::new();
         let mut known = self.known.borrow_mut();
         for (i, p) in cv.iter().enumerate() {
             let q = p - t;

@@ -1,7 +1,7 @@
 //! The HDF5 edge: [`write`] a [`PriorEpisode`] (temporary file, then rename), [`read`] it back
 //! with the schema version checked, [`read_grasp`] one grasp's selected fields.
 
-use crate::{Array, Data, ExportError, PriorEpisode, PriorGrasp};
+use super::{Array, Data, PriorEpisode, PriorError, PriorGrasp};
 use hdf5::types::{FloatSize, IntSize, TypeDescriptor, VarLenUnicode};
 use hoiprior_schemas::prior::PRIOR_FORMAT;
 use hoiprior_schemas::{SCHEMA_VERSION, Side};
@@ -90,16 +90,16 @@ fn read_group(parent: &hdf5::Group, name: &str, only: Option<&[String]>) -> Resu
 
 /// Write `ep` to `path` (temporary name beside it, renamed into place; the old file stays
 /// whole when writing fails).
-pub fn write(ep: &PriorEpisode, path: &Path) -> Result<(), ExportError> {
+pub fn write(ep: &PriorEpisode, path: &Path) -> Result<(), PriorError> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("prior.hdf5");
     let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     let result = write_at(ep, &tmp)
         .and_then(|()| std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(|e| format!("cannot flush to disk: {e}")));
     match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| ExportError::file(path, format!("cannot rename into place: {e}"))),
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| PriorError::file(path, format!("cannot rename into place: {e}"))),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
-            Err(ExportError::file(path, e))
+            Err(PriorError::file(path, e))
         }
     }
 }
@@ -147,29 +147,29 @@ fn json<T: serde::Serialize>(v: &T) -> String {
 }
 
 /// Open `path` and check it is a prior file of a readable schema version.
-fn open(path: &Path) -> Result<hdf5::File, ExportError> {
+fn open(path: &Path) -> Result<hdf5::File, PriorError> {
     if !path.exists() {
-        return Err(ExportError::file(path, "no such file"));
+        return Err(PriorError::file(path, "no such file"));
     }
-    let file = hdf5::File::open(path)
-        .map_err(|e| ExportError::file(path, format!("cannot open as HDF5 (truncated, or not an HDF5 file): {e}")))?;
+    let file =
+        hdf5::File::open(path).map_err(|e| PriorError::file(path, format!("cannot open as HDF5 (truncated, or not an HDF5 file): {e}")))?;
     let format = read_str(&file, "hoiprior_format")
-        .map_err(|_| ExportError::file(path, "not a hoiprior prior file (no hoiprior_format attribute)"))?;
+        .map_err(|_| PriorError::file(path, "not a hoiprior prior file (no hoiprior_format attribute)"))?;
     if format != PRIOR_FORMAT {
-        return Err(ExportError::file(path, format!("format {format:?}, expected {PRIOR_FORMAT:?}")));
+        return Err(PriorError::file(path, format!("format {format:?}, expected {PRIOR_FORMAT:?}")));
     }
-    let found = read_str(&file, "hoiprior_schema_version").map_err(|e| ExportError::file(path, e))?;
+    let found = read_str(&file, "hoiprior_schema_version").map_err(|e| PriorError::file(path, e))?;
     let major = |v: &str| v.split('.').next().unwrap_or("").to_string();
     if major(&found) != major(SCHEMA_VERSION) {
-        return Err(ExportError::SchemaVersion { path: path.into(), found, expected: major(SCHEMA_VERSION) });
+        return Err(PriorError::SchemaVersion { path: path.into(), found, expected: major(SCHEMA_VERSION) });
     }
     Ok(file)
 }
 
 /// Read a whole prior file.
-pub fn read(path: &Path) -> Result<PriorEpisode, ExportError> {
+pub fn read(path: &Path) -> Result<PriorEpisode, PriorError> {
     let file = open(path)?;
-    let e = |m: String| ExportError::file(path, m);
+    let e = |m: String| PriorError::file(path, m);
     let mut attrs = BTreeMap::new();
     for name in file.attr_names().map_err(|x| e(x.to_string()))? {
         if !RESERVED.contains(&name.as_str()) {
@@ -231,12 +231,12 @@ pub struct GraspSample {
 }
 
 /// Read one grasp (`hand`) of a prior file.
-pub fn read_grasp(path: &Path, hand: Side, part: &str, fields: Option<&[String]>) -> Result<GraspSample, ExportError> {
+pub fn read_grasp(path: &Path, hand: Side, part: &str, fields: Option<&[String]>) -> Result<GraspSample, PriorError> {
     if part != "full" && part != "grasp" {
-        return Err(ExportError::Config(format!("part {part:?}: expected `full` or `grasp`")));
+        return Err(PriorError::Config(format!("part {part:?}: expected `full` or `grasp`")));
     }
     let file = open(path)?;
-    let e = |m: String| ExportError::file(path, m);
+    let e = |m: String| PriorError::file(path, m);
     let hoi = file.group("hoi").map_err(|x| e(format!("group hoi missing ({x})")))?;
     if !hoi.link_exists(hand.as_str()) {
         return Err(e(format!("no grasp of the {} hand", hand.as_str())));
