@@ -277,14 +277,14 @@ fn unsafe_env(path: &str) {
 }
 
 #[test]
-fn the_readme_lists_the_default_config() {
-    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).unwrap();
-    let start = readme.find("<!-- lift-config -->").expect("config block in the README");
+fn the_guide_lists_the_default_config() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/guide/lift.md")).unwrap();
+    let start = readme.find("<!-- lift-config -->").expect("config block in the lift guide");
     let block = &readme[start..readme.find("<!-- /lift-config -->").unwrap()];
     let json = &block[block.find('{').unwrap()..=block.rfind('}').unwrap()];
     // Every field present (unknown ones are refused by the config itself) and equal to the default.
     let fields = serde_json::from_str::<serde_json::Value>(json).unwrap().as_object().unwrap().len();
-    assert_eq!(fields, serde_json::to_value(Config::default()).unwrap().as_object().unwrap().len(), "a field is missing from the README");
+    assert_eq!(fields, serde_json::to_value(Config::default()).unwrap().as_object().unwrap().len(), "a field is missing from the lift guide");
     let documented: Config = serde_json::from_str(json).unwrap();
-    assert_eq!(documented, Config::default(), "update the README's lift config block");
+    assert_eq!(documented, Config::default(), "update the lift guide's config block");
 }
