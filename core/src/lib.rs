@@ -11,13 +11,12 @@
 //! * [`sdf`]: signed-distance primitives for generated closed meshes.
 //! * [`hand`]: the [`hand::HandModel`] interface and its models (open default hand, MANO from a
 //!   converted npz, UmeTrack), a generic skeleton with linear blend skinning and analytic
-//!   Jacobians, and IK to tracked keypoints.
+//!   Jacobians, and IK to tracked keypoints; [`hand::umetrack`]: the UmeTrack hand model (JSON,
+//!   millimetres) and its forward kinematics to the 21 keypoints of our landmark order.
 //! * [`sim`]: simulation displacement (rapier3d): the object, convex-decomposed, falls under
 //!   gravity against the fixed hand for a fixed number of steps; its centre-of-mass displacement.
 //! * [`stage`]: what every stage shares: the warning [`stage::Reporter`] and the run key
 //!   (hash of stage, version, config and inputs) for incremental reprocessing.
-//! * [`umetrack`]: the UmeTrack hand model (JSON, millimetres) and its forward kinematics to the
-//!   21 keypoints of our landmark order.
 //!
 //! Inputs are bytes or typed values; outputs are typed values. This crate does no file-system
 //! walking and no logging (callers pass bytes and report warnings).
@@ -30,7 +29,6 @@ pub mod rng;
 pub mod sdf;
 pub mod sim;
 pub mod stage;
-pub mod umetrack;
 
 /// Errors of the core math and parsers.
 #[derive(Debug, thiserror::Error)]

@@ -16,8 +16,8 @@
 use crate::error::{DatasetError, Result};
 use crate::{LoadedEpisode, MeshBlob, validate};
 use hoiprior_core::frames::{iso_from_pose, pose_from_iso, world_from_gravity, world_from_y_up};
+use hoiprior_core::hand::umetrack::UmeTrackHand;
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::umetrack::UmeTrackHand;
 use hoiprior_schemas::{
     CameraCalibration, CameraModelKind, Episode, EpisodeMeta, HandFrame, HandParams, NUM_KEYPOINTS, ObjectInfo, Pose, SCHEMA_VERSION, Side,
     SourceFrame, SourceKind,

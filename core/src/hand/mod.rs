@@ -3,7 +3,7 @@
 //!
 //! * [`open`]: our open default hand, generated in code (no third-party licence);
 //! * [`mano`]: MANO from a user-supplied, converted `.npz` (see `python -m hoiprior.mano`);
-//! * [`crate::umetrack`]: the UmeTrack hand (JSON) used by HOT3D.
+//! * [`umetrack`]: the UmeTrack hand (JSON) used by HOT3D.
 //!
 //! A pose is a global rotation vector (about the root/wrist pivot), the wrist's world position
 //! and the model's articulation vector (axis-angle per ball joint, angle per hinge, or PCA
@@ -14,6 +14,7 @@ pub mod ik;
 pub mod mano;
 pub mod open;
 pub mod skeleton;
+pub mod umetrack;
 
 use hoiprior_schemas::{NUM_KEYPOINTS, Side};
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
@@ -570,7 +571,7 @@ impl ModelSpec {
         match self {
             ModelSpec::Open => Ok(open::open_hand_cached(side).clone()),
             ModelSpec::Umetrack { path } => {
-                let m = crate::umetrack::UmeTrackHand::from_json(&read(path)?).map_err(|e| with_path(path, e))?;
+                let m = umetrack::UmeTrackHand::from_json(&read(path)?).map_err(|e| with_path(path, e))?;
                 Ok(m.hand(side).clone())
             }
             ModelSpec::Mano { path, pca, flat_hand_mean } => {
