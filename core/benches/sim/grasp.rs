@@ -1,4 +1,4 @@
-//! Fixture shared by the `sim` benchmark and the tests of `src/sim.rs` (included there with
+//! Fixture shared by the `sim` benchmark and the tests of `src/sim/` (included by `src/sim/mod.rs` with
 //! `#[path]`): a power grasp of the open default hand round a standing can, closed against the
 //! can's exact distance function. The parent module provides `SkinnedHand`, `HandModel`,
 //! `HandPose`, `TriMesh`, `Isometry3`, `Vector3` and `Translation3`.
