@@ -129,27 +129,14 @@ fn to_rigid(path: &Path, field: &str, frame: usize, m: &Matrix4<f64>) -> Result<
     iso_from_matrix(m).map_err(|e| DatasetError::invalid(path, field, format!("frame {frame}: not a rigid transform: {e}")))
 }
 
-/// Read an EgoDex episode.
+/// Read an EgoDex episode: intrinsics, camera poses, both hands, annotations, the video beside
+/// the file, then the episode.
 pub fn read(path: &Path) -> Result<LoadedEpisode> {
     let file = hdf5::File::open(path).map_err(|e| DatasetError::corrupt(path, "HDF5", format!("cannot open: {e}")))?;
     let mut warnings = Vec::new();
 
     // Intrinsics.
-    let k_ds =
-        file.dataset("camera/intrinsic").map_err(|e| DatasetError::invalid(path, "camera/intrinsic", format!("missing dataset ({e})")))?;
-    if k_ds.shape() != [3, 3] {
-        return Err(DatasetError::invalid(path, "camera/intrinsic", format!("shape {:?}, expected (3, 3)", k_ds.shape())));
-    }
-    let k: Vec<f64> = k_ds.read_raw().map_err(|e| h5err(path, e))?;
-    validate::check_finite(path, "camera/intrinsic", k.iter().copied())?;
-    let k = Matrix3::from_row_slice(&k);
-    if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 || k[(2, 2)] != 1.0 {
-        return Err(DatasetError::invalid(
-            path,
-            "camera/intrinsic",
-            format!("not a pinhole matrix: fx={} fy={} K[2,2]={}", k[(0, 0)], k[(1, 1)], k[(2, 2)]),
-        ));
-    }
+    let k = read_intrinsics(&file, path)?;
 
     let cam = read_transforms(&file, path, "transforms/camera", None)?;
     let n = cam.len();
@@ -163,95 +150,14 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
     let timestamps: Vec<i64> = (0..n).map(|i| (i as f64 * 1e9 / fps).round() as i64).collect();
 
     let world_from_src = world_from_y_up();
-    let cv_from_arkit_cam = Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&nalgebra::Vector3::new(
-            1.0, -1.0, -1.0,
-        )))),
-    );
-    let mut camera_poses = Vec::with_capacity(n);
-    for (i, m) in cam.iter().enumerate() {
-        let t = to_rigid(path, "transforms/camera", i, m)?;
-        camera_poses.push(Some(pose_from_iso(&(world_from_src * t * cv_from_arkit_cam))));
-    }
-
-    let mut hands: BTreeMap<Side, Vec<HandFrame>> = BTreeMap::new();
-    let mut missing_conf = Vec::new();
-    for side in Side::BOTH {
-        let mut frames: Vec<HandFrame> = timestamps.iter().map(|&t| HandFrame::missing(t, side)).collect();
-        let mut rots: Vec<Vec<[f64; 4]>> = vec![vec![[1.0, 0.0, 0.0, 0.0]; NUM_KEYPOINTS]; n];
-        let mut any = false;
-        for (k, joint) in ARKIT_JOINTS.iter().enumerate() {
-            let name = joint_name(side, joint);
-            let field = format!("transforms/{name}");
-            if file.dataset(&field).is_err() {
-                return Err(DatasetError::invalid(path, &field, "missing dataset (every EgoDex hand has 25 joints)"));
-            }
-            let tf = read_transforms(&file, path, &field, Some(n))?;
-            let conf = read_confidence(&file, path, &format!("confidences/{name}"), n)?;
-            if conf.is_none() {
-                missing_conf.push(name.clone());
-            }
-            for (i, m) in tf.iter().enumerate() {
-                let iso = world_from_src * to_rigid(path, &field, i, m)?;
-                let c = conf.as_ref().map_or(1.0, |c| c[i]);
-                let p = iso.translation.vector;
-                let pose = pose_from_iso(&iso);
-                frames[i].keypoints[k] = Some([p.x, p.y, p.z]);
-                frames[i].confidence[k] = c;
-                rots[i][k] = pose.rotation_wxyz;
-                if k == 0 {
-                    frames[i].wrist = Some(pose);
-                }
-                any = true;
-            }
-        }
-        if any {
-            for (f, r) in frames.iter_mut().zip(rots) {
-                f.joint_rotations_wxyz = Some(r);
-            }
-        }
-        hands.insert(side, frames);
-    }
-    if !missing_conf.is_empty() {
-        warnings.push(format!("no confidences for {} joints (e.g. {}): confidence set to 1", missing_conf.len(), missing_conf[0]));
-    }
+    let camera_poses = read_camera_poses(path, &cam, &world_from_src)?;
+    let mut hands = read_hands(&file, path, &timestamps, &world_from_src, &mut warnings)?;
 
     // Annotations.
-    let mut annotations = BTreeMap::new();
-    for a in ATTRIBUTES {
-        if let Some(v) = read_string_attr(&file, a) {
-            annotations.insert(a.to_string(), v);
-        }
-    }
-    let instruction = match annotations.get("which_llm_description").map(String::as_str) {
-        Some("2") => annotations.get("llm_description2").cloned(),
-        _ => annotations.get("llm_description").cloned(),
-    };
-    if instruction.is_none() {
-        warnings.push("no llm_description attribute: episode has no instruction".into());
-    }
+    let (annotations, instruction) = read_annotations(&file, &mut warnings);
 
     // Video beside the file.
-    let video = path.with_extension("mp4");
-    let camera_frames: Vec<Option<CameraFrame>> = if video.exists() {
-        let video_path = video.to_string_lossy().into_owned();
-        timestamps
-            .iter()
-            .enumerate()
-            .map(|(i, &t)| {
-                Some(CameraFrame {
-                    timestamp_ns: t,
-                    camera_id: "main".into(),
-                    image: Some(FrameRef::Video { path: video_path.clone(), frame_index: i as u64 }),
-                    depth: None,
-                })
-            })
-            .collect()
-    } else {
-        warnings.push(format!("video {} missing: stages that need pixels cannot run on this episode", video.display()));
-        vec![None; n]
-    };
+    let camera_frames = video_frames(path, &timestamps, &mut warnings);
 
     let task = path.parent().and_then(|p| p.file_name()).and_then(|s| s.to_str()).unwrap_or("unknown");
     let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("0");
@@ -292,6 +198,143 @@ pub fn read(path: &Path) -> Result<LoadedEpisode> {
     let episode = Episode { meta, timestamps_ns: timestamps, left, right, camera_poses, camera_frames, object_poses: BTreeMap::new() };
     validate::check_units(path, "transforms/<hand joints>", &episode)?;
     Ok(LoadedEpisode { episode, meshes: vec![] })
+}
+
+/// `camera/intrinsic`: a finite 3×3 pinhole matrix (positive focal lengths, `K[2,2] = 1`).
+fn read_intrinsics(file: &hdf5::File, path: &Path) -> Result<Matrix3<f64>> {
+    let k_ds =
+        file.dataset("camera/intrinsic").map_err(|e| DatasetError::invalid(path, "camera/intrinsic", format!("missing dataset ({e})")))?;
+    if k_ds.shape() != [3, 3] {
+        return Err(DatasetError::invalid(path, "camera/intrinsic", format!("shape {:?}, expected (3, 3)", k_ds.shape())));
+    }
+    let k: Vec<f64> = k_ds.read_raw().map_err(|e| h5err(path, e))?;
+    validate::check_finite(path, "camera/intrinsic", k.iter().copied())?;
+    let k = Matrix3::from_row_slice(&k);
+    if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 || k[(2, 2)] != 1.0 {
+        return Err(DatasetError::invalid(
+            path,
+            "camera/intrinsic",
+            format!("not a pinhole matrix: fx={} fy={} K[2,2]={}", k[(0, 0)], k[(1, 1)], k[(2, 2)]),
+        ));
+    }
+    Ok(k)
+}
+
+/// `T_world_from_camera` per frame from `transforms/camera` (ARKit camera axes turned into
+/// OpenCV's, the world turned to z up).
+fn read_camera_poses(path: &Path, cam: &[Matrix4<f64>], world_from_src: &Isometry3<f64>) -> Result<Vec<Option<Pose>>> {
+    let n = cam.len();
+    let cv_from_arkit_cam = Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&nalgebra::Vector3::new(
+            1.0, -1.0, -1.0,
+        )))),
+    );
+    let mut camera_poses = Vec::with_capacity(n);
+    for (i, m) in cam.iter().enumerate() {
+        let t = to_rigid(path, "transforms/camera", i, m)?;
+        camera_poses.push(Some(pose_from_iso(&(world_from_src * t * cv_from_arkit_cam))));
+    }
+    Ok(camera_poses)
+}
+
+/// Both hands per frame from the 21 mapped ARKit joints (`transforms/<joint>`, confidences 1
+/// where `confidences/<joint>` is missing, with one warning for all of them), with the joint
+/// rotations kept per keypoint.
+fn read_hands(
+    file: &hdf5::File,
+    path: &Path,
+    timestamps: &[i64],
+    world_from_src: &Isometry3<f64>,
+    warnings: &mut Vec<String>,
+) -> Result<BTreeMap<Side, Vec<HandFrame>>> {
+    let n = timestamps.len();
+    let mut hands: BTreeMap<Side, Vec<HandFrame>> = BTreeMap::new();
+    let mut missing_conf = Vec::new();
+    for side in Side::BOTH {
+        let mut frames: Vec<HandFrame> = timestamps.iter().map(|&t| HandFrame::missing(t, side)).collect();
+        let mut rots: Vec<Vec<[f64; 4]>> = vec![vec![[1.0, 0.0, 0.0, 0.0]; NUM_KEYPOINTS]; n];
+        let mut any = false;
+        for (k, joint) in ARKIT_JOINTS.iter().enumerate() {
+            let name = joint_name(side, joint);
+            let field = format!("transforms/{name}");
+            if file.dataset(&field).is_err() {
+                return Err(DatasetError::invalid(path, &field, "missing dataset (every EgoDex hand has 25 joints)"));
+            }
+            let tf = read_transforms(file, path, &field, Some(n))?;
+            let conf = read_confidence(file, path, &format!("confidences/{name}"), n)?;
+            if conf.is_none() {
+                missing_conf.push(name.clone());
+            }
+            for (i, m) in tf.iter().enumerate() {
+                let iso = world_from_src * to_rigid(path, &field, i, m)?;
+                let c = conf.as_ref().map_or(1.0, |c| c[i]);
+                let p = iso.translation.vector;
+                let pose = pose_from_iso(&iso);
+                frames[i].keypoints[k] = Some([p.x, p.y, p.z]);
+                frames[i].confidence[k] = c;
+                rots[i][k] = pose.rotation_wxyz;
+                if k == 0 {
+                    frames[i].wrist = Some(pose);
+                }
+                any = true;
+            }
+        }
+        if any {
+            for (f, r) in frames.iter_mut().zip(rots) {
+                f.joint_rotations_wxyz = Some(r);
+            }
+        }
+        hands.insert(side, frames);
+    }
+    if !missing_conf.is_empty() {
+        warnings.push(format!("no confidences for {} joints (e.g. {}): confidence set to 1", missing_conf.len(), missing_conf[0]));
+    }
+    Ok(hands)
+}
+
+/// The string attributes of [`ATTRIBUTES`] present in the file, and the instruction (the
+/// description `which_llm_description` names; a warning when there is none).
+fn read_annotations(file: &hdf5::File, warnings: &mut Vec<String>) -> (BTreeMap<String, String>, Option<String>) {
+    let mut annotations = BTreeMap::new();
+    for a in ATTRIBUTES {
+        if let Some(v) = read_string_attr(file, a) {
+            annotations.insert(a.to_string(), v);
+        }
+    }
+    let instruction = match annotations.get("which_llm_description").map(String::as_str) {
+        Some("2") => annotations.get("llm_description2").cloned(),
+        _ => annotations.get("llm_description").cloned(),
+    };
+    if instruction.is_none() {
+        warnings.push("no llm_description attribute: episode has no instruction".into());
+    }
+    (annotations, instruction)
+}
+
+/// A camera frame per timestamp referring to the video `N.mp4` beside the file (none, with a
+/// warning, when it is missing).
+fn video_frames(path: &Path, timestamps: &[i64], warnings: &mut Vec<String>) -> Vec<Option<CameraFrame>> {
+    let n = timestamps.len();
+    let video = path.with_extension("mp4");
+    if video.exists() {
+        let video_path = video.to_string_lossy().into_owned();
+        timestamps
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| {
+                Some(CameraFrame {
+                    timestamp_ns: t,
+                    camera_id: "main".into(),
+                    image: Some(FrameRef::Video { path: video_path.clone(), frame_index: i as u64 }),
+                    depth: None,
+                })
+            })
+            .collect()
+    } else {
+        warnings.push(format!("video {} missing: stages that need pixels cannot run on this episode", video.display()));
+        vec![None; n]
+    }
 }
 
 /// `T_world_from_camera` of frame `i` as stored (for tests).

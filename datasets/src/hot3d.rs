@@ -311,7 +311,8 @@ fn nearest<T: Copy>(m: &BTreeMap<i64, T>, t: i64, tol: i64) -> Option<T> {
     [after, before].into_iter().flatten().filter(|(k, _)| (**k - t).abs() <= tol).min_by_key(|(k, _)| (**k - t).abs()).map(|(_, v)| *v)
 }
 
-/// Read a HOT3D clip folder.
+/// Read a HOT3D clip folder: metadata, world frame, cameras, hands, headset (camera) poses,
+/// object poses, the object library, then the episode.
 pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     let mut warnings = Vec::new();
     let meta_path = dir.join("metadata.json");
@@ -325,7 +326,57 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     };
 
     // World frame.
-    let (world_from_src, source_frame) = if is_aria {
+    let (world_from_src, source_frame) = world_frame(dir, is_aria, &mut warnings)?;
+    let to_world = |p: &Pose| pose_from_iso(&(world_from_src * iso_from_pose(p)));
+
+    // Cameras.
+    let cameras = read_cameras(dir, is_aria, &mut warnings)?;
+
+    // Hands.
+    let Hands { timestamps, left, right, hand_source } = read_hands(dir, &world_from_src, &mut warnings)?;
+    let frame_tol = if timestamps.len() > 1 { (timestamps[1] - timestamps[0]).abs() / 2 } else { 1_000_000 };
+
+    // Headset → camera poses.
+    let camera_poses = read_camera_poses(dir, &timestamps, frame_tol, &world_from_src, &cameras, &mut warnings)?;
+
+    // Objects.
+    let object_poses = read_object_poses(dir, &timestamps, frame_tol, &to_world)?;
+    let (objects, meshes) = read_object_library(dir, &object_poses, &mut warnings)?;
+
+    let fps = if timestamps.len() > 1 {
+        (timestamps.len() - 1) as f64 / ((timestamps[timestamps.len() - 1] - timestamps[0]) as f64 * 1e-9)
+    } else {
+        30.0
+    };
+    let name = md.recording_name.clone().unwrap_or_else(|| dir.file_name().and_then(|s| s.to_str()).unwrap_or("clip").to_string());
+    let mut annotations = BTreeMap::from([("headset".to_string(), headset)]);
+    if let Some(p) = md.participant_id {
+        annotations.insert("participant_id".into(), p);
+    }
+    let meta = EpisodeMeta {
+        schema_version: SCHEMA_VERSION.into(),
+        id: format!("hot3d/{name}"),
+        source: SourceKind::Hot3d,
+        source_path: dir.to_string_lossy().into_owned(),
+        source_frame,
+        fps,
+        instruction: None,
+        annotations,
+        cameras,
+        objects,
+        hand_source: hand_source.into(),
+        warnings,
+    };
+    let n = timestamps.len();
+    let episode = Episode { meta, timestamps_ns: timestamps, left, right, camera_poses, camera_frames: vec![None; n], object_poses };
+    validate::check_units(dir, "hand keypoints", &episode)?;
+    Ok(LoadedEpisode { episode, meshes })
+}
+
+/// `T_world_from_source` and its description: Aria's MPS world turned so its gravity is −z
+/// (z up assumed, with a warning, without gravity), or Quest 3's y-up world turned to z up.
+fn world_frame(dir: &Path, is_aria: bool, warnings: &mut Vec<String>) -> Result<(Isometry3<f64>, SourceFrame)> {
+    Ok(if is_aria {
         let g = aria_gravity(dir)?;
         let iso = match g.and_then(world_from_gravity) {
             Some(iso) => iso,
@@ -360,11 +411,12 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
                 note: "HOT3D Quest 3 world (y up) rotated +90° about x".into(),
             },
         )
-    };
-    let to_world = |p: &Pose| pose_from_iso(&(world_from_src * iso_from_pose(p)));
+    })
+}
 
-    // Cameras.
-    let cameras = if is_aria {
+/// The camera calibrations of the headset (none, with a warning, when the file is missing).
+fn read_cameras(dir: &Path, is_aria: bool, warnings: &mut Vec<String>) -> Result<Vec<CameraCalibration>> {
+    Ok(if is_aria {
         let p = dir.join("mps/slam/online_calibration.jsonl");
         if p.exists() {
             aria_cameras(&p)?
@@ -380,9 +432,23 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
             warnings.push(format!("{} missing: no camera calibration", p.display()));
             vec![]
         }
-    };
+    })
+}
 
-    // Hands.
+/// The hand tracks of a clip: the frame timestamps, both hands per frame, and where the
+/// keypoints come from.
+struct Hands {
+    timestamps: Vec<i64>,
+    left: Vec<HandFrame>,
+    right: Vec<HandFrame>,
+    hand_source: &'static str,
+}
+
+/// Both hands per frame of the hand trajectory: UmeTrack poses posed into keypoints with the
+/// clip's user profile (MANO parameters kept alongside), else MANO parameters only; poses that
+/// `masks/mask_hand_pose_available.csv` marks unavailable are dropped.
+fn read_hands(dir: &Path, world_from_src: &Isometry3<f64>, warnings: &mut Vec<String>) -> Result<Hands> {
+    let world_from_src = *world_from_src;
     let ume_path = dir.join("umetrack_hand_pose_trajectory.jsonl");
     let mano_path = dir.join("mano_hand_pose_trajectory.jsonl");
     let profile_path = dir.join("umetrack_hand_user_profile.json");
@@ -417,7 +483,6 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     };
     let mano_by_t: BTreeMap<i64, &HandLine> = mano.iter().flatten().map(|l| (l.timestamp_ns, l)).collect();
     let timestamps: Vec<i64> = lines.iter().map(|l| l.timestamp_ns).collect();
-    let frame_tol = if timestamps.len() > 1 { (timestamps[1] - timestamps[0]).abs() / 2 } else { 1_000_000 };
     let hand_mask = read_mask(&dir.join("masks/mask_hand_pose_available.csv"))?;
     let mut left = Vec::with_capacity(lines.len());
     let mut right = Vec::with_capacity(lines.len());
@@ -461,8 +526,20 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     if masked > 0 {
         warnings.push(format!("{masked} hand poses dropped by masks/mask_hand_pose_available.csv"));
     }
+    Ok(Hands { timestamps, left, right, hand_source })
+}
 
-    // Headset → camera poses.
+/// The first camera's pose per frame from `headset_trajectory.csv` (`T_world_from_device`
+/// nearest in time, within `frame_tol` ns, times the camera's `T_device_from_camera`), none
+/// where `masks/mask_headset_pose_available.csv` marks it unavailable.
+fn read_camera_poses(
+    dir: &Path,
+    timestamps: &[i64],
+    frame_tol: i64,
+    world_from_src: &Isometry3<f64>,
+    cameras: &[CameraCalibration],
+    warnings: &mut Vec<String>,
+) -> Result<Vec<Option<Pose>>> {
     let headset_path = dir.join("headset_trajectory.csv");
     let mut camera_poses = vec![None; timestamps.len()];
     if headset_path.exists() {
@@ -483,8 +560,18 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     } else {
         warnings.push(format!("{} missing: no camera poses", headset_path.display()));
     }
+    Ok(camera_poses)
+}
 
-    // Objects.
+/// Per object uid of `dynamic_objects.csv`, its pose per frame (nearest in time, within
+/// `frame_tol` ns, through `to_world`), none where `masks/mask_object_pose_available.csv` marks
+/// it unavailable.
+fn read_object_poses(
+    dir: &Path,
+    timestamps: &[i64],
+    frame_tol: i64,
+    to_world: &dyn Fn(&Pose) -> Pose,
+) -> Result<BTreeMap<String, Vec<Option<Pose>>>> {
     let obj_path = dir.join("dynamic_objects.csv");
     let mut object_poses: BTreeMap<String, Vec<Option<Pose>>> = BTreeMap::new();
     if obj_path.exists() {
@@ -507,6 +594,16 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
             object_poses.insert(uid, track);
         }
     }
+    Ok(object_poses)
+}
+
+/// The object records and meshes of the tracked objects from the object library (names from
+/// its `instance.json`, meshes `<uid>.glb`); missing meshes and open meshes are warned about.
+fn read_object_library(
+    dir: &Path,
+    object_poses: &BTreeMap<String, Vec<Option<Pose>>>,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<ObjectInfo>, Vec<MeshBlob>)> {
     let lib = find_object_library(dir);
     let names: BTreeMap<String, String> = match lib.as_ref().map(|l| l.join("instance.json")).filter(|p| p.exists()) {
         Some(p) => {
@@ -554,33 +651,5 @@ pub fn read(dir: &Path) -> Result<LoadedEpisode> {
     if open > 0 {
         warnings.push(format!("{open} object meshes are not watertight: stages needing inside/outside must close them"));
     }
-
-    let fps = if timestamps.len() > 1 {
-        (timestamps.len() - 1) as f64 / ((timestamps[timestamps.len() - 1] - timestamps[0]) as f64 * 1e-9)
-    } else {
-        30.0
-    };
-    let name = md.recording_name.clone().unwrap_or_else(|| dir.file_name().and_then(|s| s.to_str()).unwrap_or("clip").to_string());
-    let mut annotations = BTreeMap::from([("headset".to_string(), headset)]);
-    if let Some(p) = md.participant_id {
-        annotations.insert("participant_id".into(), p);
-    }
-    let meta = EpisodeMeta {
-        schema_version: SCHEMA_VERSION.into(),
-        id: format!("hot3d/{name}"),
-        source: SourceKind::Hot3d,
-        source_path: dir.to_string_lossy().into_owned(),
-        source_frame,
-        fps,
-        instruction: None,
-        annotations,
-        cameras,
-        objects,
-        hand_source: hand_source.into(),
-        warnings,
-    };
-    let n = timestamps.len();
-    let episode = Episode { meta, timestamps_ns: timestamps, left, right, camera_poses, camera_frames: vec![None; n], object_poses };
-    validate::check_units(dir, "hand keypoints", &episode)?;
-    Ok(LoadedEpisode { episode, meshes })
+    Ok((objects, meshes))
 }
