@@ -6,7 +6,7 @@
 
 use crate::plots::{Series, esc, histogram, timeline};
 use crate::{FIGURES, QaError};
-use hoiprior_schemas::qa::{QaEpisode, QaMetrics, QaReport};
+use hoiprior_schemas::qa::{QaComparison, QaEpisode, QaMetrics, QaReport};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -130,6 +130,24 @@ fn episode_page(r: &QaReport, e: &QaEpisode, series: &[Timeline]) -> String {
 pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(), QaError> {
     write_file(&out.join("report.json"), &serde_json::to_string_pretty(r).expect("report serializes"))?;
     let mut b = String::new();
+    summary_section(&mut b, r);
+    gates_section(&mut b, r);
+    distributions_section(&mut b, r);
+    flagged_section(&mut b, r);
+    episodes_section(&mut b, r);
+    if let Some(c) = &r.comparison {
+        comparison_section(&mut b, c);
+    }
+    settings_section(&mut b, r);
+    write_file(&out.join("index.html"), &page("QA report", &b))?;
+    for (e, s) in r.episodes.iter().zip(series) {
+        write_file(&out.join(&e.page), &episode_page(r, e, s))?;
+    }
+    Ok(())
+}
+
+/// The index page's title and summary table, and the quarantined episodes by reason.
+fn summary_section(b: &mut String, r: &QaReport) {
     let s = &r.summary;
     let _ = write!(
         b,
@@ -164,6 +182,10 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
         }
         b.push_str("</table>");
     }
+}
+
+/// The `--fail-on` gates and their results.
+fn gates_section(b: &mut String, r: &QaReport) {
     if !r.gates.is_empty() {
         b.push_str("<h2>Gates</h2><table><tr><th class=l>gate</th><th>value</th><th>result</th></tr>");
         for g in &r.gates {
@@ -178,6 +200,10 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
         }
         b.push_str("</table>");
     }
+}
+
+/// The distribution table of every figure and its histogram (with its threshold).
+fn distributions_section(b: &mut String, r: &QaReport) {
     b.push_str("<h2>Distributions</h2><table><tr><th class=l>figure</th><th>count</th><th>mean</th><th>min</th><th>p50</th><th>p95</th><th>max</th></tr>");
     for (name, unit, _) in FIGURES {
         if let Some(f) = r.figures.get(name) {
@@ -206,6 +232,10 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
         let _ = write!(b, "<div class=card>{}</div>", histogram(name, unit, &vals, t));
     }
     b.push_str("</div>");
+}
+
+/// The flagged episodes, worst first, with their flags.
+fn flagged_section(b: &mut String, r: &QaReport) {
     let by_id: std::collections::BTreeMap<&str, &QaEpisode> = r.episodes.iter().map(|e| (e.id.as_str(), e)).collect();
     let _ = write!(b, "<h2>Flagged episodes, worst first ({})</h2>", r.flagged.len());
     if r.flagged.is_empty() {
@@ -227,6 +257,10 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
         }
         b.push_str("</table>");
     }
+}
+
+/// Every episode with its first grasp's metrics.
+fn episodes_section(b: &mut String, r: &QaReport) {
     b.push_str("<h2>Episodes</h2><table><tr><th class=l>episode</th><th class=l>task</th><th>split</th><th>grasps</th><th>penetration cm</th><th>volume cm³</th><th>contact ratio</th><th>sim cm</th><th>confidence</th></tr>");
     for e in &r.episodes {
         let g = e.grasps.first();
@@ -247,47 +281,56 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
         );
     }
     b.push_str("</table>");
-    if let Some(c) = &r.comparison {
+}
+
+/// The `--against` comparison: per figure this and the other report's mean and p95 with a
+/// verdict, then the changed episodes.
+fn comparison_section(b: &mut String, c: &QaComparison) {
+    let _ = write!(
+        b,
+        "<h2>Against {}</h2><table><tr><th class=l>figure</th><th>this mean</th><th>other mean</th><th>this p95</th><th>other p95</th><th class=l>verdict</th></tr>",
+        esc(&c.other)
+    );
+    for (name, d) in &c.figures {
+        let cls = match d.verdict.as_str() {
+            "better" => "ok",
+            "worse" => "bad",
+            _ => "",
+        };
         let _ = write!(
             b,
-            "<h2>Against {}</h2><table><tr><th class=l>figure</th><th>this mean</th><th>other mean</th><th>this p95</th><th>other p95</th><th class=l>verdict</th></tr>",
-            esc(&c.other)
+            "<tr><td class=l>{name}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"l {cls}\">{}</td></tr>",
+            num(d.this_mean),
+            num(d.other_mean),
+            num(d.this_p95),
+            num(d.other_p95),
+            esc(&d.verdict)
         );
-        for (name, d) in &c.figures {
-            let cls = match d.verdict.as_str() {
-                "better" => "ok",
-                "worse" => "bad",
-                _ => "",
-            };
+    }
+    b.push_str("</table>");
+    if c.episodes.is_empty() {
+        b.push_str("<p>No episode changed.</p>");
+    } else {
+        b.push_str(
+            "<table><tr><th class=l>episode</th><th class=l>change</th><th class=l>verdict</th><th class=l>deltas (this − other)</th></tr>",
+        );
+        for e in &c.episodes {
+            let d: Vec<String> = e.deltas.iter().filter(|(_, v)| v.abs() > 1e-9).map(|(k, v)| format!("{k} {}", num(*v))).collect();
             let _ = write!(
                 b,
-                "<tr><td class=l>{name}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"l {cls}\">{}</td></tr>",
-                num(d.this_mean),
-                num(d.other_mean),
-                num(d.this_p95),
-                num(d.other_p95),
-                esc(&d.verdict)
+                "<tr><td class=l>{}</td><td class=l>{}</td><td class=l>{}</td><td class=l>{}</td></tr>",
+                esc(&e.id),
+                esc(&e.change),
+                esc(&e.verdict),
+                esc(&d.join(", "))
             );
         }
         b.push_str("</table>");
-        if c.episodes.is_empty() {
-            b.push_str("<p>No episode changed.</p>");
-        } else {
-            b.push_str("<table><tr><th class=l>episode</th><th class=l>change</th><th class=l>verdict</th><th class=l>deltas (this − other)</th></tr>");
-            for e in &c.episodes {
-                let d: Vec<String> = e.deltas.iter().filter(|(_, v)| v.abs() > 1e-9).map(|(k, v)| format!("{k} {}", num(*v))).collect();
-                let _ = write!(
-                    b,
-                    "<tr><td class=l>{}</td><td class=l>{}</td><td class=l>{}</td><td class=l>{}</td></tr>",
-                    esc(&e.id),
-                    esc(&e.change),
-                    esc(&e.verdict),
-                    esc(&d.join(", "))
-                );
-            }
-            b.push_str("</table>");
-        }
     }
+}
+
+/// The metric, simulation and threshold settings the report was made with.
+fn settings_section(b: &mut String, r: &QaReport) {
     let st = &r.settings;
     let _ = write!(
         b,
@@ -305,11 +348,6 @@ pub fn write_all(out: &Path, r: &QaReport, series: &[Vec<Timeline>]) -> Result<(
         num(st.sim_success_threshold_cm),
         esc(&st.thresholds.iter().map(|(k, (op, v))| format!("{k} {op} {}", num(*v))).collect::<Vec<_>>().join(", "))
     );
-    write_file(&out.join("index.html"), &page("QA report", &b))?;
-    for (e, s) in r.episodes.iter().zip(series) {
-        write_file(&out.join(&e.page), &episode_page(r, e, s))?;
-    }
-    Ok(())
 }
 
 /// Write the report into `out`, reading the timelines from the dataset's prior files.
