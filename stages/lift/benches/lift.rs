@@ -8,10 +8,16 @@
 //! high-water mark (`VmHWM`), reset before each path.
 
 use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::{Reporter, Stage};
 use hoiprior_datasets::synth::{SynthConfig, SynthEpisode, generate};
 use hoiprior_lift::image::{depth_from_png_mm, rgb_from_png};
 use hoiprior_lift::source::MemoryFrames;
-use hoiprior_lift::{Config, Input, StepTimes, run};
+use hoiprior_lift::{Config, Input, Lift, LiftError, Output, StepTimes};
+
+/// The stage through its contract.
+fn run(cfg: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, LiftError> {
+    Lift::run(cfg, input, reporter)
+}
 use hoiprior_schemas::Side;
 use std::path::Path;
 use std::time::Instant;

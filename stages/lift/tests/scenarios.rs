@@ -4,12 +4,18 @@
 use hoiprior_core::frames::iso_from_pose;
 use hoiprior_core::rng::Lcg;
 use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::{Reporter, Stage};
 use hoiprior_datasets::objects::ObjectKind;
 use hoiprior_datasets::synth::{SynthConfig, SynthEpisode, generate};
 use hoiprior_lift::image::{depth_from_png_mm, rgb_from_png};
 use hoiprior_lift::metrics::{Placed, compare};
 use hoiprior_lift::source::MemoryFrames;
-use hoiprior_lift::{Config, Input, LiftError, Output, run};
+use hoiprior_lift::{Config, Input, Lift, LiftError, Output};
+
+/// The stage through its contract.
+fn run(cfg: &Config, input: &mut Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, LiftError> {
+    Lift::run(cfg, input, reporter)
+}
 use hoiprior_schemas::Side;
 use hoiprior_schemas::lift::ShapeMethod;
 use nalgebra::Vector3;
@@ -284,7 +290,11 @@ fn the_guide_lists_the_default_config() {
     let json = &block[block.find('{').unwrap()..=block.rfind('}').unwrap()];
     // Every field present (unknown ones are refused by the config itself) and equal to the default.
     let fields = serde_json::from_str::<serde_json::Value>(json).unwrap().as_object().unwrap().len();
-    assert_eq!(fields, serde_json::to_value(Config::default()).unwrap().as_object().unwrap().len(), "a field is missing from the lift guide");
+    assert_eq!(
+        fields,
+        serde_json::to_value(Config::default()).unwrap().as_object().unwrap().len(),
+        "a field is missing from the lift guide"
+    );
     let documented: Config = serde_json::from_str(json).unwrap();
     assert_eq!(documented, Config::default(), "update the lift guide's config block");
 }
