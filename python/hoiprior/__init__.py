@@ -191,7 +191,7 @@ def detect_transitions(episode: Episode, **config: Any) -> dict[str, Any]:
     """Grasp-to-manipulation transitions per hand (stage ``transitions``).
 
     ``config`` sets fields of the stage config (``mode="paper"`` or ``"default"``,
-    ``local_window_s=1.0``, ...; see the README); an unknown name raises
+    ``local_window_s=1.0``, ...; see docs/reference/config.md); an unknown name raises
     :class:`InvalidInputError` naming it. Returns what ``hoi transitions --json`` prints: a dict
     whose ``"transitions"`` is a list of ``{"hand", "frame", "timestamp_ns", "score",
     "features"}``, with ``"rejected"`` candidates, per-hand ``"stats"`` and ``"warnings"``.
@@ -231,7 +231,7 @@ def lift(
     ``path`` is an episode with pixels (``.mcap`` with images, or EgoDex ``.hdf5`` with its
     ``.mp4``); ``transitions`` is ``[("right", frame), ...]`` or ``None`` for the detected ones.
     ``config`` sets fields of the stage config (``depth="mvs"``, ``mesh="tsdf"``,
-    ``mask="python:my_module:my_mask"``, ``voxel_m=0.002``, ...; see the README); an unknown
+    ``mask="python:my_module:my_mask"``, ``voxel_m=0.002``, ...; see docs/reference/config.md); an unknown
     name raises :class:`InvalidInputError`. Writes ``out_dir/summary.json``, a mesh (PLY, object
     frame) and a point cloud (PLY, world) per object and the masks (PNG); returns the summary:
     ``{"objects": [{"hand", "frame", "mesh", "T_world_from_object", "quality", ...}], ...}``.

@@ -9,7 +9,7 @@
 //!   channel (`schemas/generated/*.json`, checked current in CI by the `gen-schemas --check` bin).
 //! * Does not: read or write files, convert frames or validate values (see `hoiprior-datasets`).
 //!
-//! Conventions (see the README): metres, seconds, radians; timestamps are integer nanoseconds;
+//! Conventions (`docs/guide/conventions.md`): metres, seconds, radians; timestamps are integer nanoseconds;
 //! world frame right-handed, z up; poses are `T_world_from_x` as translation + unit quaternion
 //! `wxyz`; 21 hand keypoints in the landmark order of [`KEYPOINT_NAMES`].
 

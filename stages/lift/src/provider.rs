@@ -5,7 +5,7 @@
 //! and [`MeshProvider`] (the object's mesh and pose from the masked observations). Configs name
 //! them as strings ([`ProviderSpec`]): a built-in name, or `python:module:function` for a
 //! Python callable run in a worker process ([`crate::python`]). The learned models of FlowHOI
-//! (DepthAnything3, SAM3, SAM3D) plug in that way; the README has an example.
+//! (DepthAnything3, SAM3, SAM3D) plug in that way; `docs/guide/lift.md` has an example.
 
 use crate::LiftError;
 use crate::depth::{GrayView, MvsConfig, hand_pixels, pick_sources, plane_sweep};
