@@ -66,6 +66,10 @@ __all__ = [
     "train",
     "validate",
     "sample",
+    "eval_transitions",
+    "eval_lift",
+    "eval_align",
+    "eval_propagate",
 ]
 
 
@@ -324,3 +328,4 @@ def hand_object_metrics(
 from .prior import PriorDataset, export  # noqa: E402  (after the core API it builds on)
 from .jobs import qa, run_job  # noqa: E402
 from .generators import sample, train, validate  # noqa: E402
+from .evaluate import eval_align, eval_lift, eval_propagate, eval_transitions  # noqa: E402

@@ -8,8 +8,9 @@ from typing_extensions import Self
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "sample", "signed_distance", "train", "validate", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "POSE_NOISE_RAD", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "eval_align", "eval_lift", "eval_propagate", "eval_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "sample", "signed_distance", "train", "validate", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
+POSE_NOISE_RAD: float
 SCHEMA_VERSION: str
 __version__: str
 
@@ -128,3 +129,14 @@ def sample(
     intent: str | None = None,
     out: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]: ...
+def eval_transitions(dir: str | os.PathLike[str], mode: str = "both", tolerance: int = 5) -> str: ...
+def eval_lift(dir: str | os.PathLike[str], config_json: str = "{}") -> str: ...
+def eval_align(
+    dir: str | os.PathLike[str],
+    config_json: str = "{}",
+    max_offset_mm: float = 30.0,
+    seed: int = 0,
+    pose_noise_rad: float | None = None,
+    true_hand: bool = False,
+) -> str: ...
+def eval_propagate(dir: str | os.PathLike[str], config_json: str = "{}", model: str = "open") -> str: ...
