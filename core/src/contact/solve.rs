@@ -238,7 +238,8 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The cost at `z`, with what `want` asks for.
+    /// The cost at `z`, with what `want` asks for: the residual rows in a fixed order (contact,
+    /// penetration, offset prior; with the hand free also keypoints, pose prior, limits).
     fn evaluate(&self, z: &DVector<f64>, want: Want) -> Normal {
         let n = self.num_unknowns();
         let mut ne = Normal::new(n, want);
@@ -246,10 +247,7 @@ impl<'a> Problem<'a> {
         let with_jac = want != Want::Cost;
         let t = offset_of(z);
         let pose = pose_of(z);
-        let cfg = self.cfg;
         let mut cols = Vec::with_capacity(n + 3);
-
-        // Contact: the closest vertex of each attracted fingerpad.
         // The hand only moves when its pose is free; its Jacobians are only needed then.
         let moving = !self.translation_only;
         let hand_jac = with_jac && moving;
@@ -263,6 +261,38 @@ impl<'a> Problem<'a> {
             )
         };
         let pj = if hand_jac { self.model.vertices_jacobian(&pose, &pad_ids).1 } else { DMatrix::zeros(0, 0) };
+        self.contact_rows(&mut ne, &mut cols, &pv, &pj, &t, with_jac);
+        self.penetration_rows(&mut ne, &mut cols, &cv, &pose, &t, with_jac, hand_jac);
+        // Weak prior on the offset.
+        let cfg = self.cfg;
+        for axis in 0..3 {
+            cols.clear();
+            if with_jac && self.free(axis) {
+                cols.push((axis, cfg.offset_weight));
+            }
+            ne.row(cfg.offset_weight * t[axis], &cols);
+        }
+        if !moving {
+            // Keypoints, prior and limits are constant while the hand is fixed.
+            return ne;
+        }
+        self.keypoint_rows(&mut ne, &mut cols, &pose, with_jac);
+        self.prior_and_limit_rows(&mut ne, &mut cols, &pose, with_jac);
+        ne
+    }
+
+    /// Contact: the closest vertex of each attracted fingerpad (`pv`: their vertices, `pj`
+    /// their Jacobian when the hand moves).
+    fn contact_rows(
+        &self,
+        ne: &mut Normal,
+        cols: &mut Vec<(usize, f64)>,
+        pv: &[Vector3<f64>],
+        pj: &DMatrix<f64>,
+        t: &Vector3<f64>,
+        with_jac: bool,
+    ) {
+        let cfg = self.cfg;
         let mut k = 0;
         for (_, ids, weight) in &self.attracted {
             let moved: Vec<Vector3<f64>> = pv[k..k + ids.len()].iter().map(|p| p - t).collect();
@@ -274,16 +304,30 @@ impl<'a> Problem<'a> {
                 let w = cfg.contact_weight * weight;
                 let r = w * pull(h.distance);
                 if with_jac {
-                    self.vertex_row(w, &h.gradient, &pj, 3 * i, &mut cols);
+                    self.vertex_row(w, &h.gradient, pj, 3 * i, cols);
                 } else {
                     cols.clear();
                 }
-                ne.row(r, &cols);
+                ne.row(r, cols);
             }
             k += ids.len();
         }
+    }
 
-        // Penetration of every candidate vertex.
+    /// Penetration of every candidate vertex (`cv`), skipping those whose kept bound proves
+    /// them outside.
+    #[allow(clippy::too_many_arguments)]
+    fn penetration_rows(
+        &self,
+        ne: &mut Normal,
+        cols: &mut Vec<(usize, f64)>,
+        cv: &[Vector3<f64>],
+        pose: &HandPose,
+        t: &Vector3<f64>,
+        with_jac: bool,
+        hand_jac: bool,
+    ) {
+        let cfg = self.cfg;
         let mut pen: Vec<(usize, crate::metrics::SdfHit)> = Vec::new();
         let mut known = self.known.borrow_mut();
         for (i, p) in cv.iter().enumerate() {
@@ -305,33 +349,23 @@ impl<'a> Problem<'a> {
         drop(known);
         if !pen.is_empty() {
             let ids: Vec<u32> = pen.iter().map(|(i, _)| self.candidates[*i]).collect();
-            let jv = if hand_jac { self.model.vertices_jacobian(&pose, &ids).1 } else { DMatrix::zeros(0, 0) };
+            let jv = if hand_jac { self.model.vertices_jacobian(pose, &ids).1 } else { DMatrix::zeros(0, 0) };
             for (row, (_, h)) in pen.iter().enumerate() {
                 let r = cfg.penetration_weight * h.distance;
                 if with_jac {
-                    self.vertex_row(cfg.penetration_weight, &h.gradient, &jv, 3 * row, &mut cols);
+                    self.vertex_row(cfg.penetration_weight, &h.gradient, &jv, 3 * row, cols);
                 } else {
                     cols.clear();
                 }
-                ne.row(r, &cols);
+                ne.row(r, cols);
             }
         }
+    }
 
-        // Weak prior on the offset.
-        for axis in 0..3 {
-            cols.clear();
-            if with_jac && self.free(axis) {
-                cols.push((axis, cfg.offset_weight));
-            }
-            ne.row(cfg.offset_weight * t[axis], &cols);
-        }
-        if !moving {
-            // Keypoints, prior and limits are constant while the hand is fixed.
-            return ne;
-        }
-
-        // Closeness to the IK fit (keypoints).
-        let (kp, kj) = if with_jac { self.model.keypoints_jacobian(&pose) } else { (self.model.keypoints(&pose), DMatrix::zeros(0, 0)) };
+    /// Closeness to the IK fit: the 21 keypoints.
+    fn keypoint_rows(&self, ne: &mut Normal, cols: &mut Vec<(usize, f64)>, pose: &HandPose, with_jac: bool) {
+        let cfg = self.cfg;
+        let (kp, kj) = if with_jac { self.model.keypoints_jacobian(pose) } else { (self.model.keypoints(pose), DMatrix::zeros(0, 0)) };
         for (j, (a, b)) in kp.iter().zip(&self.ik_keypoints).enumerate() {
             for axis in 0..3 {
                 cols.clear();
@@ -343,11 +377,14 @@ impl<'a> Problem<'a> {
                         }
                     }
                 }
-                ne.row(cfg.keypoint_weight * (a[axis] - b[axis]), &cols);
+                ne.row(cfg.keypoint_weight * (a[axis] - b[axis]), cols);
             }
         }
+    }
 
-        // Pose prior `A · art − b`.
+    /// The pose prior `A · art − b`, then the joint limits on the full articulation.
+    fn prior_and_limit_rows(&self, ne: &mut Normal, cols: &mut Vec<(usize, f64)>, pose: &HandPose, with_jac: bool) {
+        let cfg = self.cfg;
         let na = self.model.num_articulation();
         let (a, b, _) = self.model.prior_system();
         let art = DVector::from_column_slice(&pose.articulation);
@@ -362,10 +399,8 @@ impl<'a> Problem<'a> {
                     }
                 }
             }
-            ne.row(cfg.prior_weight * pr[i], &cols);
+            ne.row(cfg.prior_weight * pr[i], cols);
         }
-
-        // Joint limits on the full articulation.
         let (limits, basis) = self.model.limits();
         let full: Vec<f64> = match basis {
             Some(bm) => (&bm.mean + &bm.basis * &art).iter().copied().collect(),
@@ -390,10 +425,8 @@ impl<'a> Problem<'a> {
                     None => cols.push((9 + i, cfg.limit_weight)),
                 }
             }
-            ne.row(cfg.limit_weight * e, &cols);
+            ne.row(cfg.limit_weight * e, cols);
         }
-
-        ne
     }
 
     /// The cost at `z`.
