@@ -1,8 +1,10 @@
-//! `hoi train`, `hoi validate`, `hoi sample`: the grasp generators (printing around
+//! `hoi train`, `hoi validate`, `hoi sample`: the grasp generators (options and printing around
 //! `hoiprior_generators::run` and `::sample`).
 
+use crate::render::Render;
 use anyhow::{Context, Result};
-use hoiprior_generators::run::ValidateOptions;
+use hoiprior_generators::run::{TrainSummary, ValidateOptions, ValidationReport};
+use hoiprior_generators::sample::Sampled;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -73,8 +75,8 @@ pub struct SampleArgs {
     pub json: bool,
 }
 
-/// `hoi train`.
-pub fn train(a: &TrainArgs) -> Result<()> {
+/// `hoi train`: train with a progress bar on stderr.
+pub fn train(a: &TrainArgs) -> Result<TrainSummary> {
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(indicatif::ProgressStyle::with_template("{prefix:>10} {bar:30} {pos}/{len} loss {msg}").expect("template"));
     let mut progress = |model: &str, step: usize, steps: usize, loss: f32| {
@@ -89,9 +91,12 @@ pub fn train(a: &TrainArgs) -> Result<()> {
     };
     let s = hoiprior_generators::run::train(&a.config, &mut progress)?;
     bar.finish_and_clear();
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
-    } else {
+    Ok(s)
+}
+
+impl Render for TrainSummary {
+    fn text(&self) {
+        let s = self;
         println!("checkpoint {} ({} training grasps{})", s.checkpoint.display(), s.train_grasps, if s.resumed { ", resumed" } else { "" });
         for (m, st) in &s.models {
             println!(
@@ -108,11 +113,10 @@ pub fn train(a: &TrainArgs) -> Result<()> {
         }
         println!("curves: {}", s.checkpoint.join("curves.svg").display());
     }
-    Ok(())
 }
 
-/// `hoi validate`.
-pub fn validate(a: &ValidateArgs) -> Result<()> {
+/// `hoi validate`: the report (also written to `--out`).
+pub fn validate(a: &ValidateArgs) -> Result<ValidationReport> {
     let opts = ValidateOptions {
         split: a.split.clone(),
         max_conditions: a.max_conditions,
@@ -122,20 +126,21 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
         ddim_steps: a.ddim_steps,
     };
     let r = hoiprior_generators::run::validate(&a.checkpoint, &a.data, &opts)?;
-    let text = serde_json::to_string_pretty(&r)?;
     if let Some(out) = &a.out {
+        let text = serde_json::to_string_pretty(&r)?;
         hoiprior_datasets::write_atomic(out, text.as_bytes()).with_context(|| format!("{}: cannot write", out.display()))?;
     }
-    if a.json {
-        println!("{text}");
-    } else {
-        print!("{}", r.table());
-    }
-    Ok(())
+    Ok(r)
 }
 
-/// `hoi sample`.
-pub fn sample(a: &SampleArgs) -> Result<()> {
+impl Render for ValidationReport {
+    fn text(&self) {
+        print!("{}", self.table());
+    }
+}
+
+/// `hoi sample`: the samples written to `--out`.
+pub fn sample(a: &SampleArgs) -> Result<SampleOutput> {
     let req = hoiprior_generators::sample::SampleRequest {
         model: a.model.clone(),
         text: a.text.clone(),
@@ -143,17 +148,31 @@ pub fn sample(a: &SampleArgs) -> Result<()> {
         samples: a.samples,
         seed: a.seed,
     };
-    let s = hoiprior_generators::sample::sample_file(&a.checkpoint, &a.object, &req, Some(&a.out))?;
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({
-                "out": a.out, "model": s.model, "intent": s.intent, "samples": s.poses.len(),
-                "frames_per_sample": s.poses.first().map_or(0, Vec::len), "keypoints": s.keypoints,
-            }))?
-        );
-    } else {
-        println!("{} {} samples ({} intent) → {}", s.poses.len(), s.model, s.intent, a.out.display());
+    let sampled = hoiprior_generators::sample::sample_file(&a.checkpoint, &a.object, &req, Some(&a.out))?;
+    Ok(SampleOutput { out: a.out.clone(), sampled })
+}
+
+/// Sampled grasps and the recording they were written to; serializes as `{out, model, intent,
+/// samples, frames_per_sample, keypoints}`.
+pub struct SampleOutput {
+    pub out: PathBuf,
+    pub sampled: Sampled,
+}
+
+impl serde::Serialize for SampleOutput {
+    fn serialize<S: serde::Serializer>(&self, ser: S) -> Result<S::Ok, S::Error> {
+        let s = &self.sampled;
+        let v = serde_json::json!({
+            "out": self.out, "model": s.model, "intent": s.intent, "samples": s.poses.len(),
+            "frames_per_sample": s.poses.first().map_or(0, Vec::len), "keypoints": s.keypoints,
+        });
+        serde::Serialize::serialize(&v, ser)
     }
-    Ok(())
+}
+
+impl Render for SampleOutput {
+    fn text(&self) {
+        let s = &self.sampled;
+        println!("{} {} samples ({} intent) → {}", s.poses.len(), s.model, s.intent, self.out.display());
+    }
 }

@@ -1,7 +1,10 @@
-//! `hoi qa`: the QA report of a prior dataset (printing around [`hoiprior_qa::run`]).
+//! `hoi qa`: the QA report of a prior dataset (options and printing around
+//! [`hoiprior_qa::write_report`]).
 
+use crate::render::Render;
 use anyhow::{Context, Result};
 use hoiprior_core::stage::Collect;
+use hoiprior_schemas::qa::QaReport;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -41,29 +44,54 @@ fn config(path: Option<&Path>, model: &str) -> Result<hoiprior_qa::Config> {
     Ok(c)
 }
 
-/// Run `hoi qa`; the exit code (0, or 4 when a gate failed).
-pub fn qa(a: &QaArgs) -> Result<u8> {
+/// `hoi qa DATASET --out DIR`: the report written; its warnings go to stderr.
+pub fn qa(a: &QaArgs) -> Result<QaOutput> {
     let cfg = config(a.config.as_deref(), &a.model)?;
     let mut rep = Collect::default();
-    let r = hoiprior_qa::write_report(&a.dataset, &a.out, &cfg, a.against.as_deref(), &a.fail_on, &mut rep)?;
+    let report = hoiprior_qa::write_report(&a.dataset, &a.out, &cfg, a.against.as_deref(), &a.fail_on, &mut rep)?;
     for w in &rep.0 {
         eprintln!("warning: qa [{}]: {}", w.code, w.message);
     }
-    if a.json {
+    Ok(QaOutput { dataset: a.dataset.clone(), out: a.out.clone(), report })
+}
+
+/// A written QA report with its dataset and report folder; serializes as `{report, summary,
+/// figures, flagged, gates, comparison}`.
+pub struct QaOutput {
+    pub dataset: PathBuf,
+    pub out: PathBuf,
+    pub report: QaReport,
+}
+
+impl QaOutput {
+    /// 0, or [`EXIT_GATE`](hoiprior_jobs::driver::EXIT_GATE) when a gate failed.
+    pub fn exit_code(&self) -> u8 {
+        if self.report.gates.iter().any(|g| g.failed) { hoiprior_jobs::driver::EXIT_GATE } else { 0 }
+    }
+}
+
+impl serde::Serialize for QaOutput {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let r = &self.report;
         let v = serde_json::json!({
-            "report": a.out.join("index.html"),
+            "report": self.out.join("index.html"),
             "summary": r.summary,
             "figures": r.figures,
             "flagged": r.flagged,
             "gates": r.gates,
             "comparison": r.comparison,
         });
-        println!("{}", serde_json::to_string_pretty(&v).expect("serializes"));
-    } else {
+        serde::Serialize::serialize(&v, s)
+    }
+}
+
+impl Render for QaOutput {
+    fn text(&self) {
+        let r = &self.report;
         let s = &r.summary;
         println!(
             "{}: {} episodes in, {} exported, {} quarantined; {} grasps, {} flagged; simulation success {:.0} %",
-            a.dataset.display(),
+            self.dataset.display(),
             s.episodes_in,
             s.exported,
             s.quarantined,
@@ -80,7 +108,6 @@ pub fn qa(a: &QaArgs) -> Result<u8> {
         for g in &r.gates {
             println!("  gate {} = {:.3}: {}", g.gate, g.value, if g.failed { "FAILED" } else { "passed" });
         }
-        println!("report: {}", a.out.join("index.html").display());
+        println!("report: {}", self.out.join("index.html").display());
     }
-    Ok(if r.gates.iter().any(|g| g.failed) { hoiprior_jobs::driver::EXIT_GATE } else { 0 })
 }

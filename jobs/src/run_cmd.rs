@@ -1,9 +1,11 @@
-//! `hoi run`, `hoi retry`, `hoi plan`, `hoi status` and `hoi gc`: printing around [`hoiprior_jobs::job`].
+//! `hoi run`, `hoi retry`, `hoi plan`, `hoi status` and `hoi gc`: options and printing around
+//! [`hoiprior_jobs::job`].
 
+use crate::render::{Render, emit};
 use anyhow::{Context, Result, bail};
 use hoiprior_jobs::driver::{EXIT_FATAL, Summary};
 use hoiprior_jobs::engine::Mode;
-use hoiprior_jobs::job::{self, RunOptions};
+use hoiprior_jobs::job::{self, GcReport, PlanReport, RunOptions, StatusReport};
 use hoiprior_jobs::spec::JobSpec;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -40,7 +42,7 @@ pub fn run(a: &RunArgs, mode: Mode) -> Result<u8> {
     }
     let o = RunOptions { mode, executor, workers, progress: !a.json && std::io::stderr().is_terminal() };
     let s = job::run_local(&spec, &o)?;
-    print_summary(&s, a.json);
+    emit(&s, a.json);
     Ok(s.exit_code())
 }
 
@@ -65,63 +67,64 @@ fn run_ray(a: &RunArgs, spec: &JobSpec, mode: Mode, workers: usize) -> Result<u8
     Ok(status.code().map(|c| c as u8).unwrap_or(EXIT_FATAL))
 }
 
-pub fn print_summary(s: &Summary, json: bool) {
-    if json {
-        println!("{}", serde_json::to_string_pretty(s).expect("summary serializes"));
-        return;
-    }
-    println!(
-        "run {} of job {} ({} executor, {} workers): {} episodes, {} ok, {} quarantined; tasks run {}, skipped {}, failed {}, blocked {} in {:.1} s",
-        s.run_id,
-        s.job,
-        s.executor,
-        s.workers,
-        s.episodes,
-        s.episodes_ok,
-        s.episodes_failed,
-        s.tasks_run,
-        s.tasks_skipped,
-        s.tasks_failed,
-        s.tasks_blocked,
-        s.seconds
-    );
-    println!("{:<12} {:>6} {:>8} {:>7} {:>8} {:>9}", "stage", "run", "skipped", "failed", "blocked", "seconds");
-    for name in &s.stage_order {
-        let c = &s.stages[name];
-        println!("{:<12} {:>6} {:>8} {:>7} {:>8} {:>9.1}", name, c.run, c.skipped, c.failed, c.blocked, c.seconds);
-    }
-    for q in &s.quarantined {
-        println!("quarantined {} (stage {}): {}", q.episode, q.stage, q.error);
-    }
-    for r in &s.removed {
-        println!("removed {r} (no longer exported)");
-    }
-    println!("dataset: {}   store: {}", s.dataset.display(), s.store.display());
-    if let Some(q) = &s.qa {
-        println!("qa report: {} ({} flagged episodes)", q.report.display(), q.flagged);
-        for g in &q.gates_failed {
-            println!("qa gate FAILED: {g}");
+impl Render for Summary {
+    fn text(&self) {
+        let s = self;
+        println!(
+            "run {} of job {} ({} executor, {} workers): {} episodes, {} ok, {} quarantined; tasks run {}, skipped {}, failed {}, blocked {} in {:.1} s",
+            s.run_id,
+            s.job,
+            s.executor,
+            s.workers,
+            s.episodes,
+            s.episodes_ok,
+            s.episodes_failed,
+            s.tasks_run,
+            s.tasks_skipped,
+            s.tasks_failed,
+            s.tasks_blocked,
+            s.seconds
+        );
+        println!("{:<12} {:>6} {:>8} {:>7} {:>8} {:>9}", "stage", "run", "skipped", "failed", "blocked", "seconds");
+        for name in &s.stage_order {
+            let c = &s.stages[name];
+            println!("{:<12} {:>6} {:>8} {:>7} {:>8} {:>9.1}", name, c.run, c.skipped, c.failed, c.blocked, c.seconds);
+        }
+        for q in &s.quarantined {
+            println!("quarantined {} (stage {}): {}", q.episode, q.stage, q.error);
+        }
+        for r in &s.removed {
+            println!("removed {r} (no longer exported)");
+        }
+        println!("dataset: {}   store: {}", s.dataset.display(), s.store.display());
+        if let Some(q) = &s.qa {
+            println!("qa report: {} ({} flagged episodes)", q.report.display(), q.flagged);
+            for g in &q.gates_failed {
+                println!("qa gate FAILED: {g}");
+            }
         }
     }
 }
 
-pub fn plan(job_path: &Path, failed: bool, json: bool) -> Result<()> {
+/// `hoi plan JOB [--failed]`: what `hoi run` (or `hoi retry --failed`) would do.
+pub fn plan(job_path: &Path, failed: bool) -> Result<PlanReport> {
     let spec = JobSpec::load(job_path)?;
-    let r = job::plan(&spec, if failed { Mode::FailedOnly } else { Mode::All })?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&r).expect("plan serializes"));
-        return Ok(());
+    Ok(job::plan(&spec, if failed { Mode::FailedOnly } else { Mode::All })?)
+}
+
+impl Render for PlanReport {
+    fn text(&self) {
+        let r = self;
+        println!("job {}: {} episodes, {} of {} tasks would run", r.job, r.episodes, r.tasks_to_run, r.tasks);
+        for stage in &r.stage_order {
+            let Some(reasons) = r.by_stage.get(stage) else { continue };
+            let list: Vec<String> = reasons.iter().map(|(k, v)| format!("{v} {k}")).collect();
+            println!("  {stage:<12} {}", list.join(", "));
+        }
+        for row in r.rows.iter().filter(|r| r.run) {
+            println!("  run {:<40} {:<12} {}", row.episode, row.stage, row.reason);
+        }
     }
-    println!("job {}: {} episodes, {} of {} tasks would run", r.job, r.episodes, r.tasks_to_run, r.tasks);
-    for stage in &r.stage_order {
-        let Some(reasons) = r.by_stage.get(stage) else { continue };
-        let list: Vec<String> = reasons.iter().map(|(k, v)| format!("{v} {k}")).collect();
-        println!("  {stage:<12} {}", list.join(", "));
-    }
-    for row in r.rows.iter().filter(|r| r.run) {
-        println!("  run {:<40} {:<12} {}", row.episode, row.stage, row.reason);
-    }
-    Ok(())
 }
 
 /// The store of `--job` or `--store`.
@@ -136,31 +139,26 @@ pub fn store_of(job: Option<&Path>, store: Option<&Path>) -> Result<PathBuf> {
     }
 }
 
-pub fn status(store: &Path, run: Option<&str>, json: bool) -> Result<()> {
-    let r = job::status(store, run)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&r).expect("status serializes"));
-        return Ok(());
+impl Render for StatusReport {
+    fn text(&self) {
+        let r = self;
+        println!("run {} of job {} ({}, {}): {}", r.run.run_id, r.run.job, r.run.mode, r.run.executor, r.run.status);
+        let mut by: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
+        for t in &r.tasks {
+            *by.entry((t.stage.as_str(), t.status.as_str())).or_default() += 1;
+        }
+        for ((stage, status), n) in by {
+            println!("  {stage:<12} {status:<8} {n}");
+        }
+        for t in r.tasks.iter().filter(|t| t.status == "failed") {
+            println!("  failed {} {}: {}", t.episode, t.stage, t.error.as_deref().unwrap_or(""));
+        }
     }
-    println!("run {} of job {} ({}, {}): {}", r.run.run_id, r.run.job, r.run.mode, r.run.executor, r.run.status);
-    let mut by: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
-    for t in &r.tasks {
-        *by.entry((t.stage.as_str(), t.status.as_str())).or_default() += 1;
-    }
-    for ((stage, status), n) in by {
-        println!("  {stage:<12} {status:<8} {n}");
-    }
-    for t in r.tasks.iter().filter(|t| t.status == "failed") {
-        println!("  failed {} {}: {}", t.episode, t.stage, t.error.as_deref().unwrap_or(""));
-    }
-    Ok(())
 }
 
-pub fn gc(store: &Path, dry_run: bool, json: bool) -> Result<()> {
-    let r = job::gc(store, dry_run)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&r).expect("gc serializes"));
-    } else {
+impl Render for GcReport {
+    fn text(&self) {
+        let r = self;
         println!(
             "{} {} unreferenced artifacts ({:.1} MiB), kept {}",
             if r.dry_run { "would remove" } else { "removed" },
@@ -169,5 +167,4 @@ pub fn gc(store: &Path, dry_run: bool, json: bool) -> Result<()> {
             r.kept
         );
     }
-    Ok(())
 }
