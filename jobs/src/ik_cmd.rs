@@ -5,7 +5,7 @@ use anyhow::Result;
 use hoiprior_datasets::load_episode;
 use std::path::Path;
 
-/// Per-hand IK summary (what `hoi ik --json` prints).
+/// One hand's IK fit: frames fitted and bridged, keypoint error, time per frame.
 #[derive(Debug, serde::Serialize)]
 pub struct IkSummary {
     pub side: String,

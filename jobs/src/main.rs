@@ -1,11 +1,11 @@
 //! # hoi — the hoiprior command line
 //!
-//! `hoi inspect`, `hoi convert` and `hoi demo` over every supported episode source (EgoDex
-//! `.hdf5`, HOT3D clip folders, flattened GRAB `.npz`, our `.mcap`). Later stages and jobs add
-//! their subcommands here. Progress bars go to stderr on a terminal and stay quiet when piped.
-//!
-//! Each command parses its arguments ([`args`]), calls one library function and prints the
-//! result through [`render::emit`] (text, or JSON with `--json`).
+//! Episode sources (`inspect`, `convert`, `synth`; EgoDex `.hdf5`, HOT3D clip folders, flattened
+//! GRAB `.npz`, our `.mcap`), the stages one at a time (`transitions`, `lift`, `align`, `export`,
+//! `ik`), jobs (`run`, `retry`, `plan`, `status`, `gc`), `qa`, the generators (`train`,
+//! `validate`, `sample`), `eval` and `demo`. Each command parses its arguments ([`args`]), calls
+//! one library function and prints the result through [`render::emit`] (text, or JSON with
+//! `--json`). Progress bars go to stderr on a terminal and stay quiet when piped.
 
 use anyhow::{Context, Result, bail};
 use args::{Cli, Command, EvalWhat};
