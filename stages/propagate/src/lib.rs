@@ -28,18 +28,15 @@
 //! penetrates the object deeper than `repair_threshold_m` is pushed out by the align solver
 //! (penetration hinge, closeness to the frame's keypoints, prior; object fixed).
 
-use hoiprior_core::contact::solve::{Problem, pose_of};
 use hoiprior_datasets::prior::PropagatedFrame as Frame;
 
 use hoiprior_core::frames::{pose_from_iso, rigid_fit};
-use hoiprior_core::hand::ik::{IkConfig, fit_sequence};
 use hoiprior_core::hand::{HandModel, HandPose};
-use hoiprior_core::metrics::{HandObjectMetrics, MetricsConfig, Solid, hand_object};
+use hoiprior_core::metrics::{MetricsConfig, Solid};
 use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage, Warn};
 /// The stage's input grasp and its output record (shared with `export` through `datasets`).
 pub use hoiprior_datasets::prior::{AlignedGrasp, Propagated as Output};
 use hoiprior_schemas::prior::{FrameMetrics, Phase, PropagateReport};
-use hoiprior_schemas::stage::Severity;
 use hoiprior_schemas::{Episode, NUM_KEYPOINTS, SCHEMA_VERSION};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -351,7 +348,6 @@ fn run_key(cfg: &Config, input: &Input<'_>) -> String {
     }
     k.finish()
 }
-
 
 /// Stage `propagate`: the aligned grasp carried through the whole episode.
 #[derive(Debug, Clone, Copy, Default)]

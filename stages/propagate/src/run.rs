@@ -394,6 +394,9 @@ fn measure_and_repair(
     Ok(frames)
 }
 
+/// The metrics of a hand pose against the object at a pose.
+type MetricsAt<'a> = dyn Fn(&HandPose, &Isometry3<f64>) -> Result<HandObjectMetrics, PropagateError> + 'a;
+
 /// The least penetrating of: the pose as given, the contact solver's repair in the object's
 /// frame (offset frozen at 0; the attracted fingerpads kept in contact during manipulation),
 /// and that repair pushed out along the penetrating vertices' mean surface normal.
@@ -407,7 +410,7 @@ fn repair(
     m: &HandObjectMetrics,
     phase: Phase,
     object: &Isometry3<f64>,
-    metrics_at: &dyn Fn(&HandPose, &Isometry3<f64>) -> Result<HandObjectMetrics, PropagateError>,
+    metrics_at: &MetricsAt<'_>,
 ) -> Result<(HandPose, HandObjectMetrics), PropagateError> {
     let inv = object.inverse();
     let local = HandPose {
