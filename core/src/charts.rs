@@ -1,6 +1,6 @@
-//! SVG charts for the report: histograms and per-frame timelines. Hand-written: plotters lays
-//! out text through a font backend even for SVG (ttf / ab_glyph and the system's fonts), and
-//! these two chart types are a few dozen lines of plain SVG with no such dependency.
+//! SVG charts: histograms and per-frame timelines, for the QA report and the generators'
+//! training curves. Hand-written rather than with plotters, which lays out text through a font
+//! backend even for SVG (ttf / ab_glyph and the system's fonts).
 
 use std::fmt::Write as _;
 

@@ -52,11 +52,10 @@ pub struct Solid {
 
 /// The object meshes most recently made into solids, newest first: the mesh, its query
 /// structure (mesh frame) and whether it is closed. The stages of one episode place the same
-/// object mesh again and again (align, propagate, export, QA, the generators' validation), and
-/// building parry's structure (duplicate merging, pseudo-normals, the BVH, the watertightness
-/// check) takes 20–200 ms for a synthetic object of 29k–222k triangles; placing a built one
-/// at another pose costs one pass over its vertices. A hit is an equal mesh, compared in full
-/// (no hash is trusted), so the solid is the one a fresh build gives.
+/// object mesh again and again, and building parry's structure (duplicate merging,
+/// pseudo-normals, the BVH, the watertightness check) costs far more than placing a built one at
+/// another pose. A hit is an equal mesh, compared in full (no hash is trusted), so the solid is
+/// the one a fresh build gives.
 static BUILT: std::sync::Mutex<Vec<(TriMesh, Arc<PMesh>, bool)>> = std::sync::Mutex::new(Vec::new());
 
 /// Meshes [`BUILT`] keeps.
@@ -444,9 +443,8 @@ pub fn intersection_volume_blocks(a: &Solid, b: &Solid, pitch: f64, lo: Vector3<
 /// Blocks of at most this many voxels (4 × 4 × 4) that the block test cannot decide are counted
 /// voxel by voxel instead of split further: splitting a small block costs up to two queries per
 /// node of its split tree, testing its centres at most two per voxel (the hand only where the
-/// object holds the centre). The align benchmark times 1, 8, 64 and 216 in one run: 64 and 216
-/// were fastest, 3.4× faster than the octree down to single voxels; big fully inside blocks
-/// still count whole.
+/// object holds the centre); big fully inside blocks still count whole. Why 64:
+/// `docs/decisions/0019-volume-octree-blocks-of-64.md`.
 const DIRECT_BLOCK: u64 = 64;
 
 fn count_inside(a: &Solid, b: &Solid, pitch: f64, lo: [i64; 3], hi: [i64; 3], direct: u64) -> u64 {
