@@ -35,7 +35,7 @@ rm -rf "$OUT"; mkdir -p "$OUT"; T=$(mktemp -d); trap 'rm -rf "$T"' EXIT
 export HOI_PYTHON="${HOI_PYTHON:-$ROOT/.venv/bin/python}"
 cp -r "$ROOT/jobs" "$T/jobs"
 (cd "$T" && "$HOI" run jobs/demo.toml > "$OUT/demo-run.txt" 2>&1)
-for f in "$T"/demo-out/job/prior/*/*.hdf5; do h5dump "$f" > "$OUT/$(basename "$f").dump"; done
+for f in "$T"/demo-out/job/prior/*/*.hdf5; do (cd "$(dirname "$f")" && h5dump "$(basename "$f")") > "$OUT/$(basename "$f").dump"; done
 (cd "$T/demo-out/job/prior" && find . -type f | sort | xargs sha256sum) > "$OUT/demo-prior.sha"
 for s in 3 4 5 6; do
     n=$([ "$s" -le 4 ] && echo 50 || echo 100)
