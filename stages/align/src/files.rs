@@ -2,11 +2,11 @@
 //! episode and the objects (a `hoi lift` output folder, or a mesh file with its pose), run, and
 //! write `summary.json` atomically (temporary name, then rename).
 
-use crate::{AlignError, Config, GraspObject, Input};
+use crate::{Align, AlignError, Config, GraspObject, Input};
 use hoiprior_core::frames::iso_from_pose;
 use hoiprior_core::hand::{HandModel, ModelSpec};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::stage::Collect;
+use hoiprior_core::stage::{Collect, Stage as _};
 use hoiprior_datasets::load_episode;
 use hoiprior_schemas::align::AlignReport;
 use hoiprior_schemas::lift::LiftReport;
@@ -104,9 +104,9 @@ pub fn align_files(path: &Path, src: &ObjectSource, model: &str, cfg: &Config, o
     let spec = ModelSpec::parse(model).map_err(|e| AlignError::Config(e.to_string()))?;
     let load = |s| spec.load(s).map_err(|e| AlignError::Config(e.to_string()));
     let (left, right) = (load(Side::Left)?, load(Side::Right)?);
-    let input = Input { episode: &loaded.episode, left: &left, right: &right, grasps: grasps(src, &loaded, path, cfg)? };
-    let key = crate::run_key(cfg, &input);
-    let output = crate::run(cfg, &input, &mut Collect::default())?;
+    let mut input = Input { episode: &loaded.episode, left: &left, right: &right, grasps: grasps(src, &loaded, path, cfg)? };
+    let key = Align::run_key(cfg, &input);
+    let output = Align::run(cfg, &mut input, &mut Collect::default())?;
     let report = output.report(&loaded.episode, cfg, right.name(), key);
     if let Some(dir) = out {
         std::fs::create_dir_all(dir).map_err(|e| input_err(dir, format!("cannot create: {e}")))?;
