@@ -136,7 +136,7 @@ pub enum Command {
         /// Hand model: `open` (default), `mano:PATH.npz[,pca=N]` or `umetrack:PATH.json`.
         #[arg(long, default_value = "open")]
         model: String,
-        /// JSON config of the stage (every field optional; see the README).
+        /// JSON config of the stage (every field optional; docs/reference/config.md).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Also write `DIR/summary.json`.
@@ -287,7 +287,7 @@ pub enum Command {
 /// Provider and config options of the lift stage.
 #[derive(clap::Args, Debug, Clone)]
 pub struct LiftArgs {
-    /// JSON config of the stage (every field optional; see the README).
+    /// JSON config of the stage (every field optional; docs/reference/config.md).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Depth provider: auto, channel, mvs, or python:module:function.
