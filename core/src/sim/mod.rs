@@ -22,12 +22,11 @@
 //!   pieces' volume.
 //! * Hand ([`SimHand`]), fixed, two ways. [`SimHand::mesh`] (what [`simulate`] uses): the
 //!   triangle mesh itself, one-sided with internal-edge correction; exact, but every triangle
-//!   near the object is a contact test each step: 0.4–0.9 s a grasp for the open default hand
-//!   (21 688 triangles) in the `sim` benchmark. [`SimHand::convex_pieces`]: convex hulls of
-//!   cell-sized patches of the mesh, split by bone ([`skinned_parts`]); 25–40 ms a grasp
-//!   (17–20 ms of it building the pieces), the same verdicts on the benchmark's grasps and
-//!   displacements within about a millimetre of the mesh's. Pieces rather than a V-HACD of the posed hand,
-//!   which would cost what an object's does (0.3 s for the benchmark's mug) for every pose.
+//!   near the object is a contact test each step. [`SimHand::convex_pieces`] (what
+//!   [`simulate_grasp`] uses): convex hulls of cell-sized patches of the mesh, split by bone
+//!   ([`skinned_parts`]), far cheaper and with the same verdicts; pieces rather than a V-HACD of
+//!   the posed hand, which would cost an object's decomposition for every pose. Timings and the
+//!   comparison: `docs/benchmarks/ik-simulation.md`, `docs/decisions/0014-convex-piece-hand-collider.md`.
 //! * Contact: friction [`SimConfig::friction`] on both colliders with the `Max` combine rule, so
 //!   the contact coefficient is exactly the configured value (Bullet's default multiplies the
 //!   two coefficients, so setting both there gives μ²; compare protocols with that in mind).
@@ -337,8 +336,7 @@ impl SimObject {
 /// The fixed hand, prepared for simulation.
 ///
 /// * [`SimHand::mesh`]: the hand's triangle mesh itself (exact surface; cost grows with the
-///   triangles near the object: 0.4–0.9 s a grasp for the 21 688-triangle open default hand,
-///   see the `sim` benchmark).
+///   triangles near the object; see `docs/benchmarks/ik-simulation.md`).
 /// * [`SimHand::convex_pieces`]: convex pieces of cell-sized patches of the mesh (split by bone
 ///   when labels are given: [`skinned_parts`]); some 20 times cheaper, at the price of filling
 ///   each patch's own concavity (a fraction of a millimetre).
