@@ -3,8 +3,8 @@
 
 use crate::{DatasetError, LoadedEpisode, detect_source, inspect};
 use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage, Warn};
-use hoiprior_schemas::InspectReport;
 use hoiprior_schemas::stage::Severity;
+use hoiprior_schemas::{InspectReport, SourceKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -30,11 +30,23 @@ impl Default for IngestConfig {
     }
 }
 
-/// One source and its loaded episode.
+/// One source, its kind ([`source_kind`]) and its loaded episode.
 #[derive(Debug, Clone, Copy)]
 pub struct IngestInput<'a> {
     pub source: &'a Path,
+    pub kind: SourceKind,
     pub loaded: &'a LoadedEpisode,
+}
+
+/// The kind of `source`, checked against the one `config` expects. Cheap (no file is read
+/// beyond what recognizing the source needs): callers check it before loading the episode.
+pub fn source_kind(config: &IngestConfig, source: &Path) -> Result<SourceKind, IngestError> {
+    let kind = detect_source(source)?;
+    let k = kind.as_str();
+    if config.kind != "auto" && k != config.kind && !(config.kind == "mcap" && k == "synthetic") {
+        return Err(IngestError::Kind { path: source.into(), found: k.into(), expected: config.kind.clone() });
+    }
+    Ok(kind)
 }
 
 /// Errors of `ingest` (the source's path first).
@@ -67,19 +79,35 @@ impl Stage for Ingest {
         k.finish()
     }
 
-    fn run(config: &IngestConfig, input: &mut IngestInput<'_>, reporter: &mut dyn Reporter) -> Result<InspectReport, IngestError> {
-        let kind = detect_source(input.source)?;
-        let k = kind.as_str();
-        if config.kind != "auto" && k != config.kind && !(config.kind == "mcap" && k == "synthetic") {
-            return Err(IngestError::Kind { path: input.source.into(), found: k.into(), expected: config.kind.clone() });
-        }
+    /// The summary of the episode; `input.kind` is [`source_kind`]'s (checked by the caller
+    /// before loading).
+    fn run(_config: &IngestConfig, input: &mut IngestInput<'_>, reporter: &mut dyn Reporter) -> Result<InspectReport, IngestError> {
         if input.loaded.episode.is_empty() {
             return Err(IngestError::Empty { path: input.source.into() });
         }
-        let report = inspect::summarize(input.loaded, input.source, kind);
+        let report = inspect::summarize(input.loaded, input.source, input.kind);
         for w in &report.warnings {
             reporter.report(WARN.make(Severity::Warning, "source", w.clone(), None, None));
         }
         Ok(report)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_kind_is_checked_before_anything_is_read() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("e.mcap");
+        std::fs::write(&path, b"not read").unwrap();
+        let cfg = |kind: &str| IngestConfig { kind: kind.into() };
+        assert_eq!(source_kind(&cfg("auto"), &path).unwrap(), SourceKind::Mcap);
+        assert_eq!(source_kind(&cfg("mcap"), &path).unwrap(), SourceKind::Mcap);
+        let e = source_kind(&cfg("egodex"), &path).unwrap_err().to_string();
+        assert!(e.contains("e.mcap") && e.contains("a mcap source, but the job reads egodex inputs"), "{e}");
+        let missing = source_kind(&cfg("auto"), &d.path().join("gone.mcap")).unwrap_err().to_string();
+        assert!(missing.contains("gone.mcap"), "{missing}");
     }
 }

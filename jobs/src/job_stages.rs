@@ -99,9 +99,10 @@ impl JobStage for Ingest {
         vec![]
     }
     fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
-        hoiprior_datasets::detect_source(ctx.source)?;
+        // The kind first: a source of the wrong kind fails before it is read.
+        let kind = hoiprior_datasets::ingest::source_kind(&self.config, ctx.source)?;
         let loaded = episode(ctx)?;
-        let report = IngestStage::run(&self.config, &mut IngestInput { source: ctx.source, loaded }, reporter)?;
+        let report = IngestStage::run(&self.config, &mut IngestInput { source: ctx.source, kind, loaded }, reporter)?;
         Ok(write_json(&ctx.out.join("inspect.json"), &report)?)
     }
 }

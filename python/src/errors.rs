@@ -174,10 +174,10 @@ impl ToPyErr for hoiprior_generators::GenError {
     }
 }
 
-/// Evaluation errors (a message only) raise the base class. The bindings in `eval` reject bad
-/// options and folders without truth before calling, as `InvalidInputError`.
+/// An evaluation that cannot run is always about its folder or an option (a failure on one
+/// episode is in the report instead): invalid input.
 impl ToPyErr for hoiprior_jobs::eval::EvalError {
     fn to_py(self) -> PyErr {
-        HoipriorError::new_err(self.to_string())
+        InvalidInputError::new_err(self.to_string())
     }
 }

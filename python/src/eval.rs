@@ -3,23 +3,17 @@
 //! scored against it. Each binding returns the report as JSON, what `hoi eval … --json` prints.
 //!
 //! Errors: a bad option, or a folder without truth (missing, unreadable or empty), raises
-//! `InvalidInputError`; any other failure of the evaluation the base class.
+//! `InvalidInputError`; a failure on one episode is in the report's `errors`.
 
 use crate::errors::{invalid, py_err};
 use hoiprior_jobs::eval::{self, EvalError};
 use hoiprior_transitions::TransitionMode;
 use pyo3::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-/// Run one evaluation on `dir` with the GIL released; `f` returns the report as JSON. An error
-/// while the folder holds no episodes with truth is about the folder (invalid input, with the
-/// library's message); any other is the base class.
-fn run_eval(py: Python<'_>, dir: &Path, f: impl FnOnce() -> Result<String, EvalError> + Send) -> PyResult<String> {
-    py.detach(|| match f() {
-        Ok(json) => Ok(json),
-        Err(e) if eval::truth_pairs(dir).map_or(true, |p| p.is_empty()) => Err(invalid(e.to_string())),
-        Err(e) => Err(py_err(e)),
-    })
+/// Run one evaluation with the GIL released; `f` returns the report as JSON.
+fn run_eval(py: Python<'_>, f: impl FnOnce() -> Result<String, EvalError> + Send) -> PyResult<String> {
+    py.detach(f).map_err(py_err)
 }
 
 /// The modes `mode` names: `paper`, `default`, or `both` (paper, then default).
@@ -40,7 +34,7 @@ fn parse_modes(mode: &str) -> PyResult<Vec<TransitionMode>> {
 #[pyo3(signature = (dir, mode="both", tolerance=5))]
 fn eval_transitions(py: Python<'_>, dir: PathBuf, mode: &str, tolerance: usize) -> PyResult<String> {
     let modes = parse_modes(mode)?;
-    run_eval(py, &dir, || {
+    run_eval(py, || {
         let r = eval::transitions::eval(&dir, &modes, tolerance)?;
         Ok(serde_json::to_string(&r).expect("report serializes"))
     })
@@ -53,7 +47,7 @@ fn eval_transitions(py: Python<'_>, dir: PathBuf, mode: &str, tolerance: usize) 
 #[pyo3(signature = (dir, config_json="{}"))]
 fn eval_lift(py: Python<'_>, dir: PathBuf, config_json: &str) -> PyResult<String> {
     let cfg = hoiprior_lift::config_from_json(config_json).map_err(py_err)?;
-    run_eval(py, &dir, || {
+    run_eval(py, || {
         let r = eval::lift::eval(&dir, &cfg)?;
         Ok(serde_json::to_string(&r).expect("report serializes"))
     })
@@ -87,7 +81,7 @@ fn eval_align(
         return Err(invalid(format!("max_offset_mm must be a finite number ≥ 0, not {max_offset_mm}")));
     }
     let cfg = hoiprior_align::config_from_json(config_json).map_err(py_err)?;
-    run_eval(py, &dir, || {
+    run_eval(py, || {
         Ok(serde_json::to_string(&eval::align::eval(&dir, &cfg, max_offset_mm / 1000.0, noise, seed, true_hand)?)
             .expect("report serializes"))
     })
@@ -101,7 +95,7 @@ fn eval_align(
 #[pyo3(signature = (dir, config_json="{}", model="open"))]
 fn eval_propagate(py: Python<'_>, dir: PathBuf, config_json: &str, model: &str) -> PyResult<String> {
     let s = hoiprior_jobs::pipeline::Settings::from_json(config_json, model).map_err(|e| invalid(format!("config: {e}")))?;
-    run_eval(py, &dir, || {
+    run_eval(py, || {
         let r = eval::propagate::eval(&dir, &s)?;
         Ok(serde_json::to_string(&r).expect("report serializes"))
     })

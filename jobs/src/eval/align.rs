@@ -1,6 +1,6 @@
 //! `hoi eval align`: the true grasp perturbed, aligned and scored.
 
-use super::{Context, EvalError, bail, truth_pairs};
+use super::{Context, Result, bail, truth_pairs};
 use hoiprior_align::Config;
 use hoiprior_align::eval::{EvalRow, evaluate, perturbation};
 use hoiprior_core::frames::iso_from_pose;
@@ -11,7 +11,6 @@ use hoiprior_schemas::Side;
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::path::Path;
-type Result<T, E = EvalError> = std::result::Result<T, E>;
 /// `hoi eval align DIR`.
 #[derive(Debug, Clone, Serialize)]
 pub struct AlignEval {

@@ -1,6 +1,6 @@
 //! `hoi eval lift`: the lifted target against the true mesh at its true pose.
 
-use super::{Context, EvalError, bail, truth_pairs};
+use super::{Context, Result, bail, truth_pairs};
 use hoiprior_core::frames::iso_from_pose;
 use hoiprior_datasets::load_episode;
 use hoiprior_datasets::objects::ObjectKind;
@@ -11,7 +11,6 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
-type Result<T, E = EvalError> = std::result::Result<T, E>;
 /// One evaluated episode.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalRow {

@@ -13,7 +13,9 @@ use hoiprior_datasets::synth::Truth;
 use std::fmt::Display;
 use std::path::{Path, PathBuf};
 
-/// Why an evaluation could not run (its message names the folder, file or option).
+/// Why an evaluation could not run at all: its folder (missing, unlistable, without episodes
+/// with truth) or an option. A failure on one episode is not one of these: it is kept in the
+/// report's `errors`. The message names the folder, file or option.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct EvalError(pub String);
@@ -76,7 +78,7 @@ macro_rules! bail {
 }
 pub(crate) use bail;
 
-type Result<T, E = EvalError> = std::result::Result<T, E>;
+pub(crate) type Result<T, E = EvalError> = std::result::Result<T, E>;
 
 /// The ground truth of a synthetic episode (`<id>.truth.json`).
 pub fn read_truth(path: &Path) -> Result<Truth> {

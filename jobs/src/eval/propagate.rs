@@ -1,12 +1,11 @@
 //! `hoi eval propagate`: the true grasp aligned, propagated and scored through the episode.
 
-use super::{EvalError, bail, truth_pairs};
+use super::{Result, bail, truth_pairs};
 use crate::pipeline::{Settings, propagate_truth};
 use hoiprior_datasets::load_episode;
 use hoiprior_propagate::eval::Score;
 use serde::Serialize;
 use std::path::Path;
-type Result<T, E = EvalError> = std::result::Result<T, E>;
 /// `hoi eval propagate DIR`.
 #[derive(Debug, Clone, Serialize)]
 pub struct PropagateEval {

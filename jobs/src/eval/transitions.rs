@@ -1,6 +1,6 @@
 //! `hoi eval transitions`: detected transitions against the true ones.
 
-use super::{EvalError, bail, truth_pairs};
+use super::{Result, bail, truth_pairs};
 use hoiprior_core::stage::{Collect, Stage as _};
 use hoiprior_datasets::load_episode;
 use hoiprior_datasets::synth::Truth;
@@ -10,7 +10,6 @@ use hoiprior_transitions::{Config, Input, TransitionMode};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
-type Result<T, E = EvalError> = std::result::Result<T, E>;
 /// `hoi eval transitions` output.
 #[derive(Debug, Serialize)]
 pub struct EvalReport {
