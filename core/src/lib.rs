@@ -15,6 +15,8 @@
 //!   millimetres) and its forward kinematics to the 21 keypoints of our landmark order.
 //! * [`sim`]: simulation displacement (rapier3d): the object, convex-decomposed, falls under
 //!   gravity against the fixed hand for a fixed number of steps; its centre-of-mass displacement.
+//! * [`quality`]: grasp quality: the contacts of a posed hand on an object and their
+//!   Ferrari–Canny ε (force closure under a stated friction cone).
 //! * [`stage`]: what every stage shares: the warning [`stage::Reporter`] and the run key
 //!   (hash of stage, version, config and inputs) for incremental reprocessing.
 //!
@@ -27,6 +29,7 @@ pub mod frames;
 pub mod hand;
 pub mod mesh;
 pub mod metrics;
+pub mod quality;
 pub mod rng;
 pub mod sdf;
 pub mod sim;
