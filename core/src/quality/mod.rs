@@ -43,13 +43,15 @@ pub struct QualityConfig {
     /// Default 0.002.
     pub contact_band_m: f64,
     /// Contacts of one hand part are grouped in cubic cells of this size (m), one contact per
-    /// cell: a palm pressed flat is several contacts, a fingertip one. Default 0.015.
+    /// cell: a pad pressed into the surface (a patch of about a centimetre) is several contacts,
+    /// which resist torsion as a soft finger does; a pad that only grazes it is one. Default
+    /// 0.005.
     pub cell_m: f64,
 }
 
 impl Default for QualityConfig {
     fn default() -> Self {
-        QualityConfig { friction: 0.5, cone_edges: 8, contact_band_m: 0.002, cell_m: 0.015 }
+        QualityConfig { friction: 0.5, cone_edges: 8, contact_band_m: 0.002, cell_m: 0.005 }
     }
 }
 

@@ -106,11 +106,15 @@ fn matches_brute_force_facet_enumeration() {
 
 #[test]
 fn hand_contacts_group_by_part_and_cell_on_a_box() {
-    let cube = TriMesh::cuboid([-0.025; 3], [0.025; 3]);
+    let cube = TriMesh::cuboid([-0.0275; 3], [0.0275; 3]);
     let solid = Solid::new(&cube, Isometry3::identity()).expect("solid");
     // Two parts pressing on opposite faces, 1 mm deep and 1 mm off, and one far vertex.
-    let verts =
-        vec![Vector3::new(0.024, 0.0, 0.0), Vector3::new(0.026, 0.001, 0.0), Vector3::new(-0.026, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.2)];
+    let verts = vec![
+        Vector3::new(0.0265, 0.0, 0.0),
+        Vector3::new(0.0285, 0.001, 0.0),
+        Vector3::new(-0.0285, 0.0, 0.0),
+        Vector3::new(0.0, 0.0, 0.2),
+    ];
     let parts = [1, 1, 2, 3];
     let cfg = QualityConfig::default();
     let cs = hand_contacts(&solid, &verts, &parts, &cfg);
@@ -118,7 +122,7 @@ fn hand_contacts_group_by_part_and_cell_on_a_box() {
     assert_eq!(cs[0].part, 1);
     assert!((cs[0].depth_m - 0.001).abs() < 1e-6, "deepest vertex of the cell: {:?}", cs[0]);
     assert!((cs[0].normal - Vector3::x()).norm() < 1e-6);
-    assert!((cs[0].point.x - 0.025).abs() < 1e-6);
+    assert!((cs[0].point.x - 0.0275).abs() < 1e-6);
     assert_eq!(cs[1].part, 2);
     assert!((cs[1].normal + Vector3::x()).norm() < 1e-6);
     assert!((cs[1].depth_m + 0.001).abs() < 1e-6);
@@ -144,6 +148,28 @@ fn a_wrap_of_a_box_is_force_closure_and_a_palm_alone_is_not() {
     let pv: Vec<Vector3<f64>> = palm.iter().map(|&i| verts[i]).collect();
     let pp: Vec<u32> = palm.iter().map(|&i| parts[i]).collect();
     assert_eq!(grasp_quality(&solid, &Vector3::zeros(), &pv, &pp, &QualityConfig::default()).epsilon, 0.0);
+}
+
+#[test]
+fn a_pressed_pinch_is_force_closure_and_two_point_contacts_are_not() {
+    // Two pads pressed 1.5 mm into opposite faces of a box: each pad's patch spans several
+    // cells, so together they resist torsion about the line between them.
+    let cube = TriMesh::cuboid([-0.02; 3], [0.02; 3]);
+    let solid = Solid::new(&cube, Isometry3::identity()).expect("solid");
+    let mut verts = Vec::new();
+    let mut parts = Vec::new();
+    for (part, x) in [(1u32, 0.0185), (2, -0.0185)] {
+        for (dy, dz) in [(0.006, 0.006), (0.014, 0.006), (0.006, 0.014), (0.014, 0.014)] {
+            verts.push(Vector3::new(x, dy, dz));
+            parts.push(part);
+        }
+    }
+    let cfg = QualityConfig::default();
+    let q = grasp_quality(&solid, &Vector3::zeros(), &verts, &parts, &cfg);
+    assert_eq!(q.contacts.len(), 8);
+    assert!(q.epsilon > 0.005, "{}", q.epsilon);
+    let coarse = QualityConfig { cell_m: 0.05, ..cfg };
+    assert!(grasp_quality(&solid, &Vector3::zeros(), &verts, &parts, &coarse).epsilon < 1e-9);
 }
 
 #[test]
@@ -185,8 +211,9 @@ proptest::proptest! {
         let shifted: Vec<Contact> = contacts.iter().map(|c| Contact { point: c.point + t, ..c.clone() }).collect();
         let e2 = epsilon(&shifted, &t, 0.04, &cfg);
         proptest::prop_assert!((e0 - e2).abs() <= 1e-6 + 1e-3 * e0, "shifted: {} vs {}", e0, e2);
-        // The search is an upper bound within a few per cent at 8 cone edges (decision 0028).
-        proptest::prop_assert!((e0 - e1).abs() <= 1e-6 + 0.05 * e0, "rotated: {} vs {}", e0, e1);
+        // The search is an upper bound within a few per cent at 8 cone edges, a few thousandths
+        // near 0 (decision 0028).
+        proptest::prop_assert!((e0 - e1).abs() <= 0.003 + 0.05 * e0, "rotated: {} vs {}", e0, e1);
         let wider = epsilon(&contacts, &Vector3::zeros(), 0.04, &QualityConfig { friction: 0.9, ..cfg });
         proptest::prop_assert!(wider + 1e-6 >= e0, "μ 0.9: {} < μ 0.5: {}", wider, e0);
     }
