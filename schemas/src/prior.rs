@@ -272,6 +272,9 @@ pub struct SplitInfo {
     pub val: f64,
     /// What the split hash is drawn from.
     pub by: String,
+    /// Objects held out as unseen (always `test`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub test_objects: Vec<String>,
 }
 
 /// `meta/info.json` of a prior dataset.

@@ -20,8 +20,15 @@ pub const INFO: &str = "meta/info.json";
 /// Basis file under the dataset root.
 pub const BASIS: &str = "meta/bps_basis.json";
 
-/// The split of a group: the first 8 bytes of its SHA-256 as a fraction in [0, 1).
+/// The split of a group (`task/object`): `test` for an object of
+/// [`PriorConfig::test_objects`], otherwise by the first 8 bytes of the group's SHA-256 as a
+/// fraction in [0, 1).
 pub fn split_of(group: &str, cfg: &PriorConfig) -> &'static str {
+    let object = group.rsplit_once('/').map_or(group, |(_, o)| o);
+    let kind = object.rsplit_once('-').map_or(object, |(n, _)| n);
+    if cfg.test_objects.iter().any(|o| o == object || o == kind) {
+        return "test";
+    }
     let h = sha2::Sha256::digest(group.as_bytes());
     let u = u64::from_be_bytes(h[..8].try_into().expect("8 bytes")) as f64 / 2f64.powi(64);
     if u < cfg.train_fraction {
@@ -64,7 +71,12 @@ pub fn info(cfg: &PriorConfig, model: &dyn HandModel, contact_threshold_m: f64) 
         window: cfg.window_frames,
         contact_threshold_m,
         bps: BpsInfo { points: cfg.bps_points, radius_m: cfg.bps_radius_m, seed: cfg.bps_seed, file: BASIS.to_string() },
-        splits: SplitInfo { train: cfg.train_fraction, val: cfg.val_fraction, by: "sha256(task/object of the first grasp)".to_string() },
+        splits: SplitInfo {
+            train: cfg.train_fraction,
+            val: cfg.val_fraction,
+            by: "sha256(task/object of the first grasp)".to_string(),
+            test_objects: cfg.test_objects.clone(),
+        },
         conventions: super::CONVENTIONS.to_string(),
         fields: PRIOR_FIELDS
             .iter()

@@ -56,11 +56,24 @@ pub struct PriorConfig {
     /// Split fractions by the hash of `task/object` (the rest is `test`).
     pub train_fraction: f64,
     pub val_fraction: f64,
+    /// Objects held out as unseen: every episode whose first grasp is of one of these (an object
+    /// name, or a name before its `-index`, e.g. `spatula` for `spatula-0`) is `test`, whatever
+    /// its hash. Empty by default.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub test_objects: Vec<String>,
 }
 
 impl Default for PriorConfig {
     fn default() -> Self {
-        PriorConfig { window_frames: 50, bps_points: 1024, bps_radius_m: 0.15, bps_seed: 7, train_fraction: 0.8, val_fraction: 0.1 }
+        PriorConfig {
+            window_frames: 50,
+            bps_points: 1024,
+            bps_radius_m: 0.15,
+            bps_seed: 7,
+            train_fraction: 0.8,
+            val_fraction: 0.1,
+            test_objects: Vec::new(),
+        }
     }
 }
 
@@ -76,6 +89,9 @@ impl PriorConfig {
         let (t, v) = (self.train_fraction, self.val_fraction);
         if !(0.0..=1.0).contains(&t) || !(0.0..=1.0).contains(&v) || t + v > 1.0 + 1e-12 {
             return bad(format!("split fractions must lie in [0, 1] and sum to at most 1 (train {t}, val {v})"));
+        }
+        if let Some(o) = self.test_objects.iter().find(|o| o.trim().is_empty() || o.contains('/')) {
+            return bad(format!("test_objects: {o:?} is not an object name"));
         }
         Ok(())
     }
@@ -297,6 +313,13 @@ mod tests {
         });
         assert!((1500..1700).contains(&counts[0]) && (140..260).contains(&counts[1]), "{counts:?}");
         assert_eq!(dataset::split_of("pick/mug", &cfg), dataset::split_of("pick/mug", &cfg));
+        let held = PriorConfig { test_objects: vec!["mug".into(), "can".into()], ..cfg.clone() };
+        for g in ["pick/mug", "pour/mug-3", "lift/can-0"] {
+            assert_eq!(dataset::split_of(g, &held), "test", "{g}");
+        }
+        assert_eq!(dataset::split_of("pick/bottle", &held), dataset::split_of("pick/bottle", &cfg));
+        assert_eq!(dataset::split_of("pick/mugs", &held), dataset::split_of("pick/mugs", &cfg));
+        assert!(PriorConfig { test_objects: vec![" ".into()], ..cfg.clone() }.validate().is_err());
         assert_eq!(sanitize("a b/c"), "a_b_c");
         assert!(config_from_json(r#"{"train_fraction": 0.9, "val_fraction": 0.2}"#).is_err());
     }
