@@ -41,6 +41,15 @@
 //! * Cost: the decomposition is the expensive part; build a [`SimObject`] once per object and
 //!   call [`simulate_with`] for each grasp ([`simulate`] does both).
 //!
+//! * Protocols: [`SimConfig::default`] is the GraspTTA protocol above (the row compared with
+//!   published results: gravity −z only, friction 3, 35 steps). [`SimConfig::strict`] with
+//!   [`simulate_grasp_strict`] / [`simulate_strict_with`] is the strict one (module `strict`):
+//!   friction [`STRICT_FRICTION`], a 1 s hold, gravity along each of six directions
+//!   ([`STRICT_GRAVITY_DIRECTIONS`]), held only if held in all; about 41 times the cost.
+//! * Other engines: [`SimObject::piece_vertices`], [`SimObject::mass_properties`] and
+//!   [`SimHand::piece_vertices`] give the collision pieces and mass properties exactly as
+//!   simulated, for a cross-check with another engine (`docs/guide/simulation.md`).
+//!
 //! Known limit: where a decomposed object slides past a finger, the edge of one of its pieces
 //! (a seam on its surface) meeting an edge of the hand can catch (rapier's speculative contacts
 //! see the edges approach; Bullet has the same artefact with compound shapes). A frictionless
@@ -562,6 +571,14 @@ mod tests;
 
 #[cfg(test)]
 mod realistic;
+
+mod pieces;
+mod strict;
+pub use pieces::ObjectMass;
+pub use strict::{STRICT_FRICTION, STRICT_GRAVITY_DIRECTIONS, StrictResult, simulate_grasp_strict, simulate_strict_with};
+
+#[cfg(test)]
+mod strict_tests;
 
 /// The simulation of one grasp as the QA report and the generators' validation run it: the
 /// object convex-decomposed, the hand as convex pieces split by bone (`parts`: the bone of each

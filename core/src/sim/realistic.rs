@@ -28,3 +28,18 @@ fn sim_open_hand_power_grasp_holds_a_can_and_a_loose_one_does_not() {
         }
     }
 }
+
+/// The same power grasp, pressing 1 mm in, under the strict protocol: held against gravity along
+/// the can's axis (GraspTTA's test) and toward the palm, it lets the can slide out toward the
+/// wrist (−x) and sideways: the fingers stop at first touch and do not wrap past its middle.
+#[test]
+fn sim_strict_rejects_the_power_grasp_that_holds_only_along_the_can_axis() {
+    let hand = open_hand_cached(Side::Right);
+    let labels = skinned_parts(hand);
+    let g = grasp_fixture::can_grasp(hand, 0.03, 0.12, 0.001);
+    let tta = simulate_grasp(&g.hand, &labels, &g.can, &g.world_from_can, &SimConfig::default()).unwrap();
+    assert!(tta.success, "{tta:?}");
+    let r = simulate_grasp_strict(&g.hand, &labels, &g.can, &g.world_from_can, &SimConfig::strict()).unwrap();
+    assert!(!r.holds && r.failed_directions.contains(&1), "{r:?}");
+    assert!(r.displacements_m[1] > 0.1 && r.displacements_m[0] < 0.01, "{r:?}");
+}
