@@ -70,6 +70,11 @@ __all__ = [
     "eval_lift",
     "eval_align",
     "eval_propagate",
+    "simulate_grasp",
+    "collision_pieces",
+    "sim_protocol",
+    "SimResult",
+    "CollisionPieces",
 ]
 
 
@@ -328,4 +333,5 @@ def hand_object_metrics(
 from .prior import PriorDataset, export  # noqa: E402  (after the core API it builds on)
 from .jobs import qa, run_job  # noqa: E402
 from .generators import sample, train, validate  # noqa: E402
+from .sim import CollisionPieces, SimResult, collision_pieces, sim_protocol, simulate_grasp  # noqa: E402
 from .evaluate import eval_align, eval_lift, eval_propagate, eval_transitions  # noqa: E402

@@ -8,7 +8,7 @@ from typing_extensions import Self
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "POSE_NOISE_RAD", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "eval_align", "eval_lift", "eval_propagate", "eval_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "sample", "signed_distance", "train", "validate", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
+__all__ = ["CorruptFileError", "HoipriorError", "InvalidInputError", "JobDriver", "NeedsInputError", "POSE_NOISE_RAD", "SCHEMA_VERSION", "UnknownSourceError", "__version__", "align", "channel_schemas", "convert", "detect_transitions", "eval_align", "eval_lift", "eval_propagate", "eval_transitions", "execute_unit", "export_episode", "fit_hand", "hand_forward", "hand_model_info", "hand_object_metrics", "inspect_json", "lift", "load_episode_arrays", "qa", "read_prior_grasp", "run_job", "sample", "signed_distance", "sim_collision_pieces", "sim_protocol", "simulate_grasp", "synth_truth_grasp", "train", "validate", "write_egodex_fixture", "write_grab_fixture", "write_rendered_synth_fixture", "write_synth_fixture"]
 
 POSE_NOISE_RAD: float
 SCHEMA_VERSION: str
@@ -140,3 +140,28 @@ def eval_align(
     true_hand: bool = False,
 ) -> str: ...
 def eval_propagate(dir: str | os.PathLike[str], config_json: str = "{}", model: str = "open") -> str: ...
+def simulate_grasp(
+    hand_vertices: npt.NDArray[np.float64],
+    hand_faces: npt.NDArray[np.int64],
+    object_vertices: npt.NDArray[np.float64],
+    object_faces: npt.NDArray[np.int64],
+    world_from_object: npt.NDArray[np.float64],
+    parts: npt.NDArray[np.int64] | None = None,
+    protocol: str = "grasptta",
+    config_json: str = "{}",
+    model: str = "open",
+    side: str = "right",
+) -> str: ...
+def sim_collision_pieces(
+    hand_vertices: npt.NDArray[np.float64],
+    hand_faces: npt.NDArray[np.int64],
+    object_vertices: npt.NDArray[np.float64],
+    object_faces: npt.NDArray[np.int64],
+    parts: npt.NDArray[np.int64] | None = None,
+    max_convex_hulls: int = 16,
+    mass_kg: float = 1.0,
+    model: str = "open",
+    side: str = "right",
+) -> dict[str, Any]: ...
+def sim_protocol(name: str) -> str: ...
+def synth_truth_grasp(seed: int = 0, index: int = 0) -> dict[str, Any]: ...

@@ -15,6 +15,7 @@ mod generators;
 mod hands;
 mod jobs;
 mod prior;
+mod sim;
 mod stages;
 
 use pyo3::prelude::*;
@@ -43,5 +44,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     jobs::register(m)?;
     generators::register(m)?;
     eval::register(m)?;
+    sim::register(m)?;
     Ok(())
 }

@@ -96,7 +96,11 @@ fn align(
 }
 
 /// A triangle mesh from vertex (N×3) and face (M×3) arrays; `what` names it in errors.
-fn mesh_of(vertices: &PyReadonlyArray2<'_, f64>, faces: &PyReadonlyArray2<'_, i64>, what: &str) -> PyResult<hoiprior_core::mesh::TriMesh> {
+pub(crate) fn mesh_of(
+    vertices: &PyReadonlyArray2<'_, f64>,
+    faces: &PyReadonlyArray2<'_, i64>,
+    what: &str,
+) -> PyResult<hoiprior_core::mesh::TriMesh> {
     if vertices.shape()[1] != 3 || faces.shape()[1] != 3 {
         return Err(invalid(format!("{what}: vertices must be (N, 3) and faces (M, 3)")));
     }
