@@ -5,7 +5,8 @@ Two protocols (see ``docs/guide/simulation.md``):
 * ``"grasptta"``: GraspTTA's (the row compared with published results): the hand fixed, the
   object (1 kg) under gravity −z for 35 steps of 1/240 s, friction 3, held below 3 cm.
 * ``"strict"``: gravity along ±x, ±y and ±z of the world in turn, 240 steps (1 s) each,
-  friction 0.5; held only if held in all six. About 41 times the cost.
+  friction 0.5; held only if held in all six. 41 times the steps,
+  about 8–10 times the time per grasp (benchmark).
 
 The hand is a set of convex pieces (cell-sized patches of its mesh, split by bone), the object
 its convex hull or a convex decomposition; :func:`collision_pieces` returns both as vertex

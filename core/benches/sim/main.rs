@@ -9,12 +9,17 @@
 //! hand colliders: convex pieces ([`SimHand::convex_pieces`], split by bone) and the triangle
 //! mesh ([`SimHand::mesh`]).
 //!
+//! Also the strict protocol ([`SimConfig::strict`]: six gravity directions, 240 steps each) on
+//! the same grasps with the convex-piece hand, and its cost against the GraspTTA protocol's.
+//!
 //! Run: `cargo bench -p hoiprior-core --bench sim --profile dev`. Prints a table and one JSON line.
 
 use hoiprior_core::hand::open::open_hand;
 use hoiprior_core::hand::{HandModel, HandPose, SkinnedHand};
 use hoiprior_core::mesh::TriMesh;
-use hoiprior_core::sim::{HAND_CELL_M, SimConfig, SimHand, SimObject, SimResult, simulate_with, skinned_parts};
+use hoiprior_core::sim::{
+    HAND_CELL_M, SimConfig, SimHand, SimObject, SimResult, StrictResult, simulate_strict_with, simulate_with, skinned_parts,
+};
 use hoiprior_schemas::Side;
 use nalgebra::{Isometry3, Translation3, Vector3};
 use std::time::Instant;
@@ -61,6 +66,10 @@ struct Row {
     mesh_s: f64,
     pieces: Vec<SimResult>,
     mesh: Vec<SimResult>,
+    /// Strict protocol, convex-piece hand: median seconds per grasp (hand build included) and
+    /// the results.
+    strict_s: f64,
+    strict: Vec<StrictResult>,
 }
 
 fn verdicts(rs: &[SimResult]) -> String {
@@ -88,7 +97,17 @@ fn main() {
     for (name, mesh) in [("can", &grasps[0].can), ("mug", &mug)] {
         let (prepare_s, obj) = time(3, || SimObject::new(mesh, cfg.max_convex_hulls).expect("object"));
         let (mut pieces_t, mut mesh_t, mut pieces, mut meshes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut strict_t, mut strict) = (Vec::new(), Vec::new());
         for g in &grasps {
+            for rep in 0..3 {
+                let t = Instant::now();
+                let h = SimHand::convex_pieces(&g.hand, Some(&labels), HAND_CELL_M).expect("pieces");
+                let r = simulate_strict_with(&obj, &h, &g.world_from_can, &SimConfig::strict()).expect("strict");
+                strict_t.push(t.elapsed().as_secs_f64());
+                if rep == 0 {
+                    strict.push(r);
+                }
+            }
             for rep in 0..reps_pieces {
                 let t = Instant::now();
                 let h = SimHand::convex_pieces(&g.hand, Some(&labels), HAND_CELL_M).expect("pieces");
@@ -112,6 +131,8 @@ fn main() {
             mesh_s: median(mesh_t),
             pieces,
             mesh: meshes,
+            strict_s: median(strict_t),
+            strict,
         });
     }
 
@@ -150,10 +171,51 @@ fn main() {
             verdicts(&r.mesh)
         );
     }
+    println!(
+        "strict protocol (μ {}, {} steps, 6 gravity directions), convex-piece hand:",
+        SimConfig::strict().friction,
+        SimConfig::strict().steps
+    );
+    for r in &rows {
+        let dirs = r
+            .strict
+            .iter()
+            .map(|s| {
+                format!(
+                    "{}{}",
+                    if s.holds { "held" } else { "fails" },
+                    if s.holds { String::new() } else { format!("{:?}", s.failed_directions) }
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(" ");
+        println!("{:<6} {:>8.1} ms/grasp ({:.1}× the GraspTTA protocol)  {dirs}", r.object, r.strict_s * 1e3, r.strict_s / r.pieces_s);
+    }
+    // What the strict protocol costs on a grasp that holds throughout (contacts in all 6 × 240
+    // steps): the benchmark's held can grasp (1 mm) held for 240 steps under −z gravity, six
+    // times, hand build included once, against the GraspTTA protocol's grasp.
+    let can = SimObject::new(&grasps[1].can, cfg.max_convex_hulls).expect("object");
+    let long = SimConfig { steps: SimConfig::strict().steps, ..cfg.clone() };
+    let (held_s, held) = time(3, || {
+        let h = SimHand::convex_pieces(&grasps[1].hand, Some(&labels), HAND_CELL_M).expect("pieces");
+        (0..6).map(|_| simulate_with(&can, &h, &grasps[1].world_from_can, &long).expect("simulate")).last().expect("six runs")
+    });
+    let (tta_s, _) = time(reps_pieces, || {
+        let h = SimHand::convex_pieces(&grasps[1].hand, Some(&labels), HAND_CELL_M).expect("pieces");
+        simulate_with(&can, &h, &grasps[1].world_from_can, &cfg).expect("simulate")
+    });
+    println!(
+        "strict-protocol cost on a grasp that holds throughout (can, 1 mm, 6 × {} steps, held: {}): {:.0} ms/grasp, {:.1}× the GraspTTA protocol's {:.1} ms",
+        long.steps,
+        held.success,
+        held_s * 1e3,
+        held_s / tta_s,
+        tta_s * 1e3
+    );
     let agree = rows.iter().all(|r| r.pieces.iter().zip(&r.mesh).all(|(a, b)| a.success == b.success));
     println!("verdicts of the two hand colliders agree: {agree}");
     println!(
-        "{{\"bench\":\"sim\",\"can_prepare_ms\":{:.3},\"can_pieces_ms\":{:.2},\"can_mesh_ms\":{:.1},\"mug_triangles\":{},\"mug_hulls\":{},\"mug_prepare_ms\":{:.1},\"mug_pieces_ms\":{:.2},\"mug_mesh_ms\":{:.1},\"hand_pieces_build_ms\":{:.2},\"hand_mesh_build_ms\":{:.2},\"verdicts_agree\":{agree}}}",
+        "{{\"bench\":\"sim\",\"can_prepare_ms\":{:.3},\"can_pieces_ms\":{:.2},\"can_mesh_ms\":{:.1},\"mug_triangles\":{},\"mug_hulls\":{},\"mug_prepare_ms\":{:.1},\"mug_pieces_ms\":{:.2},\"mug_mesh_ms\":{:.1},\"hand_pieces_build_ms\":{:.2},\"hand_mesh_build_ms\":{:.2},\"verdicts_agree\":{agree},\"can_strict_ms\":{:.1},\"mug_strict_ms\":{:.1},\"strict_held_ms\":{:.1},\"strict_held_ratio\":{:.1}}}",
         rows[0].prepare_s * 1e3,
         rows[0].pieces_s * 1e3,
         rows[0].mesh_s * 1e3,
@@ -164,5 +226,9 @@ fn main() {
         rows[1].mesh_s * 1e3,
         pieces_build_s * 1e3,
         mesh_build_s * 1e3,
+        rows[0].strict_s * 1e3,
+        rows[1].strict_s * 1e3,
+        held_s * 1e3,
+        held_s / tta_s,
     );
 }

@@ -45,7 +45,7 @@
 //!   published results: gravity −z only, friction 3, 35 steps). [`SimConfig::strict`] with
 //!   [`simulate_grasp_strict`] / [`simulate_strict_with`] is the strict one (module `strict`):
 //!   friction [`STRICT_FRICTION`], a 1 s hold, gravity along each of six directions
-//!   ([`STRICT_GRAVITY_DIRECTIONS`]), held only if held in all; about 41 times the cost.
+//!   ([`STRICT_GRAVITY_DIRECTIONS`]), held only if held in all; 41 times the steps, 8–10 times the time per grasp.
 //! * Other engines: [`SimObject::piece_vertices`], [`SimObject::mass_properties`] and
 //!   [`SimHand::piece_vertices`] give the collision pieces and mass properties exactly as
 //!   simulated, for a cross-check with another engine (`docs/guide/simulation.md`).

@@ -11,8 +11,9 @@
 //! Parameters ([`SimConfig::strict`]): friction [`STRICT_FRICTION`] (0.5: skin on household
 //! materials, the force-closure measure's cone; see `docs/decisions/0023-strict-simulation-protocol.md`), 240 steps of 1/240 s
 //! (a 1 s hold), object mass 1 kg, threshold 3 cm (the public row's mass and threshold).
-//! Six runs of 240 steps cost about 6 × 240 / 35 ≈ 41 GraspTTA simulations; measured figures
-//! are in `docs/benchmarks/ik-simulation.md`.
+//! Six runs of 240 steps are 6 × 240 / 35 ≈ 41 times the GraspTTA protocol's steps; per grasp
+//! (the hand's collider built once for all six) it cost 8–10 times as much in the benchmark
+//! (`docs/benchmarks/ik-simulation.md`).
 
 use super::{HAND_CELL_M, SimConfig, SimHand, SimObject, sim_err, simulate_with};
 use crate::CoreError;
