@@ -17,8 +17,8 @@ The grasps (61, generated here, seeded):
 * 10 synthetic truth grasps of the open hand (its 325–350 convex pieces; the truth grasps of
   today's synthesis do not hold, see issue 35).
 
-The strict protocol runs in full (six directions, 240 steps) on every grasp. Prints the
-displacements side by side; asserts the class balance and Cohen's κ.
+Both protocols run in full on every grasp (strict: six directions, 240 steps). Prints the
+displacements side by side; asserts the strict verdicts' class balance and Cohen's κ of both.
 
 Run: ``python -m pytest -q -s python/tests/test_sim_crosscheck.py``.
 """
@@ -89,7 +89,7 @@ def _compound(client: int, pieces: list[np.ndarray], folder: Path, name: str) ->
     )
 
 
-def bullet_strict(pieces: hoiprior.CollisionPieces, world_from_object: np.ndarray, protocol: dict[str, Any], folder: Path) -> list[float]:
+def bullet_run(pieces: hoiprior.CollisionPieces, world_from_object: np.ndarray, protocol: dict[str, Any], folder: Path) -> list[float]:
     """The protocol in pybullet on the given pieces: displacement (m) of the object's centre of
     mass per gravity direction."""
     client = pybullet.connect(pybullet.DIRECT)
@@ -227,35 +227,45 @@ def _scenes() -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
 
 def test_rapier_and_pybullet_agree_on_the_strict_protocol(tmp_path: Path) -> None:
     t0 = time.perf_counter()
-    protocol = hoiprior.sim_protocol("strict")
-    threshold = protocol["success_threshold_m"]
+    protocols = {name: hoiprior.sim_protocol(name) for name in ("strict", "grasptta")}
     rows = []
+    tta = []
     times = [0.0, 0.0]
     for name, hv, hf, parts, ov, of, pose in _scenes():
-        t = time.perf_counter()
-        r = hoiprior.simulate_grasp(hv, hf, ov, of, pose, protocol="strict", parts=parts)
-        times[0] += time.perf_counter() - t
-        t = time.perf_counter()
         pieces = hoiprior.collision_pieces(hv, hf, ov, of, parts=parts)
-        b = bullet_strict(pieces, pose, protocol, tmp_path)
-        times[1] += time.perf_counter() - t
-        rows.append((name, list(r.displacements_m), r.holds, b, max(b) < threshold))
+        verdicts = {}
+        for proto, cfg in protocols.items():
+            t = time.perf_counter()
+            r = hoiprior.simulate_grasp(hv, hf, ov, of, pose, protocol=proto, parts=parts)
+            times[0] += time.perf_counter() - t
+            t = time.perf_counter()
+            b = bullet_run(pieces, pose, cfg, tmp_path)
+            times[1] += time.perf_counter() - t
+            verdicts[proto] = (list(r.displacements_m), r.holds, b, max(b) < cfg["success_threshold_m"])
+        rows.append((name, *verdicts["strict"]))
+        tta.append((name, *verdicts["grasptta"]))
     elapsed = time.perf_counter() - t0
-    rapier = [row[2] for row in rows]
-    bullet = [row[4] for row in rows]
-    kappa = cohen_kappa(rapier, bullet)
-    print(f"\n{len(rows)} grasps, strict protocol, {elapsed:.0f} s (rapier {times[0]:.0f} s, pybullet {times[1]:.0f} s)")
-    print("displacement per gravity direction +x -x +y -y +z -z (cm), H held / F fails: rapier | pybullet")
     fmt = lambda d: " ".join(f"{x * 100:7.2f}" for x in d)  # noqa: E731
-    for name, rd, rh, bd, bh in rows:
-        print(f"| {name:<30} | {fmt(rd)} | {'H' if rh else 'F'} | {fmt(bd)} | {'H' if bh else 'F'} |")
-    agree = sum(x == y for x, y in zip(rapier, bullet))
-    print(f"holds: rapier {sum(rapier)}/{len(rows)}, pybullet {sum(bullet)}/{len(rows)}; agree {agree}/{len(rows)}; kappa {kappa:.3f}")
+    print(f"\n{len(rows)} grasps, both protocols, {elapsed:.0f} s (rapier {times[0]:.0f} s, pybullet {times[1]:.0f} s)")
+    kappas = {}
+    for proto, table in (("grasptta", tta), ("strict", rows)):
+        rapier = [row[2] for row in table]
+        bullet = [row[4] for row in table]
+        kappas[proto] = cohen_kappa(rapier, bullet)
+        agree = sum(x == y for x, y in zip(rapier, bullet))
+        print(f"{proto}: displacement per gravity direction (cm), H held / F fails: rapier | pybullet")
+        for name, rd, rh, bd, bh in table:
+            print(f"| {name:<30} | {fmt(rd)} | {'H' if rh else 'F'} | {fmt(bd)} | {'H' if bh else 'F'} |")
+        print(
+            f"{proto}: holds rapier {sum(rapier)}/{len(table)}, pybullet {sum(bullet)}/{len(table)}; "
+            f"agree {agree}/{len(table)}; kappa {kappas[proto]:.3f}"
+        )
     assert len(rows) >= 50
-    for verdicts in (rapier, bullet):
-        share = sum(verdicts) / len(verdicts)
-        assert 0.3 <= share <= 0.7, f"class balance: {share:.2f} held"
-    assert kappa >= 0.7, f"Cohen's kappa {kappa:.3f}"
+    for verdicts_of in ([row[2] for row in rows], [row[4] for row in rows]):
+        share = sum(verdicts_of) / len(verdicts_of)
+        assert 0.3 <= share <= 0.7, f"class balance (strict): {share:.2f} held"
+    assert kappas["strict"] >= 0.7, f"Cohen's kappa (strict) {kappas['strict']:.3f}"
+    assert kappas["grasptta"] >= 0.7, f"Cohen's kappa (GraspTTA) {kappas['grasptta']:.3f}"
 
 
 def test_simulate_grasp_protocols_and_errors() -> None:
