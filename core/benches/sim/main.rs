@@ -198,7 +198,11 @@ fn main() {
     let long = SimConfig { steps: SimConfig::strict().steps, ..cfg.clone() };
     let (held_s, held) = time(3, || {
         let h = SimHand::convex_pieces(&grasps[1].hand, Some(&labels), HAND_CELL_M).expect("pieces");
-        (0..6).map(|_| simulate_with(&can, &h, &grasps[1].world_from_can, &long).expect("simulate")).last().expect("six runs")
+        let mut last = None;
+        for _ in 0..6 {
+            last = Some(simulate_with(&can, &h, &grasps[1].world_from_can, &long).expect("simulate"));
+        }
+        last.expect("six runs")
     });
     let (tta_s, _) = time(reps_pieces, || {
         let h = SimHand::convex_pieces(&grasps[1].hand, Some(&labels), HAND_CELL_M).expect("pieces");
