@@ -57,15 +57,15 @@ echo "  HOI_CONDITIONS=0 HOI_CHECKPOINTS=$(IFS=:; echo "${ckpts[*]}") cargo benc
 python3 - "$out" "${seeds[@]}" <<'EOF'
 import json, sys
 out, seeds = sys.argv[1], sys.argv[2:]
-keys = ["penetration_depth_cm", "intersection_volume_cm3", "contact_ratio", "contact_rate", "sim_displacement_cm", "sim_success_rate"]
+keys = ["penetration_depth_cm", "intersection_volume_cm3", "contact_ratio", "contact_rate", "sim_displacement_cm", "sim_success_rate", "strict_success_rate"]
 rows = {}
 for seed in seeds:
     for model, names in [("flow", ["flow"]), ("ddpm", ["ddpm", "ddim"])]:
         for m in json.load(open(f"{out}/{model}-{seed}.json"))["models"]:
             if m["model"] in names:
                 rows.setdefault(m["model"], []).append((seed, [m[k] for k in keys]))
-print(f"{'model':<6} {'seed':>5} {'pen cm':>8} {'vol cm3':>8} {'contact':>8} {'c.rate':>7} {'disp cm':>8} {'sim ok':>7}")
+print(f"{'model':<6} {'seed':>5} {'pen cm':>8} {'vol cm3':>8} {'contact':>8} {'c.rate':>7} {'disp cm':>8} {'sim ok':>7} {'strict':>7}")
 for name, rs in rows.items():
     for seed, v in rs + [("mean", [sum(r[1][i] for r in rs) / len(rs) for i in range(len(keys))])]:
-        print(f"{name:<6} {seed:>5} {v[0]:8.3f} {v[1]:8.3f} {v[2]:8.4f} {v[3]:7.2f} {v[4]:8.2f} {v[5]:7.3f}")
+        print(f"{name:<6} {seed:>5} {v[0]:8.3f} {v[1]:8.3f} {v[2]:8.4f} {v[3]:7.2f} {v[4]:8.2f} {v[5]:7.3f} {v[6]:7.3f}")
 EOF

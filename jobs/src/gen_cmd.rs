@@ -41,6 +41,10 @@ pub struct ValidateArgs {
     /// (a row `ddim` next to `ddpm`; 0: none).
     #[arg(long, default_value_t = 0)]
     pub ddim_steps: usize,
+    /// Samples per model that also run the strict simulation protocol (six gravity
+    /// directions, 1 s each, μ 0.5), a seeded choice shared by every model; 0: none.
+    #[arg(long, default_value_t = 64)]
+    pub strict_samples: usize,
     /// Also write the report here (JSON).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -124,6 +128,7 @@ pub fn validate(a: &ValidateArgs) -> Result<ValidationReport> {
         seed: a.seed,
         models: a.models.clone(),
         ddim_steps: a.ddim_steps,
+        strict_samples: a.strict_samples,
     };
     let r = hoiprior_generators::run::validate(&a.checkpoint, &a.data, &opts)?;
     if let Some(out) = &a.out {

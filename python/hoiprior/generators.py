@@ -28,6 +28,7 @@ def validate(
     seed: int = 0,
     models: list[str] | tuple[str, ...] = (),
     ddim_steps: int = 0,
+    strict_samples: int = 64,
 ) -> dict[str, Any]:
     """``hoi validate CHECKPOINT --data DATA --split SPLIT --json`` as a dict: per model
     penetration depth (cm), intersection volume (cm³), contact ratio and rate, simulation
@@ -35,7 +36,9 @@ def validate(
     the split's own grasps as ``reference``; the SNS ablation. ``ddim_steps`` > 0 adds a model
     ``ddim``: the DDPM baseline's network sampled with that many deterministic DDIM steps.
     ``models`` (empty: every model of the checkpoint) names ``flow``, ``ddpm``, ``ddim`` (with
-    ``ddim_steps``) or ``sns``; one the checkpoint lacks raises ``InvalidInputError``."""
+    ``ddim_steps``) or ``sns``; one the checkpoint lacks raises ``InvalidInputError``.
+    ``strict_samples`` samples per model (seeded, the same for every model) also run the strict
+    simulation protocol (``strict_success_rate``, ``strict_displacement_cm``; 0: none)."""
     opts = {
         "split": split,
         "max_conditions": max_conditions,
@@ -43,6 +46,7 @@ def validate(
         "seed": seed,
         "models": list(models),
         "ddim_steps": ddim_steps,
+        "strict_samples": strict_samples,
     }
     return dict(json.loads(_native.validate(os.fspath(checkpoint), os.fspath(data), json.dumps(opts))))
 

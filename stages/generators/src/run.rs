@@ -218,11 +218,23 @@ pub struct ValidateOptions {
     /// Also score the DDPM baseline's network sampled with this many deterministic DDIM steps
     /// (a row `ddim`; 0: none).
     pub ddim_steps: usize,
+    /// Samples per model that also run the strict simulation protocol (about 40× the
+    /// GraspTTA one for a grasp that holds), a seeded choice shared by every model
+    /// ([`score::strict_sample`]); 0: none, at least the number of samples: all.
+    pub strict_samples: usize,
 }
 
 impl Default for ValidateOptions {
     fn default() -> Self {
-        ValidateOptions { split: "test".into(), max_conditions: 48, samples_per_condition: 4, seed: 0, models: vec![], ddim_steps: 0 }
+        ValidateOptions {
+            split: "test".into(),
+            max_conditions: 48,
+            samples_per_condition: 4,
+            seed: 0,
+            models: vec![],
+            ddim_steps: 0,
+            strict_samples: 64,
+        }
     }
 }
 
@@ -263,13 +275,13 @@ impl ValidationReport {
         );
         let _ = writeln!(
             out,
-            "{:<7} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
-            "model", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok", "div cm", "intent", "s/sample"
+            "{:<7} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
+            "model", "pen cm", "vol cm³", "contact", "c.rate", "disp cm", "sim ok", "strict", "div cm", "intent", "s/sample"
         );
         for m in self.models.iter().chain(std::iter::once(&self.reference)) {
             let _ = writeln!(
                 out,
-                "{:<7} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8} {:>10.4}",
+                "{:<7} {:>8.3} {:>9.3} {:>8.3} {:>8.2} {:>8.2} {:>8.2} {:>8} {:>8.2} {:>8} {:>10.4}",
                 m.model,
                 m.penetration_depth_cm,
                 m.intersection_volume_cm3,
@@ -277,6 +289,7 @@ impl ValidationReport {
                 m.contact_rate,
                 m.sim_displacement_cm,
                 m.sim_success_rate,
+                m.strict_success_rate.map_or("-".into(), |r| format!("{r:.2}")),
                 m.diversity_cm,
                 m.intent_accuracy.map_or("-".into(), |a| format!("{a:.3}")),
                 m.inference_s_per_sample
@@ -305,6 +318,8 @@ struct Scorer<'a> {
     parts: Vec<u32>,
     metrics: MetricsConfig,
     sim: SimConfig,
+    /// Per (condition, draw): whether that sample runs the strict protocol too.
+    strict: Vec<bool>,
 }
 
 impl Scorer<'_> {
@@ -323,7 +338,8 @@ impl Scorer<'_> {
                     continue;
                 };
                 let world = world_pose(p, &s.world_from_object);
-                match score::score_pose(&world, s, &self.g.hand, &self.parts, &self.metrics, &self.sim) {
+                let strict = self.strict.get(ci * k + draw).copied().unwrap_or(false);
+                match score::score_pose(&world, s, &self.g.hand, &self.parts, &self.metrics, &self.sim, strict) {
                     Ok(sc) => scores.push(sc),
                     Err(_) => failed += 1,
                 }
@@ -414,8 +430,13 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
     let unseen_objects = objects.iter().all(|o| !g.meta.train_objects.contains(o));
     let k = opts.samples_per_condition.max(1);
     let conds: Vec<&Sample> = samples.iter().collect();
-    let scorer =
-        Scorer { g: &g, parts: hoiprior_core::sim::skinned_parts(&g.hand), metrics: MetricsConfig::default(), sim: SimConfig::default() };
+    let scorer = Scorer {
+        g: &g,
+        parts: hoiprior_core::sim::skinned_parts(&g.hand),
+        metrics: MetricsConfig::default(),
+        sim: SimConfig::default(),
+        strict: score::strict_sample(conds.len() * k, opts.strict_samples, opts.seed),
+    };
     let texts = instruction_embeddings(&g, &conds.iter().map(|s| s.instruction.as_str()).collect::<Vec<_>>())?;
     let rows: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> =
         conds.iter().zip(&texts).flat_map(|(s, t)| std::iter::repeat_n((s.bps.clone(), t.clone(), s.init.clone()), k)).collect();
@@ -494,6 +515,15 @@ pub fn validate(ckpt: &Path, data_dir: &Path, opts: &ValidateOptions) -> Result<
             "object centre-of-mass displacement, hand fixed, gravity, 35 steps of 1/240 s, friction 3, 1 kg (cm)".into(),
         ),
         ("sim_success_rate".into(), "share of samples with displacement < 3 cm".into()),
+        (
+            "strict_displacement_cm".into(),
+            "strict protocol: largest displacement over gravity along ±x, ±y, ±z, 240 steps of 1/240 s each, friction 0.5, 1 kg (cm)"
+                .into(),
+        ),
+        (
+            "strict_success_rate".into(),
+            "share of the strict sample (strict_samples per model, seeded) that holds (< 3 cm) under all six strict directions".into(),
+        ),
         ("diversity_cm".into(), "mean pairwise mean-keypoint distance between samples of one condition (cm)".into()),
         ("intent_accuracy".into(), "share of samples the intent recognizer reads as the requested intent".into()),
         ("inference_s_per_sample".into(), "sampling wall time per sample, batched over all conditions (s)".into()),
