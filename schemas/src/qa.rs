@@ -36,6 +36,17 @@ pub struct QaSim {
     pub hulls: usize,
 }
 
+/// The strict simulation of one grasp: the GraspTTA scene under gravity along each of six
+/// world directions (±x, ±y, ±z) in turn, for a longer hold and a stated friction
+/// (`QaSettings::strict_*`). The grasp holds if the object stays within the threshold in all six.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct QaStrictSim {
+    pub holds: bool,
+    /// Displacement of the centre of mass (cm) under gravity along +x, −x, +y, −y, +z, −z.
+    pub displacements_cm: [f64; 6],
+    pub max_displacement_cm: f64,
+}
+
 /// One flagged figure of an episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct QaFlag {
@@ -67,13 +78,30 @@ pub struct QaGrasp {
     pub max_approach_penetration_cm: f64,
     pub max_manipulation_penetration_cm: f64,
     pub repaired_frames: usize,
+    /// The GraspTTA protocol (the papers' row; `QaSettings::sim_*`).
     pub sim: QaSim,
+    /// Ferrari–Canny ε of the grasp's contacts at the transition (`hoiprior_core::quality`,
+    /// friction cone of `QaSettings::quality_friction`); 0 without force closure.
+    #[serde(default)]
+    pub epsilon: f64,
+    /// Contacts ε was computed from (per hand part and cell, the deepest vertex in the band).
+    #[serde(default)]
+    pub contacts: usize,
+    /// The strict protocol, where this grasp was in the strict sample (`None`: not simulated).
+    #[serde(default)]
+    pub sim_strict: Option<QaStrictSim>,
+    /// The grasp fails the GraspTTA protocol, or the strict one where it was simulated.
+    #[serde(default)]
+    pub does_not_hold: bool,
     /// Bounding-box diagonal of the object mesh (cm).
     pub object_size_cm: f64,
     pub object_triangles: usize,
     pub object_watertight: bool,
     /// Rendered views of hand and object at the transition, relative to the report folder.
     pub images: Vec<String>,
+    /// The name of each view in `images` (same order), e.g. `top (+z)`.
+    #[serde(default)]
+    pub image_views: Vec<String>,
 }
 
 /// One exported episode.
@@ -117,7 +145,18 @@ pub struct QaSummary {
     pub quarantined: usize,
     pub grasps: usize,
     pub flagged: usize,
+    /// Share of grasps that hold under the GraspTTA protocol.
     pub sim_success_rate: f64,
+    /// Share of grasps without the "does not hold" flag (they hold under the GraspTTA
+    /// protocol and, where simulated, the strict one).
+    #[serde(default)]
+    pub held_fraction: f64,
+    /// Grasps simulated under the strict protocol (the seeded sample) and the share of them
+    /// that hold (`None` when none was simulated).
+    #[serde(default)]
+    pub strict_simulated: usize,
+    #[serde(default)]
+    pub strict_held_fraction: Option<f64>,
     pub quarantine_reasons: Vec<ReasonGroup>,
 }
 
@@ -132,6 +171,33 @@ pub struct QaSettings {
     pub sim_object_mass_kg: f64,
     pub sim_gravity_m_s2: [f64; 3],
     pub sim_success_threshold_cm: f64,
+    /// The strict protocol: time step (s), steps, friction, object mass (kg), gravity
+    /// magnitude (m/s², along each of ±x, ±y, ±z in turn), success threshold (cm).
+    #[serde(default)]
+    pub strict_timestep_s: f64,
+    #[serde(default)]
+    pub strict_steps: usize,
+    #[serde(default)]
+    pub strict_friction: f64,
+    #[serde(default)]
+    pub strict_object_mass_kg: f64,
+    #[serde(default)]
+    pub strict_gravity_m_s2: f64,
+    #[serde(default)]
+    pub strict_success_threshold_cm: f64,
+    /// Grasps per dataset simulated under the strict protocol (all when there are fewer),
+    /// drawn with `strict_seed`.
+    #[serde(default)]
+    pub strict_sample: usize,
+    #[serde(default)]
+    pub strict_seed: u64,
+    /// ε: friction coefficient of the cone, its edges, and the contact band (m).
+    #[serde(default)]
+    pub quality_friction: f64,
+    #[serde(default)]
+    pub quality_cone_edges: usize,
+    #[serde(default)]
+    pub quality_contact_band_m: f64,
     /// Figure → (op, threshold) of the flags.
     pub thresholds: BTreeMap<String, (String, f64)>,
     pub hand_model: String,

@@ -1,6 +1,9 @@
 //! `--fail-on` gates: `FIGURE.STAT OP VALUE` (STAT: count, mean, min, p50, p95, max), or a
-//! summary figure `quarantined`, `flagged`, `sim_success_rate`, `exported`; OP: `>`, `>=`, `<`,
-//! `<=`. A gate fails when its condition holds, e.g. `penetration_depth_cm.p95>0.5`.
+//! summary figure `quarantined`, `flagged`, `sim_success_rate`, `exported`, `held` (the share of
+//! grasps without the "does not hold" flag), `held_strict` (the share of the strict sample that
+//! holds); OP: `>`, `>=`, `<`, `<=`. A gate fails when its condition holds, e.g.
+//! `penetration_depth_cm.p95>0.5` or `held<0.9`, and when the report lacks its value (a
+//! `held_strict` gate on a report that simulated no grasp strictly).
 
 use crate::QaError;
 use hoiprior_schemas::qa::{GateResult, QaReport};
@@ -13,7 +16,7 @@ pub struct Gate {
     pub value: f64,
 }
 
-const SUMMARY: [&str; 4] = ["quarantined", "flagged", "sim_success_rate", "exported"];
+const SUMMARY: [&str; 6] = ["quarantined", "flagged", "sim_success_rate", "exported", "held", "held_strict"];
 const STATS: [&str; 6] = ["count", "mean", "min", "p50", "p95", "max"];
 
 impl Gate {
@@ -46,6 +49,8 @@ impl Gate {
             "flagged" => r.summary.flagged as f64,
             "sim_success_rate" => r.summary.sim_success_rate,
             "exported" => r.summary.exported as f64,
+            "held" => r.summary.held_fraction,
+            "held_strict" => r.summary.strict_held_fraction.unwrap_or(f64::NAN),
             lhs => {
                 let (fig, stat) = lhs.rsplit_once('.').unwrap_or((lhs, "mean"));
                 r.figures.get(fig).map_or(f64::NAN, |s| match stat {
@@ -58,12 +63,13 @@ impl Gate {
                 })
             }
         };
-        let failed = match self.op.as_str() {
-            ">" => v > self.value,
-            ">=" => v >= self.value,
-            "<" => v < self.value,
-            _ => v <= self.value,
-        };
+        let failed = v.is_nan()
+            || match self.op.as_str() {
+                ">" => v > self.value,
+                ">=" => v >= self.value,
+                "<" => v < self.value,
+                _ => v <= self.value,
+            };
         GateResult { gate: self.text.clone(), value: v, failed }
     }
 }
@@ -77,8 +83,52 @@ mod tests {
         let g = Gate::parse("penetration_depth_cm.p95 > 0.5").unwrap();
         assert_eq!((g.lhs.as_str(), g.op.as_str(), g.value), ("penetration_depth_cm.p95", ">", 0.5));
         assert_eq!(Gate::parse("quarantined>=1").unwrap().op, ">=");
-        for bad in ["penetration_depth_cm.p95", "nope.p95>1", "contact_ratio.p99<1", "flagged>x"] {
+        for bad in ["penetration_depth_cm.p95", "nope.p95>1", "contact_ratio.p99<1", "flagged>x", "helds<0.9"] {
             assert!(Gate::parse(bad).is_err(), "{bad}");
         }
+        assert_eq!(Gate::parse("held < 0.9").unwrap().lhs, "held");
+        assert_eq!(Gate::parse("holds.mean<0.9").unwrap().lhs, "holds.mean");
+    }
+
+    fn report(held: f64, strict: Option<f64>) -> QaReport {
+        let mut figures = std::collections::BTreeMap::new();
+        figures.insert("holds".to_string(), hoiprior_schemas::qa::FigureStats { count: 4, mean: held, ..Default::default() });
+        QaReport {
+            schema_version: String::new(),
+            hoiprior_version: String::new(),
+            dataset: String::new(),
+            settings: serde_json::from_value(serde_json::json!({
+                "contact_threshold_m": 0.005, "voxel_pitch_m": 0.005, "sim_timestep_s": 0.004, "sim_steps": 35,
+                "sim_friction": 3.0, "sim_object_mass_kg": 1.0, "sim_gravity_m_s2": [0.0, 0.0, -9.81],
+                "sim_success_threshold_cm": 3.0, "thresholds": {}, "hand_model": "open"
+            }))
+            .unwrap(),
+            summary: hoiprior_schemas::qa::QaSummary {
+                grasps: 4,
+                held_fraction: held,
+                strict_held_fraction: strict,
+                strict_simulated: usize::from(strict.is_some()) * 2,
+                ..Default::default()
+            },
+            figures,
+            episodes: vec![],
+            flagged: vec![],
+            comparison: None,
+            gates: vec![],
+        }
+    }
+
+    #[test]
+    fn the_held_gate_trips_below_its_floor_and_passes_above() {
+        let gate = Gate::parse("held<0.9").unwrap();
+        let tripped = gate.evaluate(&report(0.75, None));
+        assert!(tripped.failed && tripped.value == 0.75, "{tripped:?}");
+        assert!(!gate.evaluate(&report(1.0, None)).failed);
+        let mean = Gate::parse("holds.mean<0.9").unwrap();
+        assert!(mean.evaluate(&report(0.75, None)).failed && !mean.evaluate(&report(0.95, None)).failed);
+        let strict = Gate::parse("held_strict<0.5").unwrap();
+        assert!(strict.evaluate(&report(1.0, Some(0.0))).failed && !strict.evaluate(&report(1.0, Some(1.0))).failed);
+        let missing = strict.evaluate(&report(1.0, None));
+        assert!(missing.failed && missing.value.is_nan(), "a gate on a value the report lacks fails: {missing:?}");
     }
 }

@@ -4,9 +4,11 @@
 //! local (inline CSS and SVG, PNG files beside): it opens offline. Each page sets
 //! `data-images-ok="loaded/total"` on `<body>` once loaded, which the browser test reads.
 
+use crate::render::{CONTACT_COLOR, DEEP_COLOR, DEEP_M, SHALLOW_COLOR};
+use crate::timeline::{Lane, svg as timeline};
 use crate::{FIGURES, QaError};
-use hoiprior_core::charts::{Series, esc, histogram, timeline};
-use hoiprior_schemas::qa::{QaComparison, QaEpisode, QaMetrics, QaReport};
+use hoiprior_core::charts::{esc, histogram};
+use hoiprior_schemas::qa::{QaComparison, QaEpisode, QaGrasp, QaMetrics, QaReport};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -14,7 +16,9 @@ const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:24px;color:#22
 table{border-collapse:collapse;margin:8px 0 16px}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right;font-size:13px}\
 th{background:#f2f4f7}td.l,th.l{text-align:left}.bad{color:#b00020;font-weight:600}.ok{color:#2e7d32}\
 .grid{display:flex;flex-wrap:wrap;gap:12px}.card{border:1px solid #ddd;border-radius:6px;padding:8px;background:#fff}\
-img{border:1px solid #ddd;border-radius:4px}h1{font-size:22px}h2{font-size:18px;margin-top:28px}small{color:#666}";
+img{border:1px solid #ddd;border-radius:4px}figure{margin:0}figcaption{font-size:12px;color:#444;text-align:center}\
+.swatch{display:inline-block;width:12px;height:12px;border:1px solid #999;vertical-align:middle;margin:0 4px 0 10px}\
+.nohold{background:#b00020;color:#fff;padding:1px 6px;border-radius:3px;font-weight:600}h1{font-size:22px}h2{font-size:18px;margin-top:28px}small{color:#666}";
 
 const CHECK: &str = "<script>window.addEventListener('load',function(){var i=Array.prototype.slice.call(document.images);\
 var ok=i.filter(function(x){return x.complete&&x.naturalWidth>0;}).length;document.body.setAttribute('data-images-ok',ok+'/'+i.length);});</script>";
@@ -53,6 +57,84 @@ fn metrics_row(label: &str, m: Option<&QaMetrics>) -> String {
     }
 }
 
+fn rgb(c: [u8; 3]) -> String {
+    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
+}
+
+/// A grasp's hold figures: ε, the GraspTTA and strict verdicts, the "does not hold" flag.
+fn hold_section(b: &mut String, r: &QaReport, g: &QaGrasp) {
+    let st = &r.settings;
+    let verdict = |ok: bool| if ok { "<span class=ok>holds</span>" } else { "<span class=bad>falls</span>" };
+    let strict = match &g.sim_strict {
+        Some(s) => format!(
+            "{} · largest displacement {} cm (+x {}, −x {}, +y {}, −y {}, +z {}, −z {})",
+            verdict(s.holds),
+            num(s.max_displacement_cm),
+            num(s.displacements_cm[0]),
+            num(s.displacements_cm[1]),
+            num(s.displacements_cm[2]),
+            num(s.displacements_cm[3]),
+            num(s.displacements_cm[4]),
+            num(s.displacements_cm[5])
+        ),
+        None => "not in the strict sample".into(),
+    };
+    let _ = write!(
+        b,
+        "<p data-hold=\"{}\">{}</p><table><tr><th class=l>does it hold</th><th class=l>value</th></tr>\
+<tr><td class=l>Ferrari–Canny ε (μ {}, {} cone edges, {} contacts)</td><td class=l>{}</td></tr>\
+<tr><td class=l>GraspTTA protocol ({} steps, μ {}, gravity −z)</td><td class=l>{} · displacement {} cm</td></tr>\
+<tr><td class=l>strict protocol ({} steps, μ {}, six gravity directions)</td><td class=l>{}</td></tr></table>",
+        if g.does_not_hold { "no" } else { "yes" },
+        if g.does_not_hold { "<span class=nohold>does not hold</span>" } else { "<span class=ok>holds</span>" },
+        num(st.quality_friction),
+        st.quality_cone_edges,
+        g.contacts,
+        num(g.epsilon),
+        st.sim_steps,
+        num(st.sim_friction),
+        verdict(g.sim.success),
+        num(g.sim.displacement_cm),
+        st.strict_steps,
+        num(st.strict_friction),
+        strict
+    );
+}
+
+/// A grasp's rendered views, each captioned with its name, and the colour legend.
+fn views_section(b: &mut String, r: &QaReport, g: &QaGrasp) {
+    b.push_str("<div class=grid>");
+    for (k, img) in g.images.iter().enumerate() {
+        let name = g.image_views.get(k).map(String::as_str).unwrap_or("unnamed view");
+        let _ = write!(
+            b,
+            "<figure class=card><img src=\"../{}\" alt=\"{} hand, view {}: {}\" width=\"320\" height=\"320\"><figcaption>view {}: {}</figcaption></figure>",
+            esc(img),
+            esc(&g.hand),
+            k + 1,
+            esc(name),
+            k + 1,
+            esc(name)
+        );
+    }
+    b.push_str("</div>");
+    if !g.images.is_empty() {
+        let _ = write!(
+            b,
+            "<p class=legend><small>hand:<span class=swatch style=\"background:{}\"></span>in contact (outside, within {} mm)\
+<span class=swatch style=\"background:{}\"></span>penetrating, shallow<span class=swatch style=\"background:{}\"></span>penetrating {} mm or deeper\
+<span class=swatch style=\"background:{}\"></span>free · object<span class=swatch style=\"background:{}\"></span></small></p>",
+            rgb(CONTACT_COLOR),
+            num(1e3 * r.settings.quality_contact_band_m),
+            rgb(SHALLOW_COLOR),
+            rgb(DEEP_COLOR),
+            num(1e3 * DEEP_M),
+            rgb(crate::views::HAND_COLOR),
+            rgb(crate::views::OBJECT_COLOR)
+        );
+    }
+}
+
 fn episode_page(r: &QaReport, e: &QaEpisode, series: &[Timeline]) -> String {
     let mut b = String::new();
     let _ = write!(b, "<p><a href=\"../index.html\">← report</a></p><h1>{}</h1>", esc(&e.id));
@@ -88,21 +170,14 @@ fn episode_page(r: &QaReport, e: &QaEpisode, series: &[Timeline]) -> String {
             g.object_triangles,
             if g.object_watertight { "watertight" } else { "<span class=bad>not watertight</span>" }
         );
+        hold_section(&mut b, r, g);
         let colors = ["#1f77b4", "#ff7f0e", "#d62728", "#2ca02c"];
-        let s: Vec<Series<'_>> =
-            lines.iter().zip(colors.iter().cycle()).map(|((name, v), c)| Series { name, color: c, values: v }).collect();
+        let lanes: Vec<Lane<'_>> =
+            lines.iter().zip(colors.iter().cycle()).map(|((label, v), c)| Lane { label, color: c, values: v }).collect();
         b.push_str("<div class=card>");
-        b.push_str(&timeline("timeline: wrist speed, aperture, penetration, contact", &s, markers));
-        b.push_str("</div><div class=grid>");
-        for (k, img) in g.images.iter().enumerate() {
-            let _ = write!(
-                b,
-                "<div class=card><img src=\"../{}\" alt=\"view {} of the grasp\" width=\"320\" height=\"320\"></div>",
-                esc(img),
-                k + 1
-            );
-        }
+        b.push_str(&timeline(&format!("{} hand: timeline", g.hand), &lanes, markers));
         b.push_str("</div>");
+        views_section(&mut b, r, g);
         let _ = write!(
             b,
             "<table><tr><th class=l>at the transition</th><th>penetration cm</th><th>volume cm³</th><th>contact ratio</th><th class=l>fingerpads in contact</th></tr>{}{}{}</table>",
@@ -158,7 +233,22 @@ fn summary_section(b: &mut String, r: &QaReport) {
     );
     let _ = write!(
         b,
-        "<h2>Summary</h2><table><tr><th>episodes in</th><th>exported</th><th>quarantined</th><th>grasps</th><th>flagged</th><th>simulation success</th></tr><tr><td>{}</td><td>{}</td><td class={}>{}</td><td>{}</td><td class={}>{}</td><td>{:.0} %</td></tr></table>",
+        "<h2>Summary</h2><p id=held class={}>Held: {:.0} % of {} grasps hold (GraspTTA protocol {:.0} %; strict protocol {}).</p>\
+<table><tr><th>episodes in</th><th>exported</th><th>quarantined</th><th>grasps</th><th>flagged</th><th>simulation success</th></tr><tr><td>{}</td><td>{}</td><td class={}>{}</td><td>{}</td><td class={}>{}</td><td>{:.0} %</td></tr></table>",
+        if s.held_fraction < 1.0 { "bad" } else { "ok" },
+        100.0 * s.held_fraction,
+        s.grasps,
+        100.0 * s.sim_success_rate,
+        match s.strict_held_fraction {
+            Some(f) => format!(
+                "{:.0} % of a seeded sample of {} (seed {}, up to {} per dataset)",
+                100.0 * f,
+                s.strict_simulated,
+                r.settings.strict_seed,
+                r.settings.strict_sample
+            ),
+            None => "not simulated".into(),
+        },
         s.episodes_in,
         s.exported,
         if s.quarantined > 0 { "bad" } else { "ok" },
@@ -261,13 +351,13 @@ fn flagged_section(b: &mut String, r: &QaReport) {
 
 /// Every episode with its first grasp's metrics.
 fn episodes_section(b: &mut String, r: &QaReport) {
-    b.push_str("<h2>Episodes</h2><table><tr><th class=l>episode</th><th class=l>task</th><th>split</th><th>grasps</th><th>penetration cm</th><th>volume cm³</th><th>contact ratio</th><th>sim cm</th><th>confidence</th></tr>");
+    b.push_str("<h2>Episodes</h2><table><tr><th class=l>episode</th><th class=l>task</th><th>split</th><th>grasps</th><th>penetration cm</th><th>volume cm³</th><th>contact ratio</th><th>sim cm</th><th>ε</th><th>GraspTTA</th><th>strict</th><th class=l>hold</th><th>confidence</th></tr>");
     for e in &r.episodes {
         let g = e.grasps.first();
         let f = |x: Option<f64>| x.map(num).unwrap_or_else(|| "–".into());
         let _ = write!(
             b,
-            "<tr><td class=l><a href=\"{}\">{}</a></td><td class=l>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td class=l><a href=\"{}\">{}</a></td><td class=l>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=l>{}</td><td>{}</td></tr>",
             esc(&e.page),
             esc(&e.id),
             esc(&e.task),
@@ -277,6 +367,10 @@ fn episodes_section(b: &mut String, r: &QaReport) {
             f(g.map(|g| g.metrics.intersection_volume_cm3)),
             f(g.map(|g| g.metrics.contact_ratio)),
             f(g.map(|g| g.sim.displacement_cm)),
+            f(g.map(|g| g.epsilon)),
+            g.map_or("–", |g| if g.sim.success { "holds" } else { "falls" }),
+            g.and_then(|g| g.sim_strict.as_ref()).map_or("–", |s| if s.holds { "holds" } else { "falls" }),
+            if e.grasps.iter().any(|g| g.does_not_hold) { "<span class=nohold>does not hold</span>" } else { "holds" },
             num(e.tracking_confidence)
         );
     }
@@ -334,7 +428,7 @@ fn settings_section(b: &mut String, r: &QaReport) {
     let st = &r.settings;
     let _ = write!(
         b,
-        "<h2>Settings</h2><p>Metrics (hoiprior-core): contact within {} mm of the surface (share of hand vertices), interpenetration voxels at {} mm, hand model {}. Simulation (rapier, hand fixed, object dynamic from a convex decomposition): time step {} s, {} steps, friction {}, object mass {} kg, gravity ({}, {}, {}) m/s², success when the centre of mass moves less than {} cm. Thresholds: {}.</p>",
+        "<h2>Settings</h2><p>Metrics (hoiprior-core): contact within {} mm of the surface (share of hand vertices), interpenetration voxels at {} mm, hand model {}. Simulation (rapier, hand fixed, object dynamic from a convex decomposition): time step {} s, {} steps, friction {}, object mass {} kg, gravity ({}, {}, {}) m/s², success when the centre of mass moves less than {} cm (the GraspTTA protocol). Strict protocol: time step {} s, {} steps, friction {}, object mass {} kg, gravity {} m/s² along +x, −x, +y, −y, +z, −z in turn, holds when the centre of mass moves less than {} cm in all six; simulated for {} grasps per dataset at most (seed {}). ε: Ferrari–Canny, friction cone μ {} with {} edges, contacts within {} mm. Thresholds: {}.</p>",
         num(1e3 * st.contact_threshold_m),
         num(1e3 * st.voxel_pitch_m),
         esc(&st.hand_model),
@@ -346,6 +440,17 @@ fn settings_section(b: &mut String, r: &QaReport) {
         num(st.sim_gravity_m_s2[1]),
         num(st.sim_gravity_m_s2[2]),
         num(st.sim_success_threshold_cm),
+        num(st.strict_timestep_s),
+        st.strict_steps,
+        num(st.strict_friction),
+        num(st.strict_object_mass_kg),
+        num(st.strict_gravity_m_s2),
+        num(st.strict_success_threshold_cm),
+        st.strict_sample,
+        st.strict_seed,
+        num(st.quality_friction),
+        st.quality_cone_edges,
+        num(1e3 * st.quality_contact_band_m),
         esc(&st.thresholds.iter().map(|(k, (op, v))| format!("{k} {op} {}", num(*v))).collect::<Vec<_>>().join(", "))
     );
 }

@@ -17,17 +17,21 @@
 
 pub mod compare;
 pub mod gates;
+pub mod hold;
 pub mod html;
 pub mod render;
+pub mod timeline;
+pub mod views;
 
 use hoiprior_core::hand::{HandModel, ModelSpec, SkinnedHand};
 use hoiprior_core::mesh::TriMesh;
 use hoiprior_core::metrics::{MetricsConfig, Solid};
+use hoiprior_core::quality::QualityConfig;
 use hoiprior_core::sim::SimConfig;
 use hoiprior_core::stage::{Reporter, RunKey, Scope, Stage};
 use hoiprior_datasets::prior::{Array, PriorGrasp, object_mesh, pose_at};
 use hoiprior_schemas::prior::ManifestRow;
-use hoiprior_schemas::qa::{FigureStats, QaEpisode, QaFlag, QaGrasp, QaMetrics, QaReport, QaSettings, QaSim, QaSummary, ReasonGroup};
+use hoiprior_schemas::qa::{FigureStats, QaEpisode, QaFlag, QaGrasp, QaMetrics, QaReport, QaSettings, QaSummary, ReasonGroup};
 use hoiprior_schemas::{SCHEMA_VERSION, Side};
 use nalgebra::{Point3, Vector3};
 use std::collections::BTreeMap;
@@ -55,7 +59,17 @@ pub struct Config {
     /// Figure → `[op, threshold]`: an episode is flagged where a grasp's figure compares so.
     pub thresholds: BTreeMap<String, (String, f64)>,
     pub metrics: MetricsConfig,
+    /// The GraspTTA protocol (the papers' row): `SimConfig::default()`.
     pub sim: SimConfig,
+    /// The strict protocol: `SimConfig::strict()`; the fields given replace its values.
+    #[serde(deserialize_with = "hold::strict_over_defaults")]
+    pub strict_sim: SimConfig,
+    /// Grasps per dataset simulated under the strict protocol (all when there are fewer; 0:
+    /// none), drawn with `strict_seed`. Default 32.
+    pub strict_sample: usize,
+    pub strict_seed: u64,
+    /// ε (friction cone, contact band); the band also colours the views' contacts.
+    pub quality: QualityConfig,
     /// Rendered views per grasp (1–4).
     pub views: usize,
     /// Rendered image size (pixels, square).
@@ -75,9 +89,14 @@ impl Default for Config {
                 ("sim_displacement_cm".into(), t(">", 3.0)),
                 ("max_approach_penetration_cm".into(), t(">", 0.3)),
                 ("tracking_confidence".into(), t("<", 0.5)),
+                ("holds".into(), t("<", 0.5)),
             ]),
             metrics: MetricsConfig::default(),
             sim: SimConfig::default(),
+            strict_sim: SimConfig::strict(),
+            strict_sample: 32,
+            strict_seed: 0,
+            quality: QualityConfig::default(),
             views: 3,
             image_size: 320,
             model: "open".into(),
@@ -98,6 +117,9 @@ impl Config {
                 return Err(QaError::Config(format!("thresholds.{k}: unknown figure (known: {})", figure_names())));
             }
         }
+        self.sim.validate().map_err(|e| QaError::Config(format!("sim: {e}")))?;
+        self.strict_sim.validate().map_err(|e| QaError::Config(format!("strict_sim: {e}")))?;
+        self.quality.validate().map_err(|e| QaError::Config(format!("quality: {e}")))?;
         if !(1..=4).contains(&self.views) || !(32..=2048).contains(&self.image_size) {
             return Err(QaError::Config("views must be 1–4 and image_size 32–2048".into()));
         }
@@ -106,11 +128,14 @@ impl Config {
 }
 
 /// The report's figures: (name, unit, lower is better).
-pub const FIGURES: [(&str, &str, bool); 14] = [
+pub const FIGURES: [(&str, &str, bool); 17] = [
     ("penetration_depth_cm", "cm", true),
     ("intersection_volume_cm3", "cm³", true),
     ("contact_ratio", "share of hand vertices", false),
     ("sim_displacement_cm", "cm", true),
+    ("strict_displacement_cm", "cm, largest of six gravity directions", true),
+    ("epsilon", "Ferrari–Canny ε", false),
+    ("holds", "1 holds, 0 does not hold", false),
     ("max_approach_penetration_cm", "cm", true),
     ("max_manipulation_penetration_cm", "cm", true),
     ("align_offset_mm", "mm", true),
@@ -134,6 +159,9 @@ pub fn figure(ep: &QaEpisode, g: &QaGrasp, figure: &str) -> Option<f64> {
         "intersection_volume_cm3" => g.metrics.intersection_volume_cm3,
         "contact_ratio" => g.metrics.contact_ratio,
         "sim_displacement_cm" => g.sim.displacement_cm,
+        "strict_displacement_cm" => g.sim_strict.as_ref()?.max_displacement_cm,
+        "epsilon" => g.epsilon,
+        "holds" => f64::from(u8::from(!g.does_not_hold)),
         "max_approach_penetration_cm" => g.max_approach_penetration_cm,
         "max_manipulation_penetration_cm" => g.max_manipulation_penetration_cm,
         "align_offset_mm" => g.align_offset_mm,
@@ -206,8 +234,9 @@ fn tracking_confidence(conf: &BTreeMap<String, Array>, sides: &[Side]) -> f64 {
     if n == 0 { f64::NAN } else { sum / n as f64 }
 }
 
-/// Per-frame series of a grasp's `full` part for the timeline: wrist speed (m/s), aperture
-/// (thumb tip to index tip, cm), penetration (cm), contact ratio.
+/// Per-frame series of a grasp's `full` part for the timeline, keyed by their axis label (name
+/// and unit): wrist speed (m/s), aperture (thumb tip to index tip, cm), penetration (cm),
+/// contact ratio (share of hand vertices).
 pub fn series(g: &PriorGrasp, fps: f64) -> BTreeMap<&'static str, Vec<f64>> {
     let mut out = BTreeMap::new();
     if let Some(kp) = g.full.get("keypoints").and_then(f32s) {
@@ -216,12 +245,17 @@ pub fn series(g: &PriorGrasp, fps: f64) -> BTreeMap<&'static str, Vec<f64>> {
         out.insert("wrist speed (m/s)", (0..n).map(|f| if f == 0 { 0.0 } else { (p(f, 0) - p(f - 1, 0)).norm() * fps }).collect());
         out.insert("aperture (cm)", (0..n).map(|f| 100.0 * (p(f, 4) - p(f, 8)).norm()).collect());
     }
-    for (name, field) in [("penetration (cm)", "penetration_cm"), ("contact ratio", "contact_ratio")] {
+    for (name, field) in [("penetration (cm)", "penetration_cm"), ("contact ratio (share of hand vertices)", "contact_ratio")] {
         if let Some(v) = g.full.get(field).and_then(f32s) {
             out.insert(name, v.iter().map(|x| *x as f64).collect());
         }
     }
     out
+}
+
+/// The contact band (m) of the views' colours: the band of ε's contacts.
+fn contact_band_m(cfg: &Config) -> f64 {
+    cfg.quality.contact_band_m
 }
 
 /// What the report computes per grasp from the exported data.
@@ -231,11 +265,21 @@ pub struct GraspFigures {
     /// Hand and object in world coordinates at the transition (for the views).
     pub hand_world: (Vec<Vector3<f64>>, Vec<[u32; 3]>),
     pub object_world: (Vec<Vector3<f64>>, Vec<[u32; 3]>),
+    /// Signed distance (m, negative inside) of every hand vertex to the object, exact within
+    /// the contact band (farther vertices read the band).
+    pub hand_signed_distance_m: Vec<f64>,
 }
 
-/// The figures of one exported grasp: the metrics library and the simulation on the hand and
-/// object at the transition.
-pub fn grasp_figures(g: &PriorGrasp, fps: f64, model: &SkinnedHand, parts: &[u32], cfg: &Config) -> Result<GraspFigures, String> {
+/// The figures of one exported grasp: the metrics library, ε and the GraspTTA simulation (and,
+/// with `strict`, the strict one) on the hand and object at the transition.
+pub fn grasp_figures(
+    g: &PriorGrasp,
+    fps: f64,
+    model: &SkinnedHand,
+    parts: &[u32],
+    cfg: &Config,
+    strict: bool,
+) -> Result<GraspFigures, String> {
     let (pose, world_from_object) = pose_at(g, g.transition_frame).ok_or("the prior lacks the pose fields at the transition")?;
     let mesh = object_mesh(g).ok_or("the prior lacks the object mesh")?;
     let solid = Solid::new(&mesh, world_from_object).map_err(|e| e.to_string())?;
@@ -243,7 +287,7 @@ pub fn grasp_figures(g: &PriorGrasp, fps: f64, model: &SkinnedHand, parts: &[u32
     let m =
         hoiprior_core::metrics::hand_object(&verts, model.faces(), model.fingerpads(), &solid, &cfg.metrics).map_err(|e| e.to_string())?;
     let hand_mesh = TriMesh { vertices: verts.iter().map(|v| [v.x, v.y, v.z]).collect(), triangles: model.faces().to_vec() };
-    let sim = hoiprior_core::sim::simulate_grasp(&hand_mesh, parts, &mesh, &world_from_object, &cfg.sim).map_err(|e| e.to_string())?;
+    let hold = hold::hold(&hand_mesh, parts, &mesh, &solid, &world_from_object, cfg, strict)?;
     let (lo, hi) = mesh.bbox().ok_or("empty object mesh")?;
     let q = &g.quality;
     let object_world: Vec<Vector3<f64>> =
@@ -263,12 +307,18 @@ pub fn grasp_figures(g: &PriorGrasp, fps: f64, model: &SkinnedHand, parts: &[u32
             max_approach_penetration_cm: q.max_approach_penetration_cm,
             max_manipulation_penetration_cm: q.max_manipulation_penetration_cm,
             repaired_frames: q.repaired_frames,
-            sim: QaSim { displacement_cm: 100.0 * sim.displacement_m, success: sim.success, hulls: sim.hulls },
+            does_not_hold: hold.does_not_hold(),
+            sim: hold.sim,
             object_size_cm: 100.0 * (Vector3::from(hi) - Vector3::from(lo)).norm(),
             object_triangles: mesh.triangles.len(),
             object_watertight: m.object_watertight,
+            epsilon: hold.epsilon,
+            contacts: hold.contacts,
+            sim_strict: hold.strict,
             images: vec![],
+            image_views: vec![],
         },
+        hand_signed_distance_m: hoiprior_core::metrics::signed_distances(&solid, &verts, contact_band_m(cfg)),
         hand_world: (verts, model.faces().to_vec()),
         object_world: (object_world, mesh.triangles.clone()),
     })
@@ -379,35 +429,22 @@ fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &mut d
     if let Some(dir) = images {
         std::fs::create_dir_all(dir).map_err(|e| QaError::File { path: dir.into(), reason: format!("cannot create: {e}") })?;
     }
+    let strict = hold::strict_sample(&rows, cfg.strict_sample, cfg.strict_seed);
     let mut episodes = Vec::new();
-    for row in &rows {
+    for (r, row) in rows.iter().enumerate() {
         let path = dataset.join(&row.file);
         let sha = hoiprior_datasets::sha256_file(&path).map_err(|e| QaError::File { path: path.clone(), reason: e.to_string() })?;
         let ep = hoiprior_datasets::prior::read(&path)?;
         let mut grasps = Vec::new();
-        for g in &ep.grasps {
+        for (k, g) in ep.grasps.iter().enumerate() {
             let (model, parts) = if g.hand == Side::Left { (&left, &left_parts) } else { (&right, &right_parts) };
-            let mut gf = grasp_figures(g, ep.fps, model, parts, cfg).map_err(|reason| QaError::File { path: path.clone(), reason })?;
+            let mut gf = grasp_figures(g, ep.fps, model, parts, cfg, strict.contains(&(r, k)))
+                .map_err(|reason| QaError::File { path: path.clone(), reason })?;
             if let Some(dir) = images {
-                let (hv, ht) = &gf.hand_world;
-                let (ov, ot) = &gf.object_world;
-                let all: Vec<&Vector3<f64>> = hv.iter().chain(ov.iter()).collect();
-                let centre = all.iter().fold(Vector3::zeros(), |a, v| a + **v) / all.len().max(1) as f64;
-                let radius = all.iter().map(|v| (**v - centre).norm()).fold(0.0, f64::max);
-                let items = [
-                    render::Item { vertices: ov, triangles: ot, color: [96, 150, 220] },
-                    render::Item { vertices: hv, triangles: ht, color: [232, 178, 140] },
-                ];
-                for (k, view) in render::views_around(Point3::from(centre), radius, cfg.views).iter().enumerate() {
-                    let n = cfg.image_size;
-                    let png = render::png(&render::render(&items, view, n, n), n, n)
-                        .map_err(|reason| QaError::File { path: dir.into(), reason })?;
-                    let name = format!("{}-{}-{k}.png", page_name(&row.id), g.hand.as_str());
-                    let file = dir.join(&name);
-                    hoiprior_datasets::write_atomic(&file, &png)
-                        .map_err(|e| QaError::File { path: file.clone(), reason: e.to_string() })?;
-                    let rel = dir.file_name().map(|d| format!("{}/{name}", d.to_string_lossy())).unwrap_or(name);
-                    gf.grasp.images.push(rel);
+                let stem = format!("{}-{}", page_name(&row.id), g.hand.as_str());
+                for (file, view) in views::write_views(&gf, contact_band_m(cfg), cfg.views, cfg.image_size, dir, &stem)? {
+                    gf.grasp.images.push(file);
+                    gf.grasp.image_views.push(view);
                 }
             }
             grasps.push(gf.grasp);
@@ -438,17 +475,18 @@ fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &mut d
     let (quarantined, quarantine_reasons) = quarantine_groups(dataset)?;
     let grasps: Vec<&QaGrasp> = episodes.iter().flat_map(|e| &e.grasps).collect();
     let flagged_ids = flagged(&episodes);
+    let share = |n: usize, of: usize| if of == 0 { 0.0 } else { n as f64 / of as f64 };
+    let strict_run: Vec<bool> = grasps.iter().filter_map(|g| g.sim_strict.as_ref().map(|s| s.holds)).collect();
     let summary = QaSummary {
         episodes_in: episodes.len() + quarantined,
         exported: episodes.len(),
         quarantined,
         grasps: grasps.len(),
         flagged: flagged_ids.len(),
-        sim_success_rate: if grasps.is_empty() {
-            0.0
-        } else {
-            grasps.iter().filter(|g| g.sim.success).count() as f64 / grasps.len() as f64
-        },
+        sim_success_rate: share(grasps.iter().filter(|g| g.sim.success).count(), grasps.len()),
+        held_fraction: share(grasps.iter().filter(|g| !g.does_not_hold).count(), grasps.len()),
+        strict_simulated: strict_run.len(),
+        strict_held_fraction: (!strict_run.is_empty()).then(|| share(strict_run.iter().filter(|h| **h).count(), strict_run.len())),
         quarantine_reasons,
     };
     Ok(QaReport {
@@ -464,6 +502,17 @@ fn compute(dataset: &Path, cfg: &Config, images: Option<&Path>, reporter: &mut d
             sim_object_mass_kg: cfg.sim.object_mass_kg,
             sim_gravity_m_s2: cfg.sim.gravity_m_s2,
             sim_success_threshold_cm: 100.0 * cfg.sim.success_threshold_m,
+            strict_timestep_s: cfg.strict_sim.timestep_s,
+            strict_steps: cfg.strict_sim.steps,
+            strict_friction: cfg.strict_sim.friction,
+            strict_object_mass_kg: cfg.strict_sim.object_mass_kg,
+            strict_gravity_m_s2: Vector3::from(hoiprior_core::sim::STRICT_GRAVITY_DIRECTIONS[0]).norm(),
+            strict_success_threshold_cm: 100.0 * cfg.strict_sim.success_threshold_m,
+            strict_sample: cfg.strict_sample,
+            strict_seed: cfg.strict_seed,
+            quality_friction: cfg.quality.friction,
+            quality_cone_edges: cfg.quality.cone_edges,
+            quality_contact_band_m: cfg.quality.contact_band_m,
             thresholds: cfg.thresholds.clone(),
             hand_model: right.name().to_string(),
         },
