@@ -17,10 +17,10 @@ pub struct QaArgs {
     /// Another prior dataset to compare with (what got better or worse, which episodes changed).
     #[arg(long)]
     pub against: Option<PathBuf>,
-    /// A gate, e.g. 'penetration_depth_cm.p95>0.5' (repeatable); exit code 4 when one fails.
+    /// A gate, e.g. 'penetration_depth_cm.p95>0.5' or 'held<0.9' (repeatable); exit code 4 when one fails.
     #[arg(long = "fail-on")]
     pub fail_on: Vec<String>,
-    /// JSON config of the report (thresholds, views, image_size, metrics, sim; every field optional).
+    /// JSON config of the report (thresholds, views, image_size, metrics, sim, strict_sim, strict_sample, strict_seed, quality; every field optional).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// The hand model the dataset was exported with.
@@ -56,7 +56,9 @@ pub fn qa(a: &QaArgs) -> Result<QaOutput> {
 }
 
 /// A written QA report with its dataset and report folder; serializes as `{report, summary,
-/// figures, flagged, gates, comparison}`.
+/// figures, flagged, gates, comparison, grasps}`, `grasps` one row per grasp: `{episode, hand,
+/// epsilon, graspta_holds, graspta_displacement_cm, strict_holds, strict_max_displacement_cm,
+/// does_not_hold}` (`strict_*` null outside the strict sample).
 pub struct QaOutput {
     pub dataset: PathBuf,
     pub out: PathBuf,
@@ -80,9 +82,31 @@ impl serde::Serialize for QaOutput {
             "flagged": r.flagged,
             "gates": r.gates,
             "comparison": r.comparison,
+            "grasps": grasp_rows(r),
         });
         serde::Serialize::serialize(&v, s)
     }
+}
+
+/// Per grasp: its episode, hand, ε and both simulation verdicts.
+fn grasp_rows(r: &QaReport) -> Vec<serde_json::Value> {
+    r.episodes
+        .iter()
+        .flat_map(|e| {
+            e.grasps.iter().map(move |g| {
+                serde_json::json!({
+                    "episode": e.id,
+                    "hand": g.hand,
+                    "epsilon": g.epsilon,
+                    "graspta_holds": g.sim.success,
+                    "graspta_displacement_cm": g.sim.displacement_cm,
+                    "strict_holds": g.sim_strict.as_ref().map(|s| s.holds),
+                    "strict_max_displacement_cm": g.sim_strict.as_ref().map(|s| s.max_displacement_cm),
+                    "does_not_hold": g.does_not_hold,
+                })
+            })
+        })
+        .collect()
 }
 
 impl Render for QaOutput {
@@ -99,6 +123,29 @@ impl Render for QaOutput {
             s.flagged,
             100.0 * s.sim_success_rate
         );
+        let strict = match s.strict_held_fraction {
+            Some(f) => format!("{:.0} % of {} sampled", 100.0 * f, s.strict_simulated),
+            None => "not simulated".into(),
+        };
+        println!(
+            "  held {:.0} % of grasps (GraspTTA protocol {:.0} %, strict protocol {strict})",
+            100.0 * s.held_fraction,
+            100.0 * s.sim_success_rate
+        );
+        for e in &r.episodes {
+            for g in &e.grasps {
+                let strict = g.sim_strict.as_ref().map_or("not sampled", |s| if s.holds { "holds" } else { "falls" });
+                println!(
+                    "  grasp {} {}: ε {:.4}, GraspTTA {} ({:.2} cm), strict {strict}{}",
+                    e.id,
+                    g.hand,
+                    g.epsilon,
+                    if g.sim.success { "holds" } else { "falls" },
+                    g.sim.displacement_cm,
+                    if g.does_not_hold { " — does not hold" } else { "" }
+                );
+            }
+        }
         for (name, f) in &r.figures {
             println!("  {name:<34} mean {:>9.3}  p95 {:>9.3}  max {:>9.3}  (n {})", f.mean, f.p95, f.max, f.count);
         }

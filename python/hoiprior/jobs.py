@@ -47,7 +47,11 @@ def qa(
     """``hoi qa DATASET --out OUT``: write the QA report folder (``index.html``, ``report.json``,
     episode pages, images) and return ``report.json`` as a dict. ``config`` takes the report's
     settings (``thresholds={"penetration_depth_cm": [">", 0.5]}``, ``views``, ``image_size``,
-    ``metrics``, ``sim``); ``fail_on`` gates are evaluated into ``report["gates"]``."""
+    ``metrics``, ``sim``, ``strict_sim``, ``strict_sample``, ``strict_seed``, ``quality``);
+    ``fail_on`` gates (e.g. ``"held<0.9"``) are evaluated into ``report["gates"]``. Each grasp
+    carries ``epsilon``, ``sim`` (GraspTTA protocol), ``sim_strict`` (strict protocol, or
+    ``None`` outside the seeded sample) and ``does_not_hold``; ``report["summary"]`` the
+    ``held_fraction`` and ``strict_held_fraction``."""
     return dict(
         json.loads(
             _native.qa(

@@ -86,6 +86,20 @@ def test_local_executor_from_python(tmp_path: Path) -> None:
     r = hoiprior.qa(tmp_path / "local" / "prior", tmp_path / "qa2", fail_on=["exported<1"], views=1, image_size=64)
     assert r["summary"]["exported"] == 4 and r["gates"][0]["failed"] is False
     assert len(r["episodes"][0]["grasps"][0]["images"]) == 1
+    # Per grasp ε and both protocols' verdicts; the strict one on a seeded sample of one grasp.
+    held = hoiprior.qa(
+        tmp_path / "local" / "prior",
+        tmp_path / "qa4",
+        fail_on=["held_strict>1", "held>1"],
+        views=1,
+        image_size=64,
+        strict_sample=1,
+    )
+    grasps = [g for e in held["episodes"] for g in e["grasps"]]
+    assert all(g["epsilon"] >= 0.0 and isinstance(g["sim"]["success"], bool) for g in grasps)
+    assert sum(g["sim_strict"] is not None for g in grasps) == 1 == held["summary"]["strict_simulated"]
+    assert held["summary"]["held_fraction"] == sum(not g["does_not_hold"] for g in grasps) / len(grasps)
+    assert [x["failed"] for x in held["gates"]] == [False, False]
     with pytest.raises(hoiprior.InvalidInputError, match="gate"):
         hoiprior.qa(tmp_path / "local" / "prior", tmp_path / "qa3", fail_on=["nope>1"])
     with pytest.raises(hoiprior.InvalidInputError, match="executor"):

@@ -7,12 +7,16 @@ use nalgebra::{Point3, Vector3};
 
 /// A mesh to draw in world coordinates with its colour, or one colour per triangle
 /// (`triangle_colors[t]` for `triangles[t]`; triangles past its end take `color`).
+/// `opacity` below 1 draws it see-through: after every opaque item, only the triangles facing
+/// the eye (an outward-oriented mesh's near side), blended over what lies behind them, so what
+/// it covers (the hand where it touches the object) stays visible.
 #[derive(Debug, Clone, Copy)]
 pub struct Item<'a> {
     pub vertices: &'a [Vector3<f64>],
     pub triangles: &'a [[u32; 3]],
     pub color: [u8; 3],
     pub triangle_colors: Option<&'a [[u8; 3]]>,
+    pub opacity: f64,
 }
 
 /// A perspective camera looking from `eye` at `target`, z up.
@@ -108,12 +112,14 @@ pub fn render(items: &[Item<'_>], view: &View, w: usize, h: usize) -> Vec<u8> {
         let sy = (1.0 - y * f / z) * 0.5 * h as f64;
         Some((sx, sy, z))
     };
-    for item in items {
+    let opaque = |it: &&Item<'_>| it.opacity >= 1.0;
+    for item in items.iter().filter(opaque).chain(items.iter().filter(|it| !opaque(it))) {
+        let alpha = item.opacity.clamp(0.0, 1.0);
         for (ti, t) in item.triangles.iter().enumerate() {
             let [a, b, c] = t.map(|i| item.vertices.get(i as usize).copied());
             let (Some(a), Some(b), Some(c)) = (a, b, c) else { continue };
             let n = (b - a).cross(&(c - a));
-            if n.norm() < 1e-18 {
+            if n.norm() < 1e-18 || (alpha < 1.0 && n.dot(&(view.eye.coords - a)) <= 0.0) {
                 continue;
             }
             // Two-sided Lambert with the light at the eye, plus ambient.
@@ -143,8 +149,15 @@ pub fn render(items: &[Item<'_>], view: &View, w: usize, h: usize) -> Vec<u8> {
                     let z = 1.0 / (w0 / pa.2 + w1 / pb.2 + w2 / pc.2);
                     let i = y * w + x;
                     if z < depth[i] {
-                        depth[i] = z;
-                        img[i * 3..i * 3 + 3].copy_from_slice(&col);
+                        let px = &mut img[i * 3..i * 3 + 3];
+                        if alpha < 1.0 {
+                            for (p, c) in px.iter_mut().zip(col) {
+                                *p = (alpha * c as f64 + (1.0 - alpha) * *p as f64).round() as u8;
+                            }
+                        } else {
+                            depth[i] = z;
+                            px.copy_from_slice(&col);
+                        }
                     }
                 }
             }
@@ -178,13 +191,30 @@ mod tests {
         let view = View { eye: Point3::new(0.0, -1.0, 0.0), target: Point3::origin(), fov_deg: 40.0 };
         let img = render(
             &[
-                Item { vertices: &far, triangles: &tri, color: [0, 0, 255], triangle_colors: None },
-                Item { vertices: &near, triangles: &tri, color: [255, 0, 0], triangle_colors: None },
+                Item { vertices: &far, triangles: &tri, color: [0, 0, 255], triangle_colors: None, opacity: 1.0 },
+                Item { vertices: &near, triangles: &tri, color: [255, 0, 0], triangle_colors: None, opacity: 1.0 },
             ],
             &view,
             64,
             64,
         );
+        // See-through in front: the far triangle shows through, tinted; facing away: not drawn.
+        let seen = |near_tri: [[u32; 3]; 1]| {
+            let img = render(
+                &[
+                    Item { vertices: &near, triangles: &near_tri, color: [255, 0, 0], triangle_colors: None, opacity: 0.5 },
+                    Item { vertices: &far, triangles: &tri, color: [0, 0, 255], triangle_colors: None, opacity: 1.0 },
+                ],
+                &view,
+                64,
+                64,
+            );
+            img[(32 * 64 + 32) * 3..(32 * 64 + 32) * 3 + 3].to_vec()
+        };
+        let (front, back) = (seen([[0, 2, 1]]), seen([[0, 1, 2]]));
+        let (front, back) = if front[0] > back[0] { (front, back) } else { (back, front) };
+        assert!(front[0] > 60 && front[2] > 60, "the far blue triangle shows through the near red one: {front:?}");
+        assert!(back[0] == 0 && back[2] > 100, "a see-through triangle facing away is not drawn: {back:?}");
         let centre = &img[(32 * 64 + 32) * 3..(32 * 64 + 32) * 3 + 3];
         assert!(centre[0] > 100 && centre[2] == 0, "the near red triangle covers the centre: {centre:?}");
         assert_eq!(&img[0..3], &[238, 240, 244], "background in the corner");

@@ -1,6 +1,6 @@
-//! The rendered views of one grasp at the transition: the object, and the hand coloured where
-//! it touches (within the contact band outside the object) and where it penetrates (by depth),
-//! from the named views of [`render::VIEW_NAMES`].
+//! The rendered views of one grasp at the transition: the object, see-through, and the hand
+//! coloured where it touches (within the contact band outside the object) and where it
+//! penetrates (by depth), from the named views of [`render::VIEW_NAMES`].
 
 use crate::{GraspFigures, QaError, render};
 use nalgebra::{Point3, Vector3};
@@ -8,6 +8,8 @@ use std::path::Path;
 
 /// The object's colour in the views.
 pub const OBJECT_COLOR: [u8; 3] = [96, 150, 220];
+/// The object is drawn see-through, so the hand's contacts behind it show.
+pub const OBJECT_OPACITY: f64 = 0.45;
 /// The hand's colour where it neither touches nor penetrates.
 pub const HAND_COLOR: [u8; 3] = [232, 178, 140];
 
@@ -28,8 +30,8 @@ pub fn write_views(
     let radius = all.iter().map(|v| (**v - centre).norm()).fold(0.0, f64::max);
     let hand_colors = render::contact_colors(ht, &gf.hand_signed_distance_m, band_m, HAND_COLOR);
     let items = [
-        render::Item { vertices: ov, triangles: ot, color: OBJECT_COLOR, triangle_colors: None },
-        render::Item { vertices: hv, triangles: ht, color: HAND_COLOR, triangle_colors: Some(&hand_colors) },
+        render::Item { vertices: ov, triangles: ot, color: OBJECT_COLOR, triangle_colors: None, opacity: OBJECT_OPACITY },
+        render::Item { vertices: hv, triangles: ht, color: HAND_COLOR, triangle_colors: Some(&hand_colors), opacity: 1.0 },
     ];
     let mut out = Vec::new();
     for (k, (name, view)) in render::views_around(Point3::from(centre), radius, n).iter().enumerate() {
