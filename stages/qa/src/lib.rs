@@ -67,6 +67,7 @@ pub struct Config {
     /// Grasps per dataset simulated under the strict protocol (all when there are fewer; 0:
     /// none), drawn with `strict_seed`. Default 32.
     pub strict_sample: usize,
+    /// Seed of the strict sample. Default 0.
     pub strict_seed: u64,
     /// ε (friction cone, contact band); the band also colours the views' contacts.
     pub quality: QualityConfig,
