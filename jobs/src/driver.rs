@@ -79,6 +79,9 @@ pub struct Summary {
 pub struct QaOutcome {
     pub report: PathBuf,
     pub flagged: usize,
+    /// Share of the grasps that hold (the report's `summary.held_fraction`).
+    #[serde(default)]
+    pub held_fraction: f64,
     pub gates_failed: Vec<String>,
 }
 

@@ -338,6 +338,7 @@ pub fn finish(spec: &JobSpec, d: Driver) -> Result<Summary, JobError> {
         s.qa = Some(driver::QaOutcome {
             report: q.out.join("index.html"),
             flagged: r.summary.flagged,
+            held_fraction: r.summary.held_fraction,
             gates_failed: r.gates.iter().filter(|g| g.failed).map(|g| g.gate.clone()).collect(),
         });
     }

@@ -98,7 +98,7 @@ impl Render for Summary {
         }
         println!("dataset: {}   store: {}", s.dataset.display(), s.store.display());
         if let Some(q) = &s.qa {
-            println!("qa report: {} ({} flagged episodes)", q.report.display(), q.flagged);
+            println!("qa report: {} ({} flagged episodes; {:.0} % of grasps hold)", q.report.display(), q.flagged, 100.0 * q.held_fraction);
             for g in &q.gates_failed {
                 println!("qa gate FAILED: {g}");
             }
