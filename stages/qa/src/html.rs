@@ -57,6 +57,15 @@ fn metrics_row(label: &str, m: Option<&QaMetrics>) -> String {
     }
 }
 
+/// A flag as the pages print it: `figure = value (op threshold)`, the `holds` flag as
+/// "does not hold".
+fn flag_text(f: &hoiprior_schemas::qa::QaFlag, sep: &str) -> String {
+    if f.figure == "holds" {
+        return "<span class=nohold>does not hold</span>".into();
+    }
+    format!("{}{sep}{} ({} {})", esc(&f.figure), num(f.value), esc(&f.op), num(f.threshold))
+}
+
 fn rgb(c: [u8; 3]) -> String {
     format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
 }
@@ -151,8 +160,7 @@ fn episode_page(r: &QaReport, e: &QaEpisode, series: &[Timeline]) -> String {
     );
     if !e.flags.is_empty() {
         b.push_str("<p class=bad>Flagged: ");
-        let list: Vec<String> =
-            e.flags.iter().map(|f| format!("{} = {} ({} {})", esc(&f.figure), num(f.value), esc(&f.op), num(f.threshold))).collect();
+        let list: Vec<String> = e.flags.iter().map(|f| flag_text(f, " = ")).collect();
         b.push_str(&list.join("; "));
         b.push_str("</p>");
     }
@@ -334,8 +342,7 @@ fn flagged_section(b: &mut String, r: &QaReport) {
         b.push_str("<table><tr><th class=l>episode</th><th class=l>flags</th></tr>");
         for id in &r.flagged {
             if let Some(e) = by_id.get(id.as_str()) {
-                let list: Vec<String> =
-                    e.flags.iter().map(|f| format!("{} {} ({} {})", esc(&f.figure), num(f.value), esc(&f.op), num(f.threshold))).collect();
+                let list: Vec<String> = e.flags.iter().map(|f| flag_text(f, " ")).collect();
                 let _ = write!(
                     b,
                     "<tr><td class=l><a href=\"{}\">{}</a></td><td class=l>{}</td></tr>",
