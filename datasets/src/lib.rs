@@ -4,7 +4,7 @@
 //! `hoiprior-schemas` in our world frame (z up, metres, nanoseconds).
 //!
 //! * Inputs: an EgoDex `task/N.hdf5` (+ optional `N.mp4`), a HOT3D clip folder (Quest 3 or
-//!   Aria layout, with the object library beside it), a GRAB sequence `.npz` (flattened, see
+//!   Aria layout, with the object library beside it) or HOT3D window `.npz` ([`hot3d::window`]), a GRAB sequence `.npz` (flattened, see
 //!   [`grab`]), or our canonical `.mcap` recording.
 //! * Outputs: a [`LoadedEpisode`] (episode + mesh bytes); [`mcap_io`] writes and streams the
 //!   canonical MCAP recording; [`fixtures`] writes small EgoDex-layout files for tests/benches.
@@ -80,6 +80,7 @@ pub fn detect_source(path: &Path) -> Result<SourceKind> {
     match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
         Some("hdf5") | Some("h5") => Ok(SourceKind::Egodex),
         Some("mcap") => Ok(SourceKind::Mcap),
+        Some("npz") if hot3d::window::is_window_npz(path) => Ok(SourceKind::Hot3d),
         Some("npz") => Ok(SourceKind::Grab),
         other => Err(DatasetError::UnknownSource {
             path: path.into(),

@@ -12,6 +12,9 @@
 //! the object library (`object_library/instance.json` + `<uid>.glb`) in the clip's parent or
 //! grandparent folder. A mesh missing from the library is reported, not fatal.
 //! Hands `"0"` = left, `"1"` = right. Frames are the hand-trajectory timestamps.
+//!
+//! A recording window stored as one `.npz` (the `Aria_window` layout) is read by [`window`];
+//! [`read`] dispatches to it when given such a file.
 
 use crate::error::{DatasetError, Result};
 use crate::{LoadedEpisode, MeshBlob, validate};
@@ -26,6 +29,8 @@ use nalgebra::{Isometry3, Vector3};
 use serde::Deserialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+
+pub mod window;
 
 /// Whether `dir` looks like a HOT3D clip.
 pub fn is_clip_dir(dir: &Path) -> bool {
@@ -312,8 +317,12 @@ fn nearest<T: Copy>(m: &BTreeMap<i64, T>, t: i64, tol: i64) -> Option<T> {
 }
 
 /// Read a HOT3D clip folder: metadata, world frame, cameras, hands, headset (camera) poses,
-/// object poses, the object library, then the episode.
+/// object poses, the object library, then the episode. A window `.npz` file
+/// ([`window::is_window_npz`]) is read by [`window::read`].
 pub fn read(dir: &Path) -> Result<LoadedEpisode> {
+    if dir.is_file() {
+        return window::read(dir);
+    }
     let mut warnings = Vec::new();
     let meta_path = dir.join("metadata.json");
     let md: Metadata =
@@ -599,7 +608,7 @@ fn read_object_poses(
 
 /// The object records and meshes of the tracked objects from the object library (names from
 /// its `instance.json`, meshes `<uid>.glb`); missing meshes and open meshes are warned about.
-fn read_object_library(
+pub(crate) fn read_object_library(
     dir: &Path,
     object_poses: &BTreeMap<String, Vec<Option<Pose>>>,
     warnings: &mut Vec<String>,
