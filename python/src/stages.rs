@@ -35,7 +35,7 @@ fn detect_transitions<'py>(
     let report = py.detach(|| {
         let left = arrays::hand_frames(&ts, Side::Left, &lk, &lc).map_err(py_err)?;
         let right = arrays::hand_frames(&ts, Side::Right, &rk, &rc).map_err(py_err)?;
-        let mut input = hoiprior_transitions::Input { timestamps_ns: &ts, fps_hint: fps, left: &left, right: &right };
+        let mut input = hoiprior_transitions::Input { timestamps_ns: &ts, fps_hint: fps, left: &left, right: &right, objects: None };
         let mut rep = hoiprior_core::stage::Collect::default();
         let out = hoiprior_transitions::Transitions::run(&cfg, &mut input, &mut rep).map_err(py_err)?;
         let key = hoiprior_transitions::Transitions::run_key(&cfg, &input);

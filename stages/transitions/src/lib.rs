@@ -7,7 +7,8 @@
 //! * Output: per hand, [`Transition`]s (frame, timestamp, score in [0, 1] and the features that
 //!   decided it), the rejected candidates with their reason, track statistics, optionally the
 //!   per-frame speed and aperture series ([`Output`]); warnings go to the [`Reporter`].
-//! * Does not: read files, fit hand models, or look at images or objects (that is `lift`).
+//! * Does not: read files, fit hand models, or look at images or object meshes (that is
+//!   `lift`); object poses, where given, are used only as motion evidence.
 //!
 //! Two modes ([`TransitionMode`]):
 //! * `paper` — FlowHOI's heuristic: the wrist track is Gaussian-smoothed; candidates are local
@@ -22,8 +23,15 @@
 //!   than the track's own finger noise allows; a release opens them, a mid-air hesitation
 //!   leaves them as they were), the hand approached, and it carries something away
 //!   afterwards. The frame reported is the end of the stop, where manipulation starts.
+//!   Where the episode has object poses ([`Input::objects`], `object_evidence`), they are
+//!   evidence too ([`objects`]): a hand carries an object when the object moves with its palm.
+//!   A candidate after which the hand carries nothing, though objects are tracked, is rejected
+//!   (`no_object_carried`); a carry that no candidate explains (a hand that takes an object
+//!   over while moving, in a hand-over, or whose fingers barely close on a flat object) is a
+//!   transition at the frame the carry starts. Without object poses nothing changes.
 
 pub mod eval;
+pub mod objects;
 pub mod plot;
 pub mod track;
 
@@ -93,6 +101,24 @@ pub struct Config {
     pub min_approach_speed_mps: f64,
     /// `default`: report candidates scoring at least this.
     pub min_score: f64,
+    /// `default`: use the episode's object poses, where it has them, as evidence (a hand
+    /// carries an object when the object moves with its palm). Off: hand tracks only.
+    pub object_evidence: bool,
+    /// `default`, objects: a carry is judged over windows this long (s).
+    pub object_window_s: f64,
+    /// `default`, objects: the object moves at least this far over a window to be carried (m).
+    pub min_object_motion_m: f64,
+    /// `default`, objects: the object's position in the palm frame changes by at most this
+    /// over a window (m)...
+    pub max_object_slip_m: f64,
+    /// ...or by at most this fraction of the object's own motion, whichever is looser.
+    pub max_object_slip_ratio: f64,
+    /// `default`, objects: the object's origin is at most this far from the palm centre (m).
+    pub object_reach_m: f64,
+    /// `default`, objects: carried windows less than this apart are one carry (s).
+    pub object_join_s: f64,
+    /// `default`, objects: a carry lasts at least this long beyond its first window (s).
+    pub object_min_carry_s: f64,
     /// Keep the per-frame speed and aperture series in the output (for plots).
     pub keep_series: bool,
 }
@@ -121,6 +147,14 @@ impl Default for Config {
             min_carry_m: 0.03,
             min_approach_speed_mps: 0.08,
             min_score: 0.5,
+            object_evidence: true,
+            object_window_s: 0.2,
+            min_object_motion_m: 0.02,
+            max_object_slip_m: 0.01,
+            max_object_slip_ratio: 0.1,
+            object_reach_m: 0.3,
+            object_join_s: 0.3,
+            object_min_carry_s: 0.2,
             keep_series: false,
         }
     }
@@ -145,6 +179,8 @@ impl Config {
             ("stationary_speed_mps", self.stationary_speed_mps),
             ("max_speed_mps", self.max_speed_mps),
             ("glitch_jump_m", self.glitch_jump_m),
+            ("object_window_s", self.object_window_s),
+            ("object_reach_m", self.object_reach_m),
         ];
         let non_negative = [
             ("bridge_max_s", self.bridge_max_s),
@@ -155,6 +191,11 @@ impl Config {
             ("min_approach_speed_mps", self.min_approach_speed_mps),
             ("min_curl_deg", self.min_curl_deg),
             ("curl_noise_factor", self.curl_noise_factor),
+            ("min_object_motion_m", self.min_object_motion_m),
+            ("max_object_slip_m", self.max_object_slip_m),
+            ("max_object_slip_ratio", self.max_object_slip_ratio),
+            ("object_join_s", self.object_join_s),
+            ("object_min_carry_s", self.object_min_carry_s),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -185,7 +226,7 @@ pub enum Error {
     Input(String),
 }
 
-/// The hand tracks of one episode.
+/// The hand tracks of one episode, and its object poses where it has them.
 #[derive(Debug, Clone, Copy)]
 pub struct Input<'a> {
     pub timestamps_ns: &'a [i64],
@@ -193,11 +234,21 @@ pub struct Input<'a> {
     pub fps_hint: f64,
     pub left: &'a [HandFrame],
     pub right: &'a [HandFrame],
+    /// Object poses by uid, one per frame (`None` where untracked); `None` for a source without
+    /// object poses. Evidence in `default` mode when `object_evidence` is on.
+    pub objects: Option<&'a objects::ObjectTracks>,
 }
 
 impl<'a> Input<'a> {
+    /// Hand tracks and object poses (when it has any) of an episode.
     pub fn from_episode(ep: &'a Episode) -> Self {
-        Input { timestamps_ns: &ep.timestamps_ns, fps_hint: ep.meta.fps, left: &ep.left, right: &ep.right }
+        let objects = (!ep.object_poses.is_empty()).then_some(&ep.object_poses);
+        Input { timestamps_ns: &ep.timestamps_ns, fps_hint: ep.meta.fps, left: &ep.left, right: &ep.right, objects }
+    }
+
+    /// The same hand tracks without object poses (the hands-only detector).
+    pub fn hands_only(self) -> Self {
+        Input { objects: None, ..self }
     }
 
     fn hand(&self, side: Side) -> &'a [HandFrame] {
@@ -207,8 +258,8 @@ impl<'a> Input<'a> {
         }
     }
 
-    /// SHA-256 of the timestamps and every keypoint and confidence (the input part of the run
-    /// key). Not computed by [`run`]: callers that cache results call it once.
+    /// SHA-256 of the timestamps, every keypoint and confidence, and the object poses (the
+    /// input part of the run key). Not computed by [`run`]: callers that cache results call it once.
     pub fn digest(&self) -> String {
         let mut k = RunKey::new("input", "", &());
         let ts: Vec<f64> = self.timestamps_ns.iter().map(|&t| t as f64).collect();
@@ -221,6 +272,20 @@ impl<'a> Input<'a> {
                     v.push(*c as f64);
                 }
             }
+            k.f64s(&v);
+        }
+        for (uid, track) in self.objects.into_iter().flatten() {
+            k.bytes(uid.as_bytes());
+            let v: Vec<f64> = track
+                .iter()
+                .flat_map(|p| match p {
+                    Some(p) => {
+                        let ([x, y, z], [qw, qx, qy, qz]) = (p.translation, p.rotation_wxyz);
+                        [x, y, z, qw, qx, qy, qz]
+                    }
+                    None => [f64::NAN; 7],
+                })
+                .collect();
             k.f64s(&v);
         }
         k.finish()
@@ -372,7 +437,8 @@ fn detect(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Resul
     }
     let mut hands = BTreeMap::new();
     for side in Side::BOTH {
-        hands.insert(side, detect_hand(cfg, side, input.hand(side), input.timestamps_ns, fps, reporter));
+        let objects = input.objects.filter(|_| cfg.object_evidence);
+        hands.insert(side, detect_hand(cfg, side, input.hand(side), objects, input.timestamps_ns, fps, reporter));
     }
     Ok(Output { mode: cfg.mode, fps, hands })
 }
@@ -385,7 +451,15 @@ fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
 
-fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: f64, rep: &mut dyn Reporter) -> HandOutput {
+fn detect_hand(
+    cfg: &Config,
+    side: Side,
+    frames: &[HandFrame],
+    objects: Option<&objects::ObjectTracks>,
+    ts: &[i64],
+    fps: f64,
+    rep: &mut dyn Reporter,
+) -> HandOutput {
     let n = frames.len();
     let paper = cfg.mode == TransitionMode::Paper;
     let palm: &[usize] = if paper { &[0] } else { &track::PALM };
@@ -503,6 +577,10 @@ fn detect_hand(cfg: &Config, side: Side, frames: &[HandFrame], ts: &[i64], fps: 
             }
         }
         accepted = kept;
+        if let Some(objs) = objects {
+            let cx = objects::Context { cfg, side, frames, ts, fps, smooth: &smooth, segs: &segs };
+            objects::apply(&cx, objs, &mut shapes, curl_noise, &mut accepted, &mut out.rejected);
+        }
     }
     out.transitions = accepted.into_iter().map(|e| e.0).collect();
     out.stats = stats;
