@@ -49,6 +49,47 @@ fn palm(f: &HandFrame, min_conf: f32) -> Option<(Vector3<f64>, Matrix3<f64>)> {
     Some((c / PALM.len() as f64, palm_rotation(f, min_conf)?))
 }
 
+/// The object's position in the palm frame per frame, Gaussian-smoothed (standard deviation
+/// `sigma` frames) over each run of frames that have both, so keypoint jitter in the palm
+/// orientation averages out; `None` where either is missing.
+fn relation(palms: &[Option<(Vector3<f64>, Matrix3<f64>)>], pos: &[Option<Vector3<f64>>], sigma: f64) -> Vec<Option<Vector3<f64>>> {
+    let raw: Vec<Option<Vector3<f64>>> =
+        palms.iter().zip(pos).map(|(p, o)| Some(p.as_ref()?.1.transpose() * (o.as_ref()? - p.as_ref()?.0))).collect();
+    let ok: Vec<bool> = raw.iter().map(Option::is_some).collect();
+    let x: Vec<Vector3<f64>> = raw.iter().map(|r| r.unwrap_or_default()).collect();
+    let mut out = x.clone();
+    let kernel = crate::track::gaussian_kernel(sigma);
+    for (lo, hi) in crate::track::segments(&ok) {
+        crate::track::smooth_vec3(&x, lo, hi, &kernel, &mut out);
+    }
+    out.into_iter().zip(ok).map(|(v, k)| k.then_some(v)).collect()
+}
+
+/// Whether an object within reach of the palm at frame `from` moves at least
+/// `min_object_motion_m` over `from..=to` (any motion, rigid or not: the softer evidence that
+/// the hand took something).
+pub fn object_moves_near(cfg: &Config, frames: &[HandFrame], objects: &ObjectTracks, from: usize, to: usize) -> bool {
+    let Some((c, _)) = frames.get(from).and_then(|f| palm(f, cfg.min_confidence)) else { return true };
+    let at = |t: &[Option<Pose>], g: usize| t.get(g).copied().flatten().map(|p| Vector3::from(p.translation));
+    objects.values().any(|t| {
+        let Some(o0) = at(t, from) else { return false };
+        (o0 - c).norm() <= cfg.object_reach_m && (from..=to).filter_map(|g| at(t, g)).any(|o| (o - o0).norm() >= cfg.min_object_motion_m)
+    })
+}
+
+/// Whether the object, once it has moved (`min_object_motion_m` from where it was at `lo`),
+/// comes to rest before `hi`: a window over which it moves less than `min_object_motion_m`
+/// (or is untracked). An object that never moves in `lo..hi` rests.
+fn rests_between(cfg: &Config, track: &[Option<Pose>], lo: usize, hi: usize, w: usize) -> bool {
+    let at = |g: usize| track.get(g).copied().flatten().map(|p| Vector3::from(p.translation));
+    let Some(o0) = at(lo) else { return true };
+    let Some(moved) = (lo..hi).find(|&g| at(g).is_some_and(|o| (o - o0).norm() >= cfg.min_object_motion_m)) else { return true };
+    (moved..hi.saturating_sub(w)).any(|g| match (at(g), at(g + w)) {
+        (Some(a), Some(b)) => (b - a).norm() < cfg.min_object_motion_m,
+        _ => true,
+    })
+}
+
 /// Whether any object is tracked at a frame of `lo..hi`.
 pub fn tracked_between(objects: &ObjectTracks, lo: usize, hi: usize) -> bool {
     objects.values().any(|t| t.get(lo..hi.min(t.len())).is_some_and(|w| w.iter().any(Option::is_some)))
@@ -68,16 +109,17 @@ pub fn carry_segments(cfg: &Config, frames: &[HandFrame], objects: &ObjectTracks
     for (uid, track) in objects {
         let pos: Vec<Option<Vector3<f64>>> =
             (0..n).map(|f| track.get(f).copied().flatten().map(|p| iso_from_pose(&p).translation.vector)).collect();
+        let rel = relation(&palms, &pos, cfg.object_window_s / 2.0 * fps);
         // Per window start: the slip ratio when the hand carries the object over [f, f + w].
         let carried: Vec<Option<f64>> = (0..n - w)
             .map(|f| {
-                let (g, (o0, o1)) = (f + w, (pos[f]?, pos[f + w]?));
-                let ((c0, r0), (c1, r1)) = (palms[f]?, palms[g]?);
+                let (o0, o1) = (pos[f]?, pos[f + w]?);
+                let (r0, r1) = (rel[f]?, rel[f + w]?);
                 let moved = (o1 - o0).norm();
-                if moved < cfg.min_object_motion_m || (o0 - c0).norm() > cfg.object_reach_m {
+                if moved < cfg.min_object_motion_m || (o0 - palms[f]?.0).norm() > cfg.object_reach_m {
                     return None;
                 }
-                let slip = (r0.transpose() * (o0 - c0) - r1.transpose() * (o1 - c1)).norm();
+                let slip = (r1 - r0).norm();
                 (slip <= cfg.max_object_slip_m.max(cfg.max_object_slip_ratio * moved)).then_some(slip / moved)
             })
             .collect();
@@ -134,10 +176,12 @@ pub(crate) struct Context<'a> {
 pub(crate) type Event = (Transition, usize, usize);
 
 /// Object evidence on one hand's accepted events: an event after which the hand carries no
-/// object (a carry starting from half a local window before its stop to `carry_window_s` after
-/// it), while objects are tracked there, is rejected as `no_object_carried`; a carry that no
-/// event explains, and that does not continue an earlier carry of the same object, becomes a
-/// transition at its first frame (features of the hand there). One grasp, one transition: events closer than half a local window keep the best.
+/// object (no carry starting from half a local window before its stop to `carry_window_s`
+/// after it, and no object within reach moving at all in that time), while objects are
+/// tracked there, is rejected as `no_object_carried`; a carry that no event explains, and that
+/// does not continue an earlier carry of the same object or an event of this hand with the
+/// object never at rest since, becomes a transition at its first frame (features of the hand
+/// there). One grasp, one transition: events closer than half a local window keep the best.
 pub(crate) fn apply(
     cx: &Context<'_>,
     objects: &ObjectTracks,
@@ -160,7 +204,8 @@ pub(crate) fn apply(
                 hit = true;
             }
         }
-        if hit || !tracked_between(objects, b, b + after + 1) {
+        let end = (b + after).min(cx.frames.len().saturating_sub(1));
+        if hit || !tracked_between(objects, b, end + 1) || object_moves_near(cfg, cx.frames, objects, b, end) {
             kept.push((t, a, b));
         } else {
             rejected.push(RejectedCandidate {
@@ -175,10 +220,15 @@ pub(crate) fn apply(
     // A carry that starts within a local window of the end of an earlier carry of the same
     // object by this hand continues it (the track lost the rigid relation for a moment).
     let window = crate::frames_of(cfg.local_window_s, cx.fps);
-    let continues = |i: usize| carries[..i].iter().any(|p| p.object == carries[i].object && carries[i].start <= p.end + window);
+    let w = crate::frames_of(cfg.object_window_s, cx.fps);
+    let continues = |i: usize, kept: &[Event]| {
+        let c = &carries[i];
+        carries[..i].iter().any(|p| p.object == c.object && c.start <= p.end + window)
+            || kept.iter().any(|(t, _, _)| t.frame < c.start && !rests_between(cfg, &objects[&c.object], t.frame, c.start, w))
+    };
     for (i, c) in carries.iter().enumerate().filter(|(i, _)| !used[*i]) {
         let f = c.start;
-        if continues(i) || kept.iter().any(|(t, _, _)| t.frame.abs_diff(f) <= half) {
+        if continues(i, &kept) || kept.iter().any(|(t, _, _)| t.frame.abs_diff(f) <= half) {
             continue;
         }
         let Some(&(lo, hi)) = cx.segs.iter().find(|(lo, hi)| (*lo..*hi).contains(&f) && hi - lo >= 2) else { continue };
@@ -278,5 +328,41 @@ mod tests {
         }
         assert!(carry_segments(&Config::default(), &frames, &objects, 30.0).is_empty());
         assert!(tracked_between(&objects, 10, 20) && !tracked_between(&BTreeMap::new(), 0, 60));
+    }
+
+    #[test]
+    fn an_object_near_the_palm_that_moves_at_all_is_evidence_of_a_take() {
+        let cfg = Config::default();
+        let (frames, objects) = scene(true);
+        assert!(object_moves_near(&cfg, &frames, &objects, 25, 55));
+        // Before the lift it has not moved yet; left behind it never does.
+        assert!(!object_moves_near(&cfg, &frames, &objects, 5, 29));
+        let (frames, left) = scene(false);
+        assert!(!object_moves_near(&cfg, &frames, &left, 25, 55));
+        // Moving, but out of reach of the palm.
+        let mut far = objects.clone();
+        for p in far.get_mut("box").unwrap().iter_mut().flatten() {
+            p.translation[1] += 2.0 * cfg.object_reach_m;
+        }
+        assert!(!object_moves_near(&cfg, &frames, &far, 25, 55));
+    }
+
+    #[test]
+    fn an_object_rests_once_it_stops_moving_or_if_it_never_moved() {
+        let cfg = Config::default();
+        let w = crate::frames_of(cfg.object_window_s, 30.0);
+        let (_, moving) = scene(true);
+        let track = &moving["box"];
+        // Carried from frame 30 to the end: never at rest after it first moved.
+        assert!(!rests_between(&cfg, track, 25, 60, w));
+        // Put down at frame 45 and left there.
+        let mut put_down = track.clone();
+        for f in 46..60 {
+            put_down[f] = put_down[45];
+        }
+        assert!(rests_between(&cfg, &put_down, 25, 60, w));
+        assert!(!rests_between(&cfg, &put_down, 25, 46, w));
+        let (_, still) = scene(false);
+        assert!(rests_between(&cfg, &still["box"], 0, 60, w));
     }
 }
