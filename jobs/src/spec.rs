@@ -349,7 +349,7 @@ mod tests {
     #[test]
     fn the_ready_made_jobs_parse() {
         let dir = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR").expect("cargo test sets CARGO_MANIFEST_DIR"));
-        for name in ["demo", "egodex", "hot3d", "qa"] {
+        for name in ["demo", "egodex", "hot3d", "hot3d-window", "qa"] {
             let s = JobSpec::load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(s.stages.lift.is_some(), name == "egodex", "{name}");
             assert_eq!(s.qa.is_some(), name == "demo" || name == "qa", "{name}");
