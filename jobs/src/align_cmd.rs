@@ -35,9 +35,10 @@ pub fn object_source(object: &Path, pose: Option<&str>, frame: Option<usize>, ha
     Ok(ObjectSource::Mesh { path: object.to_path_buf(), pose: parse_pose(pose)?, frame, hand })
 }
 
-/// `hoi align PATH --object ...`: the report (and `OUT/summary.json` when asked).
+/// `hoi align PATH --object ...`: the report (and `OUT/summary.json` when asked). With
+/// `--object episode`, the grasps are the episode's own objects at the detected transitions.
 pub fn align(path: &Path, src: &ObjectSource, model: &str, cfg: &Config, out: Option<&Path>) -> Result<AlignReport> {
-    Ok(hoiprior_align::files::align_files(path, src, model, cfg, out)?)
+    Ok(hoiprior_jobs::pipeline::align_files(path, src, model, cfg, out)?)
 }
 
 impl Render for AlignReport {

@@ -9,7 +9,7 @@ use hoiprior_datasets::prior::dataset::Added;
 use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_file};
 use hoiprior_schemas::prior::{PropagateReport, Provenance, StageProvenance};
 use hoiprior_schemas::stage::StageWarning;
-use hoiprior_schemas::{SCHEMA_VERSION, Side};
+use hoiprior_schemas::{SCHEMA_VERSION, Side, SourceKind};
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -24,13 +24,79 @@ pub enum Objects {
     Lifted(PathBuf),
 }
 
-/// The align config for `objects`: for the episode's own poses,
-/// [`hoiprior_align::config_for_source_poses`].
+/// The align config for `objects` as the job's task key records it: for the episode's own
+/// poses, [`hoiprior_align::config_for_source_poses`] (the run itself uses
+/// [`align_config_for`], which also reads the source).
 pub fn align_config(s: &Settings, objects: &Objects) -> hoiprior_align::Config {
     match objects {
         Objects::Episode => hoiprior_align::config_for_source_poses(&s.align),
         Objects::Lifted(_) => s.align.clone(),
     }
+}
+
+/// How far align trusts an episode's own object poses, by source
+/// (`docs/decisions/0026-align-squeeze-and-opposition.md`): synthetic poses are exact, so the
+/// object is pinned ([`hoiprior_align::config_for_source_poses`]) and the hand correction takes up
+/// the tracking error; recorded poses (HOT3D, GRAB, MCAP) are trusted no more than a lifted
+/// object: a recorded pose 1–2 cm off must be moved back onto the tracked hand, and a pinned
+/// object moved it by 0.4–2.3 mm only, so the offset is free (the config as given).
+pub fn align_config_for(cfg: &hoiprior_align::Config, objects: &Objects, source: SourceKind) -> hoiprior_align::Config {
+    match (objects, source) {
+        (Objects::Episode, SourceKind::Synthetic) => hoiprior_align::config_for_source_poses(cfg),
+        _ => cfg.clone(),
+    }
+}
+
+/// The grasps on the episode's own objects at `transitions`: at each, the object nearest the
+/// hand's fingertips when one is within `max_contact_distance_m`.
+pub fn episode_grasps(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    cfg: &hoiprior_align::Config,
+    transitions: &[hoiprior_schemas::transitions::Transition],
+) -> Result<Vec<GraspObject>, PipelineError> {
+    let meshes = loaded.parse_meshes(path)?;
+    if meshes.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: "the episode has no object meshes: lift it first (`hoi lift`) and pass the lift folder with --object".into(),
+        });
+    }
+    Ok(transitions
+        .iter()
+        .filter_map(|t| hoiprior_align::episode_grasp(&loaded.episode, &meshes, t.hand, t.frame, cfg.max_contact_distance_m))
+        .collect())
+}
+
+/// `hoi align` and Python's `align`: for the episode's own objects, the grasps at the
+/// transitions stage `transitions` detects (default config) with the source's trust
+/// ([`align_config_for`]); a lift folder or a mesh file as [`hoiprior_align::files`] reads them.
+pub fn align_files(
+    path: &Path,
+    src: &hoiprior_align::files::ObjectSource,
+    model: &str,
+    cfg: &hoiprior_align::Config,
+    out: Option<&Path>,
+) -> Result<hoiprior_schemas::align::AlignReport, PipelineError> {
+    let err = |source| PipelineError::Align { path: path.into(), source };
+    if !matches!(src, hoiprior_align::files::ObjectSource::Episode) {
+        return hoiprior_align::files::align_files(path, src, model, cfg, out).map_err(err);
+    }
+    let loaded = load_episode(path)?;
+    let (transitions, _) = detect_transitions(path, &loaded, &Settings::default(), &mut Collect::default())?;
+    let grasps = episode_grasps(path, &loaded, cfg, &transitions)?;
+    if grasps.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: format!(
+                "no grasp found: {} transitions detected, none with a fingertip within {:.0} mm of an object",
+                transitions.len(),
+                1e3 * cfg.max_contact_distance_m
+            ),
+        });
+    }
+    let acfg = align_config_for(cfg, &Objects::Episode, loaded.episode.meta.source);
+    hoiprior_align::files::align_loaded(&loaded, grasps, model, &acfg, out).map_err(err)
 }
 
 /// Settings of every stage of the pipeline.
@@ -165,21 +231,8 @@ pub fn select_grasps(
     s: &Settings,
     transitions: &[hoiprior_schemas::transitions::Transition],
 ) -> Result<Vec<GraspObject>, PipelineError> {
-    let ep = &loaded.episode;
     let mut all = match objects {
-        Objects::Episode => {
-            let meshes = loaded.parse_meshes(path)?;
-            if meshes.is_empty() {
-                return Err(PipelineError::Input {
-                    path: path.into(),
-                    reason: "the episode has no object meshes: lift it first (`hoi lift`) and pass the lift folder with --object".into(),
-                });
-            }
-            transitions
-                .iter()
-                .filter_map(|t| hoiprior_align::episode_grasp(ep, &meshes, t.hand, t.frame, s.align.max_contact_distance_m))
-                .collect::<Vec<_>>()
-        }
+        Objects::Episode => episode_grasps(path, loaded, &s.align, transitions)?,
         Objects::Lifted(dir) => {
             hoiprior_align::files::grasps(&hoiprior_align::files::ObjectSource::Lifted(dir.clone()), loaded, path, &s.align)
                 .map_err(|source| PipelineError::Align { path: path.into(), source })?
@@ -229,7 +282,7 @@ pub fn align_grasps(
     reporter: &mut dyn Reporter,
 ) -> Result<(hoiprior_align::Output, String), PipelineError> {
     let mut input = hoiprior_align::Input { episode: &loaded.episode, left: &hands.left, right: &hands.right, grasps };
-    let acfg = align_config(s, objects);
+    let acfg = align_config_for(&s.align, objects, loaded.episode.meta.source);
     let key = hoiprior_align::Align::run_key(&acfg, &input);
     let aligned =
         hoiprior_align::Align::run(&acfg, &mut input, reporter).map_err(|source| PipelineError::Align { path: path.into(), source })?;
@@ -420,8 +473,9 @@ pub fn propagate_truth(
         .ok_or_else(|| bad(format!("no object near the right hand at the true transition {frame}")))?;
     let (left, right) = s.hand_models(path)?;
     let mut input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
-    let aligned = hoiprior_align::Align::run(&align_config(s, &Objects::Episode), &mut input, &mut Collect::default())
-        .map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    let aligned =
+        hoiprior_align::Align::run(&align_config_for(&s.align, &Objects::Episode, ep.meta.source), &mut input, &mut Collect::default())
+            .map_err(|source| PipelineError::Align { path: path.into(), source })?;
     let (g, r) = aligned.grasps.first().ok_or_else(|| bad("the grasp was not aligned (hand not tracked)".into()))?;
     let grasp = hoiprior_align::aligned_grasp(g, r);
     let cfg = hoiprior_propagate::Config { object_motion: hoiprior_propagate::ObjectMotion::Hand, ..s.propagate.clone() };

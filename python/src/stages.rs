@@ -79,7 +79,8 @@ fn align(
     frame: Option<usize>,
     hand: &str,
 ) -> PyResult<String> {
-    use hoiprior_align::files::{ObjectSource, align_files, parse_pose};
+    use hoiprior_align::files::{ObjectSource, parse_pose};
+    use hoiprior_jobs::pipeline::align_files;
     let cfg = hoiprior_align::config_from_json(config_json).map_err(py_err)?;
     let src = if object.as_os_str() == "episode" {
         ObjectSource::Episode

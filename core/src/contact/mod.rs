@@ -113,6 +113,25 @@ pub struct Config {
     /// along a direction its contacts leave open, towards a pad that does not touch. Negative:
     /// always search.
     pub polish_max_penetration_m: f64,
+    /// The squeeze band of the pressing pads (m, depth inside the rigid object): a real grasp
+    /// presses the skin in by a few millimetres, so a rigid hand mesh of it sits
+    /// `squeeze_min_m`–`squeeze_max_m` inside where it presses. An attracted fingerpad's deepest
+    /// vertex is pulled into that band (from outside and from deeper), and the penetration term
+    /// spares the attracted pads' vertices down to `squeeze_max_m` (every other vertex is pushed
+    /// out from 0). A grasp with no penetration has no normal force and falls in every rigid
+    /// simulator (`docs/decisions/0026-align-squeeze-and-opposition.md`). Both 0: no squeeze, the
+    /// pads are pulled into `[0, contact_band_m]` outside instead.
+    pub squeeze_min_m: f64,
+    pub squeeze_max_m: f64,
+    /// Weight of the opposition term: in a precision grasp (the thumb and at least one other
+    /// finger attracted, the palm not), the thumb's contact normal against the mean of the
+    /// opposing fingers' (`n_thumb + mean n_finger`, 0 when they push straight against each
+    /// other) beyond `opposition_tolerance_rad` of misalignment. It moves the hand only, never
+    /// the object offset. 0: off.
+    pub opposition_weight: f64,
+    /// Misalignment of the opposing normals (rad, the angle between the thumb's normal and the
+    /// fingers' mean normal reversed) the opposition term leaves free.
+    pub opposition_tolerance_rad: f64,
 }
 
 impl Default for Config {
@@ -145,6 +164,10 @@ impl Default for Config {
             hold_max_rms_m: 0.012,
             contact_band_m: 0.002,
             polish_max_penetration_m: 0.002,
+            squeeze_min_m: 0.001,
+            squeeze_max_m: 0.003,
+            opposition_weight: 0.005,
+            opposition_tolerance_rad: 0.35,
         }
     }
 }
@@ -174,7 +197,18 @@ impl Config {
         if !self.polish_max_penetration_m.is_finite() {
             return Err(ContactError::Config(format!("polish_max_penetration_m must be finite, got {}", self.polish_max_penetration_m)));
         }
+        if !(self.squeeze_min_m >= 0.0 && self.squeeze_min_m <= self.squeeze_max_m && self.squeeze_max_m < self.metrics.contact_threshold_m)
+        {
+            return Err(ContactError::Config(format!(
+                "squeeze_min_m ({}) and squeeze_max_m ({}) must satisfy 0 ≤ min ≤ max < metrics.contact_threshold_m ({})",
+                self.squeeze_min_m, self.squeeze_max_m, self.metrics.contact_threshold_m
+            )));
+        }
+        if !(self.opposition_tolerance_rad >= 0.0 && self.opposition_tolerance_rad <= std::f64::consts::PI) {
+            return Err(ContactError::Config(format!("opposition_tolerance_rad must be in [0, π], got {}", self.opposition_tolerance_rad)));
+        }
         for (name, v) in [
+            ("opposition_weight", self.opposition_weight),
             ("coarse_prior_m", self.coarse_prior_m),
             ("hold_window_s", self.hold_window_s),
             ("coarse_step_m", self.coarse_step_m),

@@ -4,10 +4,14 @@
 //! Unknowns `z = [t (3), global (3), wrist translation (3), articulation (n)]`: the object is
 //! moved by `t`, the hand pose starts at the IK fit. Residuals (each weighted, see
 //! [`crate::Config`]):
-//! * contact: for each attracted fingerpad, the signed distance of its closest vertex to the
-//!   moved object (`sd(v − t)`), pulled into the band `[0, contact_band_m]` from either side
-//!   (no residual inside it);
-//! * penetration: `min(sd(v − t), 0)` for every hand vertex;
+//! * contact: for each attracted fingerpad, the signed distance of its deepest vertex to the
+//!   moved object (`sd(v − t)`), pulled into the squeeze band `[−squeeze_max_m, −squeeze_min_m]`
+//!   from either side (no residual inside it; `[0, contact_band_m]` with the squeeze off);
+//! * penetration: `min(sd(v − t), 0)` for every hand vertex, `min(sd + squeeze_max_m, 0)` for
+//!   the attracted pads' vertices (they may press in that far);
+//! * opposition (precision grasps): the thumb's contact normal plus the opposing fingers' mean
+//!   normal, beyond a tolerance; its Jacobian carries the normals' change along the surface
+//!   (central differences of the distance gradient), hand columns only;
 //! * closeness to the IK fit: the 21 keypoints against the fit's keypoints;
 //! * the model's pose prior and joint-limit hinges;
 //! * a weak prior on the offset itself.
@@ -23,6 +27,9 @@ use hoiprior_schemas::NUM_KEYPOINTS;
 use nalgebra::{DMatrix, DVector, Vector3};
 use std::cell::RefCell;
 use std::collections::BTreeMap;
+
+/// Step (m) of the central differences of the object's normal in the opposition term.
+pub const OPPOSITION_STEP_M: f64 = 0.004;
 
 /// The problem for one grasp.
 pub struct Problem<'a> {
@@ -261,7 +268,10 @@ impl<'a> Problem<'a> {
             )
         };
         let pj = if hand_jac { self.model.vertices_jacobian(&pose, &pad_ids).1 } else { DMatrix::zeros(0, 0) };
-        self.contact_rows(&mut ne, &mut cols, &pv, &pj, &t, with_jac);
+        let hits = self.contact_rows(&mut ne, &mut cols, &pv, &pj, &t, with_jac);
+        if moving {
+            self.opposition_rows(&mut ne, &mut cols, &hits, &pj, with_jac);
+        }
         self.penetration_rows(&mut ne, &mut cols, &cv, &pose, &t, with_jac, hand_jac);
         // Weak prior on the offset.
         let cfg = self.cfg;
@@ -281,36 +291,123 @@ impl<'a> Problem<'a> {
         ne
     }
 
-    /// Contact: the closest vertex of each attracted fingerpad (`pv`: their vertices, `pj`
-    /// their Jacobian when the hand moves).
-    fn contact_rows(
-        &self,
+    /// The band an attracted fingerpad's deepest vertex is pulled into (signed distance, m):
+    /// the squeeze band inside, or `[0, contact_band_m]` outside with the squeeze off.
+    pub fn contact_band(&self) -> (f64, f64) {
+        let cfg = self.cfg;
+        if cfg.squeeze_max_m > 0.0 { (-cfg.squeeze_max_m, -cfg.squeeze_min_m) } else { (0.0, cfg.contact_band_m) }
+    }
+
+    /// Contact: the deepest vertex of each attracted fingerpad (`pv`: their vertices, `pj`
+    /// their Jacobian when the hand moves). Returns per attracted pad its name, the index of
+    /// that vertex in `pv` and its hit.
+    fn contact_rows<'s>(
+        &'s self,
         ne: &mut Normal,
         cols: &mut Vec<(usize, f64)>,
         pv: &[Vector3<f64>],
         pj: &DMatrix<f64>,
         t: &Vector3<f64>,
         with_jac: bool,
-    ) {
+    ) -> Vec<(&'s str, usize, crate::metrics::SdfHit)> {
         let cfg = self.cfg;
+        let (lo, hi) = self.contact_band();
+        let mut out = Vec::with_capacity(self.attracted.len());
         let mut k = 0;
-        for (_, ids, weight) in &self.attracted {
+        for (name, ids, weight) in &self.attracted {
             let moved: Vec<Vector3<f64>> = pv[k..k + ids.len()].iter().map(|p| p - t).collect();
             let hit = nearest(self.object, &moved).map(|(i, h)| (k + i, h));
-            // Touching is a band `[0, contact_band_m]`: no pull inside it (with no band, a pad
-            // exactly on the surface keeps its row: its Jacobian still shapes the step).
-            let pull = |d: f64| if d < 0.0 { d } else { (d - cfg.contact_band_m).max(0.0) };
-            if let Some((i, h)) = hit.filter(|(_, h)| cfg.contact_band_m == 0.0 || pull(h.distance) != 0.0) {
-                let w = cfg.contact_weight * weight;
-                let r = w * pull(h.distance);
-                if with_jac {
-                    self.vertex_row(w, &h.gradient, pj, 3 * i, cols);
-                } else {
-                    cols.clear();
+            // Touching is a band: no pull inside it (with a zero-width band at 0, a pad exactly
+            // on the surface keeps its row: its Jacobian still shapes the step).
+            let pull = |d: f64| if d < lo { d - lo } else { (d - hi).max(0.0) };
+            if let Some((i, h)) = &hit {
+                if hi - lo == 0.0 && lo == 0.0 || pull(h.distance) != 0.0 {
+                    let w = cfg.contact_weight * weight;
+                    let r = w * pull(h.distance);
+                    if with_jac {
+                        self.vertex_row(w, &h.gradient, pj, 3 * i, cols);
+                    } else {
+                        cols.clear();
+                    }
+                    ne.row(r, cols);
                 }
-                ne.row(r, cols);
+                out.push((name.as_str(), *i, *h));
             }
             k += ids.len();
+        }
+        out
+    }
+
+    /// The object's outward normal near `q` and its change along `q` (central differences of
+    /// the distance gradient over `OPPOSITION_STEP_M`: a tessellated surface's normal is
+    /// piecewise constant, the step spans a few triangles).
+    fn normal_change(&self, q: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+        let h = OPPOSITION_STEP_M;
+        let mut d = nalgebra::Matrix3::zeros();
+        for k in 0..3 {
+            let mut e = Vector3::zeros();
+            e[k] = h;
+            let a = self.object.query(&(q + e)).gradient;
+            let b = self.object.query(&(q - e)).gradient;
+            d.set_column(k, &((a - b) / (2.0 * h)));
+        }
+        d
+    }
+
+    /// Opposition of a precision grasp: `s = n_thumb + mean n_finger` over the attracted
+    /// fingers (not the palm: a power grasp wraps, its thumb need not oppose the fingertips),
+    /// with the residual `w (1 − s₀/|s|) s` where `|s| > s₀ = 2 sin(tolerance / 2)`.
+    fn opposition_rows(
+        &self,
+        ne: &mut Normal,
+        cols: &mut Vec<(usize, f64)>,
+        hits: &[(&str, usize, crate::metrics::SdfHit)],
+        pj: &DMatrix<f64>,
+        with_jac: bool,
+    ) {
+        let cfg = self.cfg;
+        if cfg.opposition_weight == 0.0 || hits.iter().any(|h| h.0 == "palm") {
+            return;
+        }
+        let Some(thumb) = hits.iter().find(|h| h.0 == "thumb") else { return };
+        let fingers: Vec<_> = hits.iter().filter(|h| h.0 != "thumb").collect();
+        if fingers.is_empty() {
+            return;
+        }
+        let s0 = 2.0 * (0.5 * cfg.opposition_tolerance_rad).sin();
+        let mut s = thumb.2.gradient;
+        let m = fingers.len() as f64;
+        for f in &fingers {
+            s += f.2.gradient / m;
+        }
+        let norm = s.norm();
+        if norm <= s0 {
+            return;
+        }
+        let scale = cfg.opposition_weight * (1.0 - s0 / norm);
+        // Per contact: its weight in `s`, its vertex and the normal's change along it.
+        let mut parts = Vec::with_capacity(1 + fingers.len());
+        if with_jac && pj.nrows() > 0 {
+            for (w, h) in std::iter::once((1.0, thumb)).chain(fingers.iter().map(|f| (1.0 / m, *f))) {
+                let q = h.2.closest + h.2.gradient * h.2.distance;
+                let d = self.normal_change(&q);
+                parts.push((w, h.1, d));
+            }
+        }
+        for axis in 0..3 {
+            cols.clear();
+            for (w, i, d) in &parts {
+                for c in 0..pj.ncols() {
+                    if !self.free(3 + c) {
+                        continue;
+                    }
+                    let v: f64 = (0..3).map(|k| d[(axis, k)] * pj[(3 * i + k, c)]).sum();
+                    if v != 0.0 {
+                        cols.push((3 + c, scale * w * v));
+                    }
+                }
+            }
+            ne.row(scale * s[axis], cols);
         }
     }
 
@@ -347,6 +444,20 @@ impl<'a> Problem<'a> {
             }
         }
         drop(known);
+        // The attracted pads' vertices may press in down to the squeeze band's floor.
+        let squeezed: Vec<u32> = if cfg.squeeze_max_m > 0.0 && !pen.is_empty() {
+            let pads = self.model.fingerpads();
+            let mut v: Vec<u32> = self.attracted.iter().filter_map(|(n, _, _)| pads.get(n)).flatten().copied().collect();
+            v.sort_unstable();
+            v
+        } else {
+            Vec::new()
+        };
+        pen.retain_mut(|(i, h)| {
+            let floor = if squeezed.binary_search(&self.candidates[*i]).is_ok() { -cfg.squeeze_max_m } else { 0.0 };
+            h.distance -= floor;
+            h.distance < 0.0
+        });
         if !pen.is_empty() {
             let ids: Vec<u32> = pen.iter().map(|(i, _)| self.candidates[*i]).collect();
             let jv = if hand_jac { self.model.vertices_jacobian(pose, &ids).1 } else { DMatrix::zeros(0, 0) };

@@ -101,10 +101,24 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AlignError> {
 /// `umetrack:…`); writes `out/summary.json` when given. Returns the report.
 pub fn align_files(path: &Path, src: &ObjectSource, model: &str, cfg: &Config, out: Option<&Path>) -> Result<AlignReport, AlignError> {
     let loaded = load_episode(path)?;
+    let grasps = grasps(src, &loaded, path, cfg)?;
+    align_loaded(&loaded, grasps, model, cfg, out)
+}
+
+/// Align `grasps` of an episode already loaded (the caller chose them: `hoiprior_jobs` picks
+/// the episode's own objects at the detected transitions); writes `out/summary.json` when
+/// given. Returns the report.
+pub fn align_loaded(
+    loaded: &hoiprior_datasets::LoadedEpisode,
+    grasps: Vec<GraspObject>,
+    model: &str,
+    cfg: &Config,
+    out: Option<&Path>,
+) -> Result<AlignReport, AlignError> {
     let spec = ModelSpec::parse(model).map_err(|e| AlignError::Config(e.to_string()))?;
     let load = |s| spec.load(s).map_err(|e| AlignError::Config(e.to_string()));
     let (left, right) = (load(Side::Left)?, load(Side::Right)?);
-    let mut input = Input { episode: &loaded.episode, left: &left, right: &right, grasps: grasps(src, &loaded, path, cfg)? };
+    let mut input = Input { episode: &loaded.episode, left: &left, right: &right, grasps };
     let key = Align::run_key(cfg, &input);
     let output = Align::run(cfg, &mut input, &mut Collect::default())?;
     let report = output.report(&loaded.episode, cfg, right.name(), key);

@@ -163,7 +163,7 @@ fn every_frame_in_contact_is_found_from_the_episodes_own_object_poses() {
 }
 
 #[test]
-fn an_exact_grasp_stays_where_it_is_with_the_contact_band() {
+fn with_the_squeeze_off_an_exact_grasp_stays_where_it_is_with_the_contact_band() {
     // The true hand on the true object (seed 3: cans, a box, a bottle; no tracking noise): the
     // synthetic grasps rest their pads 1 mm off the surface. Pulled onto the surface (band 0)
     // the object moves about 2 mm along the constrained directions; with the 2 mm band, less.
@@ -177,7 +177,8 @@ fn an_exact_grasp_stays_where_it_is_with_the_contact_band() {
         let pose = iso_from_pose(&t.object_poses[&t.target][frame]);
         let mesh = kind(&ep).mesh();
         for (band, sum) in [(0.002, &mut with_band), (0.0, &mut without)] {
-            let cfg = Config { contact_band_m: band, ..Config::default() };
+            // The band outside applies with the squeeze off.
+            let cfg = Config { contact_band_m: band, squeeze_min_m: 0.0, squeeze_max_m: 0.0, ..Config::default() };
             let (_, constrained, k, _) =
                 evaluate(&cfg, hand, &truth, &truth, &mesh, &pose, &t.contact_fingerpads, Vector3::zeros()).unwrap();
             assert!(k > 0, "{}: the true contacts constrain a direction", t.id);
@@ -220,4 +221,92 @@ fn a_grasp_that_holds_as_given_is_polished_not_slid() {
     // Searched instead, the same grasp slides along the handle (what the polish prevents):
     // measured 27 mm, penetration 0.24 cm, 1.0 cm³ (polished: 0.02 cm, 0 cm³).
     assert!(along(&searched.offset).abs() > 0.015, "searched {:?}", searched.offset);
+}
+
+/// Per attracted fingerpad of `r`, the signed distance (m) of its deepest vertex and the
+/// object's outward normal there.
+fn pad_contacts(r: &hoiprior_align::GraspResult, object: &hoiprior_core::metrics::Solid) -> Vec<(String, f64, Vector3<f64>)> {
+    use hoiprior_core::hand::HandModel;
+    let hand = open_hand_cached(Side::Right);
+    let verts = hand.vertices(&r.pose);
+    r.attracted
+        .iter()
+        .map(|name| {
+            let h = hand.fingerpads()[name]
+                .iter()
+                .map(|&i| object.query(&(verts[i as usize] - r.offset)))
+                .min_by(|a, b| a.distance.total_cmp(&b.distance))
+                .unwrap();
+            (name.clone(), h.distance, h.gradient)
+        })
+        .collect()
+}
+
+/// The angle (rad) between the thumb's normal and the other pads' mean normal reversed.
+fn opposition_angle(pads: &[(String, f64, Vector3<f64>)]) -> Option<f64> {
+    let thumb = pads.iter().find(|p| p.0 == "thumb")?;
+    let others: Vec<_> = pads.iter().filter(|p| p.0 != "thumb").collect();
+    if others.is_empty() || pads.iter().any(|p| p.0 == "palm") {
+        return None;
+    }
+    let mean: Vector3<f64> = others.iter().map(|p| p.2).sum::<Vector3<f64>>() / others.len() as f64;
+    Some(thumb.2.angle(&(-mean)))
+}
+
+#[test]
+fn the_pressing_pads_are_squeezed_into_the_band_and_nothing_else_goes_deeper() {
+    let cfg = std::env::var("TMPCFG").map(|t| hoiprior_align::config_from_json(&t).unwrap()).unwrap_or_default();
+    let hand = open_hand_cached(Side::Right);
+    let (mut in_band, mut pads, mut off_in_band) = (0, 0, 0);
+    for i in 0..6 {
+        let ep = episode(11, i);
+        let (_, ik, truth, mesh, pose) = grasp(&ep);
+        let shift = perturbation(i as u64, 0.03);
+        let moved = hoiprior_core::metrics::Solid::new(&mesh, nalgebra::Translation3::from(shift) * pose).unwrap();
+        let (r, ..) = evaluate(&cfg, hand, &ik, &truth, &mesh, &pose, &ep.truth.contact_fingerpads, shift).unwrap();
+        for (_, d, _) in pad_contacts(&r, &moved) {
+            eprintln!("pad {:.2} mm", d * 1e3);
+            pads += 1;
+            // The band with a quarter millimetre of solver tolerance.
+            in_band += usize::from((-cfg.squeeze_max_m - 2.5e-4..=-cfg.squeeze_min_m + 2.5e-4).contains(&d));
+        }
+        // Penetration is the squeeze's and no deeper (the band's floor plus a millimetre).
+        assert!(r.after.penetration_depth_m <= cfg.squeeze_max_m + 0.001, "{}: penetration {}", ep.truth.id, r.after.penetration_depth_m);
+        let off = Config { squeeze_min_m: 0.0, squeeze_max_m: 0.0, ..cfg.clone() };
+        let (r, ..) = evaluate(&off, hand, &ik, &truth, &mesh, &pose, &ep.truth.contact_fingerpads, shift).unwrap();
+        off_in_band += pad_contacts(&r, &moved).iter().filter(|p| p.1 <= -cfg.squeeze_min_m).count();
+    }
+    assert!(in_band * 10 >= pads * 8, "{in_band} of {pads} attracted pads pressed 1–3 mm in");
+    assert!(off_in_band * 3 < pads, "without the squeeze {off_in_band} of {pads} pads press in: the test does not tell");
+}
+
+#[test]
+fn the_opposition_term_turns_the_thumb_against_the_fingers() {
+    let hand = open_hand_cached(Side::Right);
+    let on = Config::default();
+    let off = Config { opposition_weight: 0.0, ..Config::default() };
+    let (mut with, mut without, mut n) = (0.0, 0.0, 0);
+    for i in 0..40 {
+        let ep = episode(11, i);
+        let (_, ik, truth, mesh, pose) = grasp(&ep);
+        let shift = perturbation(i as u64, 0.03);
+        let moved = hoiprior_core::metrics::Solid::new(&mesh, nalgebra::Translation3::from(shift) * pose).unwrap();
+        let (a, ..) = evaluate(&off, hand, &ik, &truth, &mesh, &pose, &ep.truth.contact_fingerpads, shift).unwrap();
+        let Some(angle_off) = opposition_angle(&pad_contacts(&a, &moved)) else { continue };
+        let (b, ..) = evaluate(&on, hand, &ik, &truth, &mesh, &pose, &ep.truth.contact_fingerpads, shift).unwrap();
+        let Some(angle_on) = opposition_angle(&pad_contacts(&b, &moved)) else { continue };
+        if angle_off <= on.opposition_tolerance_rad {
+            continue;
+        }
+        with += angle_on;
+        without += angle_off;
+        n += 1;
+    }
+    eprintln!(
+        "{n} precision grasps beyond the tolerance: opposition {:.1}° with the term, {:.1}° without",
+        (with / n as f64).to_degrees(),
+        (without / n as f64).to_degrees()
+    );
+    assert!(n >= 3, "only {n} precision grasps beyond the tolerance");
+    assert!(with < 0.85 * without, "opposition {with} rad with the term against {without} without ({n} grasps)");
 }
