@@ -27,6 +27,7 @@ pub mod frames;
 pub mod hand;
 pub mod mesh;
 pub mod metrics;
+pub mod quality;
 pub mod rng;
 pub mod sdf;
 pub mod sim;

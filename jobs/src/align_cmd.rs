@@ -81,9 +81,51 @@ impl Render for AlignReport {
                 }
             );
         }
+        if let Some(c) = &r.checks {
+            println!(
+                "holds? ε under μ = {} ({} cone edges); GraspTTA: μ {}, {} steps; strict: μ {}, {} steps per gravity direction (±x ±y ±z); {} kg, threshold {} cm",
+                c.epsilon_friction,
+                c.epsilon_cone_edges,
+                c.grasptta_friction,
+                c.grasptta_steps,
+                c.strict_friction,
+                c.strict_steps,
+                c.object_mass_kg,
+                100.0 * c.threshold_m
+            );
+            println!("hand  frame object           ε before→after      GraspTTA before→after        strict before→after");
+            for g in &r.grasps {
+                let (Some(b), Some(a)) = (&g.check_before, &g.check_after) else { continue };
+                println!(
+                    "{:5} {:5} {:16} {:6.3} → {:6.3}    {} → {}    {} → {}{}",
+                    g.hand.as_str(),
+                    g.frame,
+                    g.object,
+                    b.epsilon,
+                    a.epsilon,
+                    verdict(b.grasptta_holds, b.grasptta_displacement_cm),
+                    verdict(a.grasptta_holds, a.grasptta_displacement_cm),
+                    strict_verdict(b),
+                    strict_verdict(a),
+                    if a.holds() { "" } else { "  (does not hold)" }
+                );
+            }
+        }
         for w in &r.warnings {
             println!("warning [{}]: {}", w.code, w.message);
         }
+    }
+}
+
+/// `holds (0.4 cm)` or `falls (5.1 cm)`.
+fn verdict(holds: bool, displacement_cm: f64) -> String {
+    format!("{} ({:4.1} cm)", if holds { "holds" } else { "falls" }, displacement_cm)
+}
+
+fn strict_verdict(c: &hoiprior_schemas::align::GraspCheck) -> String {
+    match (c.strict_holds, c.strict_max_displacement_cm) {
+        (Some(h), Some(d)) => verdict(h, d),
+        _ => "not run".into(),
     }
 }
 
@@ -132,6 +174,19 @@ impl Render for AlignEval {
             e.polished,
             e.ms_per_grasp
         );
+        if e.checked > 0 {
+            println!(
+                "hold (of {} checked): GraspTTA {:.1}% → {:.1}%, strict {:.1}% → {:.1}%; ε {:.4} → {:.4}; constrained offset error median {:.2} mm",
+                e.checked,
+                100.0 * e.before_held_grasptta,
+                100.0 * e.after_held_grasptta,
+                100.0 * e.before_held_strict,
+                100.0 * e.after_held_strict,
+                e.before_epsilon,
+                e.after_epsilon,
+                e.offset_error_constrained_median_mm
+            );
+        }
         for err in &e.errors {
             println!("error: {err}");
         }

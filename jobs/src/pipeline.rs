@@ -281,7 +281,7 @@ pub fn align_grasps(
     hands: &Hands,
     reporter: &mut dyn Reporter,
 ) -> Result<(hoiprior_align::Output, String), PipelineError> {
-    let mut input = hoiprior_align::Input { episode: &loaded.episode, left: &hands.left, right: &hands.right, grasps };
+    let mut input = hoiprior_align::Input::skinned(&loaded.episode, &hands.left, &hands.right, grasps);
     let acfg = align_config_for(&s.align, objects, loaded.episode.meta.source);
     let key = hoiprior_align::Align::run_key(&acfg, &input);
     let aligned =
@@ -472,7 +472,7 @@ pub fn propagate_truth(
     let g = hoiprior_align::episode_grasp(ep, &meshes, Side::Right, frame, s.align.max_contact_distance_m)
         .ok_or_else(|| bad(format!("no object near the right hand at the true transition {frame}")))?;
     let (left, right) = s.hand_models(path)?;
-    let mut input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
+    let mut input = hoiprior_align::Input::skinned(ep, &left, &right, vec![g]);
     let aligned =
         hoiprior_align::Align::run(&align_config_for(&s.align, &Objects::Episode, ep.meta.source), &mut input, &mut Collect::default())
             .map_err(|source| PipelineError::Align { path: path.into(), source })?;

@@ -73,6 +73,64 @@ pub struct AlignedGrasp {
     /// Whether alignment was possible (false: the hand is too far from the object to touch
     /// it; reported, the grasp left as it was).
     pub aligned: bool,
+    /// Whether the grasp holds, before (the IK fit on the object as given) and after
+    /// alignment: its force-closure measure and both simulation verdicts (absent when the
+    /// config turns the checks off, and in reports before align 1.3.0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check_before: Option<GraspCheck>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check_after: Option<GraspCheck>,
+}
+
+/// Whether one grasp holds (the protocols are stated in [`CheckSettings`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct GraspCheck {
+    /// Ferrari–Canny ε of the contact wrenches (unit normal forces, torques over the object's
+    /// torque length; 0: no force closure).
+    pub epsilon: f64,
+    /// Contacts ε was computed from (per hand part and cell, the deepest vertex in the band).
+    pub contacts: usize,
+    /// Deepest hand vertex inside the object (cm): the squeeze of a pressing pad.
+    pub penetration_depth_cm: f64,
+    /// The GraspTTA protocol (the row compared with papers): whether the object stays within
+    /// the threshold, and its displacement (cm).
+    pub grasptta_holds: bool,
+    pub grasptta_displacement_cm: f64,
+    /// The strict protocol (gravity along six directions, each held ≥ 1 s): whether the object
+    /// stays within the threshold in all of them, and the largest displacement (cm). Absent
+    /// when the config leaves it out (it costs about 40 GraspTTA simulations).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strict_holds: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strict_max_displacement_cm: Option<f64>,
+}
+
+impl GraspCheck {
+    /// Holds under the strict protocol where it was run, else under GraspTTA's.
+    pub fn holds(&self) -> bool {
+        self.strict_holds.unwrap_or(self.grasptta_holds)
+    }
+}
+
+/// The protocols of [`GraspCheck`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CheckSettings {
+    /// Friction coefficient of the cone ε is computed under, and its edges.
+    pub epsilon_friction: f64,
+    pub epsilon_cone_edges: usize,
+    /// A hand vertex within this of the surface (or inside) is a contact (m).
+    pub contact_band_m: f64,
+    /// GraspTTA protocol: friction, steps of `timestep_s`, gravity −z.
+    pub grasptta_friction: f64,
+    pub grasptta_steps: usize,
+    /// Strict protocol: friction, steps per direction (six directions).
+    pub strict_friction: f64,
+    pub strict_steps: usize,
+    pub timestep_s: f64,
+    /// Object mass (kg) and success threshold on the centre of mass's displacement (m), both
+    /// protocols.
+    pub object_mass_kg: f64,
+    pub threshold_m: f64,
 }
 
 /// `summary.json` of `hoi align`.
@@ -86,6 +144,9 @@ pub struct AlignReport {
     /// Contact threshold (m) and voxel pitch (m) of the metrics.
     pub contact_threshold_m: f64,
     pub voxel_pitch_m: f64,
+    /// The protocols of the grasps' checks (absent when the checks are off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checks: Option<CheckSettings>,
     pub grasps: Vec<AlignedGrasp>,
     pub warnings: Vec<StageWarning>,
 }

@@ -11,6 +11,7 @@
 //! aligned: reported, not forced. The full solve ([`solve`]) starts from a few deterministic
 //! offsets and keeps the lowest cost.
 
+pub mod check;
 pub mod solve;
 
 use crate::hand::ik::IkTargets;
@@ -132,6 +133,9 @@ pub struct Config {
     /// Misalignment of the opposing normals (rad, the angle between the thumb's normal and the
     /// fingers' mean normal reversed) the opposition term leaves free.
     pub opposition_tolerance_rad: f64,
+    /// The grasp checks stage `align` reports before and after alignment (ε, both
+    /// simulation protocols); they do not change the solve.
+    pub check: check::CheckConfig,
 }
 
 impl Default for Config {
@@ -168,6 +172,7 @@ impl Default for Config {
             squeeze_max_m: 0.003,
             opposition_weight: 0.005,
             opposition_tolerance_rad: 0.35,
+            check: check::CheckConfig::default(),
         }
     }
 }
@@ -221,6 +226,7 @@ impl Config {
                 return Err(ContactError::Config(format!("{name} must be zero or positive, got {v}")));
             }
         }
+        self.check.quality.validate().map_err(|e| ContactError::Config(format!("check.quality: {e}")))?;
         if self.max_iterations == 0 || self.restarts == 0 {
             return Err(ContactError::Config("max_iterations and restarts must be at least 1".into()));
         }
@@ -261,6 +267,12 @@ pub struct GraspResult {
     pub solve_seconds: f64,
     /// Where that time went.
     pub timing: SolveTiming,
+    /// Whether the grasp holds before and after alignment ([`check::check_grasp`]; filled in
+    /// by stage `align` when [`Config::check`] asks).
+    #[serde(default)]
+    pub check_before: Option<hoiprior_schemas::align::GraspCheck>,
+    #[serde(default)]
+    pub check_after: Option<hoiprior_schemas::align::GraspCheck>,
 }
 
 /// The parts of [`GraspResult::solve_seconds`] (s): the problem's set-up (posing the hand,
@@ -652,6 +664,8 @@ pub fn align_grasp(
             polished: holds,
             solve_seconds: started.elapsed().as_secs_f64() - metric_seconds,
             timing,
+            check_before: None,
+            check_after: None,
         });
     }
     chosen.sort_by(|a, b| a.0.cmp(&b.0));
@@ -700,6 +714,8 @@ pub fn align_grasp(
         polished: holds,
         solve_seconds,
         timing,
+        check_before: None,
+        check_after: None,
     })
 }
 

@@ -3,6 +3,8 @@
 use super::{Context, Result, bail, truth_pairs};
 use hoiprior_align::Config;
 use hoiprior_align::eval::{EvalRow, evaluate, perturbation};
+use hoiprior_core::contact::check::CheckObject;
+use hoiprior_schemas::align::GraspCheck;
 use hoiprior_core::frames::iso_from_pose;
 use hoiprior_core::hand::ik::{IkConfig, fit};
 use hoiprior_core::rng::Lcg;
@@ -38,6 +40,17 @@ pub struct AlignEval {
     pub constrained_grasps: usize,
     pub offset_error_full_mm: f64,
     pub offset_error_constrained_p90_mm: f64,
+    pub offset_error_constrained_median_mm: f64,
+    /// Grasps checked ([`hoiprior_align::Config::check`]; 0 with the checks off), the shares
+    /// that hold under the GraspTTA and the strict protocol before and after alignment, and
+    /// the mean ε before and after.
+    pub checked: usize,
+    pub before_held_grasptta: f64,
+    pub after_held_grasptta: f64,
+    pub before_held_strict: f64,
+    pub after_held_strict: f64,
+    pub before_epsilon: f64,
+    pub after_epsilon: f64,
     pub mean_perturbation_mm: f64,
     /// Grasps that still held as given and were polished without the offset search.
     pub polished: usize,
@@ -61,6 +74,8 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
         bail!("{}: no episodes with ground truth (make some with `hoi synth`)", dir.display());
     }
     let hand = hoiprior_core::hand::open::open_hand_cached(Side::Right);
+    let parts = hoiprior_core::sim::skinned_parts(hand);
+    let mut objects: std::collections::BTreeMap<String, CheckObject> = std::collections::BTreeMap::new();
     let (mut rows, mut errors) = (Vec::new(), Vec::new());
     let (mut before_hit, mut after_hit, mut total) = (0usize, 0usize, 0usize);
     for (i, (ep_path, truth_path)) in pairs.iter().enumerate() {
@@ -85,7 +100,16 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
             let object = t.target_object().with_context(|| format!("unknown target {}", t.target))?;
             let pose = iso_from_pose(t.object_poses.get(&t.target).and_then(|p| p.get(frame)).context("truth has no object pose")?);
             let shift = perturbation(seed.wrapping_add(i as u64), max_offset_m);
-            let (r, constrained, k, secs) = evaluate(cfg, hand, &start, &true_pose, &object.mesh(), &pose, &t.contact_fingerpads, shift)?;
+            let mesh = object.mesh();
+            let (mut r, constrained, k, secs) = evaluate(cfg, hand, &start, &true_pose, &mesh, &pose, &t.contact_fingerpads, shift)?;
+            if cfg.check.enabled {
+                let kind = object.kind.name().to_string();
+                if !objects.contains_key(&kind) {
+                    objects.insert(kind.clone(), CheckObject::new(&mesh)?);
+                }
+                let given = nalgebra::Translation3::from(shift) * pose;
+                hoiprior_align::check_result(cfg, hand, &parts, &mut r, &objects[&kind], &given, None)?;
+            }
             let hit = |m: &hoiprior_core::metrics::HandObjectMetrics| {
                 t.contact_fingerpads.iter().filter(|c| m.fingerpads_in_contact.contains(c)).count()
             };
@@ -109,6 +133,8 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
                 iterations: r.iterations,
                 aligned: r.aligned,
                 seconds: secs,
+                check_before: r.check_before.clone(),
+                check_after: r.check_after.clone(),
             };
             Ok((row, hit(&r.before), hit(&r.after), t.contact_fingerpads.len()))
         })();
@@ -126,6 +152,17 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
     let mean = |f: &dyn Fn(&EvalRow) -> f64| rows.iter().map(f).sum::<f64>() / n;
     let mut cons: Vec<f64> = rows.iter().filter(|r| r.constrained_directions > 0).map(|r| r.constrained_offset_error_m).collect();
     cons.sort_by(f64::total_cmp);
+    let checks: Vec<(&GraspCheck, &GraspCheck)> =
+        rows.iter().filter_map(|r| Some((r.check_before.as_ref()?, r.check_after.as_ref()?))).collect();
+    let m = checks.len().max(1) as f64;
+    let share = |f: &dyn Fn(&(&GraspCheck, &GraspCheck)) -> bool| checks.iter().filter(|c| f(c)).count() as f64 / m;
+    let median = if cons.is_empty() {
+        f64::NAN
+    } else if cons.len() % 2 == 1 {
+        cons[cons.len() / 2]
+    } else {
+        0.5 * (cons[cons.len() / 2 - 1] + cons[cons.len() / 2])
+    };
     Ok(AlignEval {
         grasps: rows.len(),
         max_offset_m,
@@ -145,6 +182,14 @@ pub fn eval(dir: &Path, cfg: &Config, max_offset_m: f64, pose_noise_rad: f64, se
         constrained_grasps: cons.len(),
         offset_error_full_mm: 1e3 * mean(&|r| r.offset_error_m),
         offset_error_constrained_p90_mm: 1e3 * cons.get((cons.len() * 9) / 10).copied().unwrap_or(f64::NAN),
+        offset_error_constrained_median_mm: 1e3 * median,
+        checked: checks.len(),
+        before_held_grasptta: share(&|c| c.0.grasptta_holds),
+        after_held_grasptta: share(&|c| c.1.grasptta_holds),
+        before_held_strict: share(&|c| c.0.strict_holds == Some(true)),
+        after_held_strict: share(&|c| c.1.strict_holds == Some(true)),
+        before_epsilon: checks.iter().map(|c| c.0.epsilon).sum::<f64>() / m,
+        after_epsilon: checks.iter().map(|c| c.1.epsilon).sum::<f64>() / m,
         mean_perturbation_mm: 1e3 * mean(&|r| Vector3::from(r.perturbation_m).norm()),
         polished: rows.iter().filter(|r| r.polished).count(),
         ms_per_grasp: 1e3 * mean(&|r| r.seconds),

@@ -44,6 +44,9 @@ pub struct EvalRow {
     pub iterations: usize,
     pub aligned: bool,
     pub seconds: f64,
+    /// Whether the grasp holds before and after (when the config's checks are on).
+    pub check_before: Option<hoiprior_schemas::align::GraspCheck>,
+    pub check_after: Option<hoiprior_schemas::align::GraspCheck>,
 }
 
 /// A seeded perturbation: uniform direction, length uniform in `[0.3, 1] × max_m`.

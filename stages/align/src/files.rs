@@ -118,7 +118,7 @@ pub fn align_loaded(
     let spec = ModelSpec::parse(model).map_err(|e| AlignError::Config(e.to_string()))?;
     let load = |s| spec.load(s).map_err(|e| AlignError::Config(e.to_string()));
     let (left, right) = (load(Side::Left)?, load(Side::Right)?);
-    let mut input = Input { episode: &loaded.episode, left: &left, right: &right, grasps };
+    let mut input = Input::skinned(&loaded.episode, &left, &right, grasps);
     let key = Align::run_key(cfg, &input);
     let output = Align::run(cfg, &mut input, &mut Collect::default())?;
     let report = output.report(&loaded.episode, cfg, right.name(), key);

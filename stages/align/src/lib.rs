@@ -21,6 +21,7 @@
 pub mod eval;
 pub mod files;
 
+use hoiprior_core::contact::check::{CheckObject, check_grasp};
 use hoiprior_core::contact::{ContactError, align_grasp, grasp_targets, hold_frames};
 use hoiprior_core::frames::pose_from_iso;
 use hoiprior_core::hand::HandModel;
@@ -41,7 +42,7 @@ pub use hoiprior_core::contact::{Config, GraspResult, SolveTiming, grasp_metrics
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "align";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.2.0";
+pub const VERSION: &str = "1.3.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
@@ -80,6 +81,24 @@ pub fn aligned_grasp(g: &GraspObject, r: &GraspResult) -> hoiprior_datasets::pri
         pose: r.pose.clone(),
         attracted: r.attracted.clone(),
     }
+}
+
+/// The grasp checks of `r` ([`hoiprior_core::contact::check`]): before, the IK fit on the
+/// object as given (moved by `fixed`, the offset the other hand decided, if any); after, the
+/// aligned pose on the moved object.
+pub fn check_result(
+    cfg: &Config,
+    model: &dyn HandModel,
+    parts: &[u32],
+    r: &mut GraspResult,
+    object: &CheckObject,
+    world_from_object: &Isometry3<f64>,
+    fixed: Option<Vector3<f64>>,
+) -> Result<(), hoiprior_core::CoreError> {
+    let t0 = fixed.unwrap_or_else(Vector3::zeros);
+    r.check_before = Some(check_grasp(&cfg.check, model, parts, &r.ik_pose, object, world_from_object, &t0)?);
+    r.check_after = if r.aligned { Some(check_grasp(&cfg.check, model, parts, &r.pose, object, world_from_object, &r.offset)?) } else { r.check_before.clone() };
+    Ok(())
 }
 
 /// Parse a JSON config (unknown fields are refused).
@@ -121,6 +140,24 @@ pub struct Input<'a> {
     pub left: &'a dyn HandModel,
     pub right: &'a dyn HandModel,
     pub grasps: Vec<GraspObject>,
+    /// The hand part of each vertex of the left and right models
+    /// (`hoiprior_core::sim::skinned_parts`), for the grasp checks: contacts and simulation
+    /// pieces never span two parts. Empty: grouped by cell only.
+    pub left_parts: Vec<u32>,
+    pub right_parts: Vec<u32>,
+}
+
+impl<'a> Input<'a> {
+    /// The input for two skinned hands, their parts from their skinning weights.
+    pub fn skinned(
+        episode: &'a Episode,
+        left: &'a hoiprior_core::hand::SkinnedHand,
+        right: &'a hoiprior_core::hand::SkinnedHand,
+        grasps: Vec<GraspObject>,
+    ) -> Self {
+        use hoiprior_core::sim::skinned_parts;
+        Input { episode, left, right, grasps, left_parts: skinned_parts(left), right_parts: skinned_parts(right) }
+    }
 }
 
 /// Stage output.
@@ -218,11 +255,12 @@ fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<O
     let mut order: Vec<usize> = (0..input.grasps.len()).collect();
     order.sort_by_key(|&i| (input.grasps[i].frame, input.grasps[i].uid.clone(), input.grasps[i].hand));
     let mut decided: BTreeMap<(usize, String), Vector3<f64>> = BTreeMap::new();
+    let mut checked: BTreeMap<String, CheckObject> = BTreeMap::new();
     for i in order {
         let g = &input.grasps[i];
-        let model = match g.hand {
-            Side::Left => input.left,
-            Side::Right => input.right,
+        let (model, parts) = match g.hand {
+            Side::Left => (input.left, &input.left_parts),
+            Side::Right => (input.right, &input.right_parts),
         };
         let Some((t, ik_frames)) = grasp_targets(cfg, ep, g.hand, g.frame) else {
             return Err(AlignError::Episode {
@@ -260,6 +298,18 @@ fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<O
             e => e,
         })?;
         r.ik_frames = ik_frames;
+        if cfg.check.enabled {
+            let cached = match checked.entry(g.uid.clone()) {
+                std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::btree_map::Entry::Vacant(e) => e.insert(
+                    CheckObject::new(&g.mesh).map_err(|e| ContactError::Object { uid: g.uid.clone(), reason: e.to_string() })?,
+                ),
+            };
+            check_result(cfg, model, parts, &mut r, cached, &g.world_from_object, fixed).map_err(|e| ContactError::Object {
+                uid: g.uid.clone(),
+                reason: format!("grasp check of the {} hand at frame {}: {e}", g.hand.as_str(), g.frame),
+            })?;
+        }
         if fixed.is_some() {
             warnings.push(WARN.make(
                 Severity::Info,
@@ -319,6 +369,7 @@ impl Output {
             hand_model: hand_model.to_string(),
             contact_threshold_m: cfg.metrics.contact_threshold_m,
             voxel_pitch_m: cfg.metrics.voxel_pitch_m,
+            checks: cfg.check.enabled.then(|| cfg.check.settings()),
             grasps: self
                 .grasps
                 .iter()
@@ -348,6 +399,8 @@ impl Output {
                         aligned: r.aligned,
                         ik_frames: r.ik_frames,
                         polished: r.polished,
+                        check_before: r.check_before.clone(),
+                        check_after: r.check_after.clone(),
                     }
                 })
                 .collect(),

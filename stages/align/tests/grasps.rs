@@ -7,7 +7,7 @@ use hoiprior_core::stage::{Reporter, Stage};
 
 /// The stage through its contract.
 fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<Output, AlignError> {
-    let mut input = Input { episode: input.episode, left: input.left, right: input.right, grasps: input.grasps.clone() };
+    let mut input = Input { grasps: input.grasps.clone(), left_parts: input.left_parts.clone(), right_parts: input.right_parts.clone(), ..*input };
     Align::run(cfg, &mut input, reporter)
 }
 use hoiprior_core::frames::iso_from_pose;
@@ -68,12 +68,7 @@ fn a_hand_far_from_the_object_is_reported_not_forced() {
     let ep = episode(11, 0);
     let (frame, _, _, mesh, pose) = grasp(&ep);
     let far = Isometry3::translation(0.3, 0.0, 0.0) * pose;
-    let input = Input {
-        episode: &ep.loaded.episode,
-        left: open_hand_cached(Side::Left),
-        right: open_hand_cached(Side::Right),
-        grasps: vec![GraspObject { hand: Side::Right, frame, uid: "far".into(), mesh, world_from_object: far }],
-    };
+    let input = Input::skinned(&ep.loaded.episode, open_hand_cached(Side::Left), open_hand_cached(Side::Right), vec![GraspObject { hand: Side::Right, frame, uid: "far".into(), mesh, world_from_object: far }]);
     let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
     let (_, r) = &out.grasps[0];
     assert!(!r.aligned);
@@ -89,12 +84,7 @@ fn an_open_object_mesh_is_aligned_with_a_warning() {
     let n = mesh.triangles.len();
     mesh.triangles = mesh.triangles.into_iter().enumerate().filter(|(i, _)| i % 50 != 7).map(|(_, t)| t).collect();
     assert!(mesh.triangles.len() < n && !mesh.is_watertight());
-    let input = Input {
-        episode: &ep.loaded.episode,
-        left: open_hand_cached(Side::Left),
-        right: open_hand_cached(Side::Right),
-        grasps: vec![GraspObject { hand: Side::Right, frame, uid: "holey".into(), mesh, world_from_object: pose }],
-    };
+    let input = Input::skinned(&ep.loaded.episode, open_hand_cached(Side::Left), open_hand_cached(Side::Right), vec![GraspObject { hand: Side::Right, frame, uid: "holey".into(), mesh, world_from_object: pose }]);
     let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
     assert!(out.warnings.iter().any(|w| w.code == "object_not_watertight"));
     let (_, r) = &out.grasps[0];
@@ -122,12 +112,7 @@ fn both_hands_on_one_object_share_the_offset() {
     let ep = episode(11, 3);
     let (frame, _, _, mesh, pose) = grasp(&ep);
     let g = |hand| GraspObject { hand, frame, uid: "shared".into(), mesh: mesh.clone(), world_from_object: pose };
-    let input = Input {
-        episode: &ep.loaded.episode,
-        left: open_hand_cached(Side::Left),
-        right: open_hand_cached(Side::Right),
-        grasps: vec![g(Side::Right), g(Side::Left)],
-    };
+    let input = Input::skinned(&ep.loaded.episode, open_hand_cached(Side::Left), open_hand_cached(Side::Right), vec![g(Side::Right), g(Side::Left)]);
     let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
     assert_eq!(out.grasps.len(), 2);
     // The left hand is far (a distractor) in the synthetic scene: reported, and the offset is
@@ -152,12 +137,7 @@ fn every_frame_in_contact_is_found_from_the_episodes_own_object_poses() {
     assert!(right.contains(&transition) && right.contains(&((transition + release) / 2)), "{right:?}");
     assert!(!right.contains(&2), "{right:?}");
     // They align like single grasps.
-    let input = Input {
-        episode: &ep.loaded.episode,
-        left: open_hand_cached(Side::Left),
-        right: open_hand_cached(Side::Right),
-        grasps: grasps.into_iter().filter(|g| g.frame == transition || g.frame == transition + 10).collect(),
-    };
+    let input = Input::skinned(&ep.loaded.episode, open_hand_cached(Side::Left), open_hand_cached(Side::Right), grasps.into_iter().filter(|g| g.frame == transition || g.frame == transition + 10).collect());
     let out = run(&Config::default(), &input, &mut Collect::default()).unwrap();
     assert!(out.grasps.iter().filter(|g| g.0.hand == Side::Right).all(|g| g.1.aligned && g.1.after.penetration_depth_m < 0.004));
 }
