@@ -509,3 +509,7 @@ pub fn propagate_truth(
     score.true_approach_penetration_cm = 100.0 * deepest;
     Ok((score, hoiprior_propagate::report(&out, ep, &cfg, key)))
 }
+
+#[cfg(test)]
+#[path = "pipeline_window_tests.rs"]
+mod window_tests;
