@@ -17,7 +17,8 @@
 //!   closure (too few contacts, all on one side, or friction too low for their opposition).
 //!   It is found as the minimum over unit directions `u` of the hull's support function
 //!   `max_i w_i·u` (the distance of the nearest facet): many seeded starting directions,
-//!   smoothed descent on the sphere, and an exact facet fit on the active wrenches; always an
+//!   smoothed descent on the sphere, then the exact facets through the wrenches highest along the
+//!   best direction; always an
 //!   upper bound that tests compare with brute-force facet enumeration
 //!   (`docs/decisions/0028-force-closure-epsilon.md`).
 //!
@@ -25,7 +26,7 @@
 
 use crate::metrics::{Solid, query_band};
 use crate::rng::Lcg;
-use nalgebra::{DMatrix, SymmetricEigen, Vector3, Vector6};
+use nalgebra::{Matrix5, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -42,13 +43,15 @@ pub struct QualityConfig {
     /// Default 0.002.
     pub contact_band_m: f64,
     /// Contacts of one hand part are grouped in cubic cells of this size (m), one contact per
-    /// cell: a palm pressed flat is several contacts, a fingertip one. Default 0.015.
+    /// cell: a pad pressed into the surface (a patch of about a centimetre) is several contacts,
+    /// which resist torsion as a soft finger does; a pad that only grazes it is one. Default
+    /// 0.005.
     pub cell_m: f64,
 }
 
 impl Default for QualityConfig {
     fn default() -> Self {
-        QualityConfig { friction: 0.5, cone_edges: 8, contact_band_m: 0.002, cell_m: 0.015 }
+        QualityConfig { friction: 0.5, cone_edges: 8, contact_band_m: 0.002, cell_m: 0.005 }
     }
 }
 
@@ -182,27 +185,47 @@ fn descend(w: &[Vector6<f64>], mut u: Vector6<f64>, scale: f64) -> (f64, Vector6
     best
 }
 
-/// The hyperplane best fitting the wrenches active at `u` (within `tol` of the support): its
-/// unit normal oriented away from the origin, when at least six are active.
-fn facet_fit(w: &[Vector6<f64>], u: &Vector6<f64>, tol: f64) -> Option<Vector6<f64>> {
-    let h = support(w, u);
-    let active: Vec<&Vector6<f64>> = w.iter().filter(|x| x.dot(u) >= h - tol).collect();
-    if active.len() < 6 {
-        return None;
+/// Unit normal of the hyperplane through six wrenches (the generalised cross product of their
+/// five differences), `None` when they are affinely dependent.
+fn hyperplane(p: [&Vector6<f64>; 6]) -> Option<Vector6<f64>> {
+    let d: Vec<Vector6<f64>> = (1..6).map(|k| p[k] - p[0]).collect();
+    let mut n = Vector6::zeros();
+    for c in 0..6 {
+        let m = Matrix5::from_fn(|r, k| d[r][if k < c { k } else { k + 1 }]);
+        let det = m.determinant();
+        n[c] = if c % 2 == 0 { det } else { -det };
     }
-    let mean = active.iter().fold(Vector6::zeros(), |a, x| a + *x) / active.len() as f64;
-    let mut cov = DMatrix::<f64>::zeros(6, 6);
-    for x in &active {
-        let d = *x - mean;
-        cov += DMatrix::from_column_slice(6, 1, d.as_slice()) * DMatrix::from_row_slice(1, 6, d.as_slice());
+    n.try_normalize(1e-300)
+}
+
+/// The nearest facet among the hyperplanes through six of the `top` wrenches highest along
+/// `u`: a supporting hyperplane (no wrench beyond it) gives the exact distance of that facet.
+fn facet_polish(w: &[Vector6<f64>], u: &Vector6<f64>, scale: f64) -> Option<f64> {
+    let mut order: Vec<usize> = (0..w.len()).collect();
+    order.sort_by(|&a, &b| w[b].dot(u).total_cmp(&w[a].dot(u)).then(a.cmp(&b)));
+    let top = &order[..order.len().min(10)];
+    let mut best: Option<f64> = None;
+    let k = top.len();
+    let mut idx = [0usize, 1, 2, 3, 4, 5];
+    loop {
+        let pts = idx.map(|i| &w[top[i]]);
+        if let Some(mut n) = hyperplane(pts) {
+            if n.dot(u) < 0.0 {
+                n = -n;
+            }
+            let e = n.dot(pts[0]);
+            if support(w, &n) <= e + 1e-9 * scale {
+                best = Some(best.map_or(e, |b: f64| b.min(e)));
+            }
+        }
+        // Next 6-combination of 0..k in lexicographic order.
+        let Some(i) = (0..6).rev().find(|&i| idx[i] < k - 6 + i) else { break };
+        idx[i] += 1;
+        for j in i + 1..6 {
+            idx[j] = idx[j - 1] + 1;
+        }
     }
-    let eig = SymmetricEigen::new(cov);
-    let k = eig.eigenvalues.iter().enumerate().fold(0, |b, (i, v)| if *v < eig.eigenvalues[b] { i } else { b });
-    let mut n = Vector6::from_iterator(eig.eigenvectors.column(k).iter().copied());
-    if n.dot(u) < 0.0 {
-        n = -n;
-    }
-    n.try_normalize(1e-12)
+    best
 }
 
 /// Ferrari–Canny ε of `contacts` (see the module docs): 0 without force closure.
@@ -213,6 +236,11 @@ pub fn epsilon(contacts: &[Contact], center_of_mass: &Vector3<f64>, torque_lengt
 /// ε of a wrench set: the distance from the origin to the boundary of its convex hull, 0 when
 /// the origin is not strictly inside.
 pub fn epsilon_of_wrenches(w: &[Vector6<f64>]) -> f64 {
+    search(w, 32)
+}
+
+/// [`epsilon_of_wrenches`] descending from the `kept` best starting directions.
+fn search(w: &[Vector6<f64>], kept: usize) -> f64 {
     // Six dimensions need at least seven wrenches to enclose the origin.
     if w.len() < 7 {
         return 0.0;
@@ -231,7 +259,7 @@ pub fn epsilon_of_wrenches(w: &[Vector6<f64>]) -> f64 {
         starts.push(-e);
     }
     let mut rng = Lcg::new(0x0065_7073_696c_6f6e);
-    for _ in 0..256 {
+    for _ in 0..256.max(kept) {
         let v = Vector6::from_fn(|_, _| rng.gauss(1.0));
         if let Some(v) = v.try_normalize(1e-12) {
             starts.push(v);
@@ -240,11 +268,11 @@ pub fn epsilon_of_wrenches(w: &[Vector6<f64>]) -> f64 {
     let mut scored: Vec<(f64, usize)> = starts.iter().enumerate().map(|(i, u)| (support(w, u), i)).collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut best = scored[0].0;
-    for &(_, i) in scored.iter().take(8) {
+    for &(_, i) in scored.iter().take(kept) {
         let (h, u) = descend(w, starts[i], scale);
         best = best.min(h);
-        if let Some(n) = facet_fit(w, &u, 1e-6 * scale) {
-            best = best.min(support(w, &n));
+        if let Some(e) = facet_polish(w, &u, scale) {
+            best = best.min(e);
         }
         if best <= 0.0 {
             return 0.0;
