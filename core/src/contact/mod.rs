@@ -142,7 +142,7 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             metrics: MetricsConfig::default(),
-            contact_weight: 1.0,
+            contact_weight: 3.0,
             penetration_weight: 3.0,
             keypoint_weight: 0.5,
             prior_weight: 1e-3,
@@ -170,7 +170,7 @@ impl Default for Config {
             polish_max_penetration_m: 0.002,
             squeeze_min_m: 0.001,
             squeeze_max_m: 0.003,
-            opposition_weight: 0.005,
+            opposition_weight: 0.03,
             opposition_tolerance_rad: 0.35,
             check: check::CheckConfig::default(),
         }

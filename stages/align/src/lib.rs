@@ -97,7 +97,11 @@ pub fn check_result(
 ) -> Result<(), hoiprior_core::CoreError> {
     let t0 = fixed.unwrap_or_else(Vector3::zeros);
     r.check_before = Some(check_grasp(&cfg.check, model, parts, &r.ik_pose, object, world_from_object, &t0)?);
-    r.check_after = if r.aligned { Some(check_grasp(&cfg.check, model, parts, &r.pose, object, world_from_object, &r.offset)?) } else { r.check_before.clone() };
+    r.check_after = if r.aligned {
+        Some(check_grasp(&cfg.check, model, parts, &r.pose, object, world_from_object, &r.offset)?)
+    } else {
+        r.check_before.clone()
+    };
     Ok(())
 }
 
@@ -301,9 +305,9 @@ fn run(cfg: &Config, input: &Input<'_>, reporter: &mut dyn Reporter) -> Result<O
         if cfg.check.enabled {
             let cached = match checked.entry(g.uid.clone()) {
                 std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-                std::collections::btree_map::Entry::Vacant(e) => e.insert(
-                    CheckObject::new(&g.mesh).map_err(|e| ContactError::Object { uid: g.uid.clone(), reason: e.to_string() })?,
-                ),
+                std::collections::btree_map::Entry::Vacant(e) => {
+                    e.insert(CheckObject::new(&g.mesh).map_err(|e| ContactError::Object { uid: g.uid.clone(), reason: e.to_string() })?)
+                }
             };
             check_result(cfg, model, parts, &mut r, cached, &g.world_from_object, fixed).map_err(|e| ContactError::Object {
                 uid: g.uid.clone(),
