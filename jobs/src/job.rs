@@ -22,6 +22,7 @@ pub fn settings(spec: &JobSpec) -> Settings {
         align: spec.stages.align.clone(),
         propagate: spec.stages.propagate.clone(),
         export: spec.stages.export.clone(),
+        track: hoiprior_align::track::TrackConfig::default(),
         model: spec.hand.model.clone(),
     }
 }

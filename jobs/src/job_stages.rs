@@ -156,6 +156,10 @@ impl JobStage for Lift {
 struct Aligned {
     output: hoiprior_align::Output,
     run_key: String,
+    /// The recorded object tracks' corrections (`--object episode`), by object: `propagate` and
+    /// `export` read the episode with them applied.
+    #[serde(default)]
+    tracks: BTreeMap<String, hoiprior_align::track::TrackFit>,
 }
 
 /// `align`: the grasps (first per hand) aligned.
@@ -177,6 +181,7 @@ impl JobStage for Align {
     fn config(&self) -> serde_json::Value {
         serde_json::json!({
             "align": pipeline::align_config(&self.settings, &self.objects()),
+            "track": if self.lifted { None } else { Some(&self.settings.track) },
             "model": self.settings.model,
             "objects": if self.lifted { "lift" } else { "episode" },
         })
@@ -192,9 +197,15 @@ impl JobStage for Align {
             (Objects::Episode, read_json::<Vec<Transition>>(&ctx.input("transitions")?.join("transitions.json"))?)
         };
         let hands = Hands::load(&self.settings, ctx.source)?;
+        let (corrected, tracks) = if self.lifted {
+            (loaded.clone(), BTreeMap::new())
+        } else {
+            pipeline::correct_tracks(ctx.source, loaded, &self.settings, &hands, reporter)?
+        };
+        let loaded = &corrected;
         let grasps = pipeline::select_grasps(ctx.source, loaded, &objects, &self.settings, &transitions)?;
         let (output, run_key) = pipeline::align_grasps(ctx.source, loaded, grasps, &objects, &self.settings, &hands, reporter)?;
-        Ok(write_json(&ctx.out.join("align.json"), &Aligned { output, run_key })?)
+        Ok(write_json(&ctx.out.join("align.json"), &Aligned { output, run_key, tracks })?)
     }
 }
 
@@ -215,7 +226,8 @@ impl JobStage for Propagate {
     fn execute(&self, ctx: &TaskCtx<'_>, reporter: &mut dyn Reporter) -> Result<(), TaskError> {
         let a: Aligned = read_json(&ctx.input("align")?.join("align.json"))?;
         let hands = Hands::load(&self.settings, ctx.source)?;
-        let p = pipeline::propagate_grasps(ctx.source, episode(ctx)?, &a.output, &self.settings, &hands, reporter)?;
+        let loaded = pipeline::apply_track_fits(episode(ctx)?, &a.tracks, &self.settings);
+        let p = pipeline::propagate_grasps(ctx.source, &loaded, &a.output, &self.settings, &hands, reporter)?;
         Ok(write_json(&ctx.out.join("propagate.json"), &p)?)
     }
 }
@@ -263,9 +275,11 @@ impl JobStage for Export {
             })
             .collect();
         let detected: Vec<Transition> = read_json(&ctx.input("transitions")?.join("transitions.json"))?;
+        let a: Aligned = read_json(&ctx.input("align")?.join("align.json"))?;
+        let loaded = pipeline::apply_track_fits(episode(ctx)?, &a.tracks, &self.settings);
         let (prior, info) = pipeline::export_prior(
             ctx.source,
-            episode(ctx)?,
+            &loaded,
             &p,
             &self.settings,
             &hands,

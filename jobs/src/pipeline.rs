@@ -47,6 +47,56 @@ pub fn align_config_for(cfg: &hoiprior_align::Config, objects: &Objects, source:
     }
 }
 
+/// How far the pipeline trusts an episode's own object track against its tracked hands, by
+/// source (`docs/decisions/0029-align-track-correction.md`): synthetic tracks are exact and
+/// stay as they are; recorded ones (HOT3D, GRAB, MCAP) are corrected from the relation over
+/// the held frames ([`hoiprior_align::track`]), the tracked hands being the reference.
+pub fn track_config_for(cfg: &hoiprior_align::track::TrackConfig, source: SourceKind) -> hoiprior_align::track::TrackConfig {
+    let mut c = cfg.clone();
+    if source == SourceKind::Synthetic {
+        c.enabled = false;
+    }
+    c
+}
+
+/// The episode with its own object tracks corrected (recorded sources, [`track_config_for`]):
+/// each track moved by the offset fitted over the frames the hands hold it, and smoothed. Also
+/// the fits, by object. Tracks without a mesh or with too few held frames stay as recorded.
+pub fn correct_tracks(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    s: &Settings,
+    hands: &Hands,
+    reporter: &mut dyn Reporter,
+) -> Result<(LoadedEpisode, BTreeMap<String, hoiprior_align::track::TrackFit>), PipelineError> {
+    let cfg = track_config_for(&s.track, loaded.episode.meta.source);
+    let mut fits = BTreeMap::new();
+    if cfg.enabled {
+        for (uid, mesh) in loaded.parse_meshes(path)? {
+            let fit = hoiprior_align::track::fit_offset(&loaded.episode, &uid, &mesh, [&hands.left, &hands.right], &cfg)
+                .map_err(|e| PipelineError::Input { path: path.into(), reason: format!("object {uid}: {e}") })?;
+            if let Some(fit) = fit {
+                reporter.report(hoiprior_align::track::fit_warning(&uid, &fit));
+                fits.insert(uid, fit);
+            }
+        }
+    }
+    Ok((apply_track_fits(loaded, &fits, s), fits))
+}
+
+/// The episode with the tracks of `fits` moved by their offsets and smoothed
+/// (`smooth_half_window_s` of [`Settings::track`]); the other tracks as they are.
+pub fn apply_track_fits(loaded: &LoadedEpisode, fits: &BTreeMap<String, hoiprior_align::track::TrackFit>, s: &Settings) -> LoadedEpisode {
+    let half = (s.track.smooth_half_window_s * loaded.episode.meta.fps).round() as usize;
+    let mut out = loaded.clone();
+    for (uid, fit) in fits {
+        if let Some(track) = out.episode.object_poses.get_mut(uid) {
+            *track = hoiprior_align::track::correct_track(track, &fit.offset, half);
+        }
+    }
+    out
+}
+
 /// The grasps on the episode's own objects at `transitions`: at each, the object nearest the
 /// hand's fingertips when one is within `max_contact_distance_m`.
 pub fn episode_grasps(
@@ -106,6 +156,8 @@ pub struct Settings {
     pub align: hoiprior_align::Config,
     pub propagate: hoiprior_propagate::Config,
     pub export: hoiprior_export::Config,
+    /// The correction of recorded object tracks (`--object episode`).
+    pub track: hoiprior_align::track::TrackConfig,
     /// Hand model spec: `open` (also when empty), `mano:PATH.npz[,pca=N]`, `umetrack:PATH.json`.
     pub model: String,
 }
@@ -118,15 +170,16 @@ struct ConfigSections {
     align: Option<serde_json::Value>,
     propagate: Option<serde_json::Value>,
     export: Option<serde_json::Value>,
+    track: Option<serde_json::Value>,
 }
 
 impl Settings {
-    /// Settings from a JSON config with optional sections `transitions`, `align`, `propagate` and
-    /// `export` (unknown sections and fields refused), with hand model `model`.
+    /// Settings from a JSON config with optional sections `transitions`, `align`, `propagate`,
+    /// `export` and `track` (unknown sections and fields refused), with hand model `model`.
     pub fn from_json(text: &str, model: &str) -> Result<Self, String> {
         let f: ConfigSections = serde_json::from_str(text).map_err(|e| {
             let what = if e.to_string().starts_with("unknown field") { "unknown section" } else { "not a config" };
-            format!("{what} (sections transitions, align, propagate, export): {e}")
+            format!("{what} (sections transitions, align, propagate, export, track): {e}")
         })?;
         let mut s = Settings { model: model.to_string(), ..Settings::default() };
         if let Some(v) = f.transitions {
@@ -137,6 +190,9 @@ impl Settings {
         }
         if let Some(v) = f.propagate {
             s.propagate = hoiprior_propagate::config_from_json(&v.to_string()).map_err(|e| format!("section propagate: {e}"))?;
+        }
+        if let Some(v) = f.track {
+            s.track = serde_json::from_value(v).map_err(|e| format!("section track: {e}"))?;
         }
         if let Some(v) = f.export {
             s.export = hoiprior_export::config_from_json(&v.to_string()).map_err(|e| format!("section export: {e}"))?;
@@ -423,6 +479,14 @@ pub fn prior_episode(path: &Path, objects: &Objects, s: &Settings, root: &Path) 
 pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &Settings) -> Result<Built, PipelineError> {
     let hands = Hands::load(s, path)?;
     let mut rep = Collect::default();
+    let corrected;
+    let loaded = match objects {
+        Objects::Episode => {
+            corrected = correct_tracks(path, loaded, s, &hands, &mut rep)?.0;
+            &corrected
+        }
+        Objects::Lifted(_) => loaded,
+    };
     let mut stages = BTreeMap::new();
     let transitions = match objects {
         Objects::Episode => {

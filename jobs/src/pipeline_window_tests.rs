@@ -98,8 +98,95 @@ fn relation_errors(recorded: &LoadedEpisode, p: &Propagated, model: &dyn HandMod
         .collect()
 }
 
+/// How the chain treats the recorded object track (the trust table of
+/// `docs/decisions/0029-align-track-correction.md`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Trust {
+    /// align 1.3.0: the track as recorded, the offset free at the grasp frame.
+    Grasp,
+    /// The track corrected over the held frames, then align as configured for the source.
+    Track,
+    /// The track corrected, and the object then pinned in align (the hand takes the rest).
+    TrackPinned,
+}
+
+/// Per hand: the mean and worst relation error (m, worst frame) and the deepest penetration (m)
+/// over its held frames, and the track offset found (m).
+type Outcome = Vec<(Side, f64, (usize, f64), f64)>;
+
+fn run_chain(
+    path: &Path,
+    recorded: &LoadedEpisode,
+    loaded: &LoadedEpisode,
+    held: &[Vec<usize>; 2],
+    trust: Trust,
+) -> (Outcome, Option<Vector3<f64>>) {
+    let model_path = recorded.episode.meta.annotations["hand_model"].clone();
+    let mut s = Settings { model: format!("umetrack:{model_path}"), ..Settings::default() };
+    s.track.enabled = trust != Trust::Grasp;
+    if trust == Trust::TrackPinned {
+        s.align = hoiprior_align::config_for_source_poses(&s.align);
+    }
+    let hands = Hands::load(&s, path).unwrap();
+    let mut rep = Collect::default();
+    let (corrected, fits) = correct_tracks(path, loaded, &s, &hands, &mut rep).unwrap();
+    let fit = fits.values().next();
+    // The grasps: the transitions the pipeline detects, and (where they give a hand none: stage
+    // `transitions` does not yet find both on this window) the hand's first held frame, from
+    // the track fit or (track left as recorded) from the recorded relation.
+    let (transitions, _) = detect_transitions(path, &corrected, &s, &mut rep).unwrap();
+    let meshes = corrected.parse_meshes(path).unwrap();
+    let mut grasps = episode_grasps(path, &corrected, &s.align, &transitions).unwrap();
+    for (h, side) in Side::BOTH.into_iter().enumerate() {
+        if grasps.iter().any(|g| g.hand == side) {
+            continue;
+        }
+        let first = fit.map_or(held[h][0], |f| f.held[h].first().copied().unwrap_or(held[h][0]));
+        grasps.extend(hoiprior_align::episode_grasp(&corrected.episode, &meshes, side, first, s.align.max_contact_distance_m));
+    }
+    grasps.sort_by_key(|g| (g.hand, g.frame));
+    let mut seen = std::collections::BTreeSet::new();
+    grasps.retain(|g| seen.insert(g.hand));
+    assert_eq!(grasps.len(), 2, "both hands near the object at a grasp");
+    let (aligned, _) = align_grasps(path, &corrected, grasps, &Objects::Episode, &s, &hands, &mut rep).unwrap();
+    let propagated = propagate_grasps(path, &corrected, &aligned, &s, &hands, &mut rep).unwrap();
+    let mut out = Vec::new();
+    for p in &propagated {
+        let h = &held[usize::from(p.grasp.hand == Side::Right)];
+        let errs = relation_errors(recorded, p, hands.of(p.grasp.hand), h);
+        let worst = errs.iter().map(|e| (e.0, e.1)).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+        let deepest = errs.iter().map(|e| e.2).fold(0.0, f64::max);
+        let mean = errs.iter().map(|e| e.1).sum::<f64>() / errs.len() as f64;
+        out.push((p.grasp.hand, mean, worst, deepest));
+    }
+    (out, fit.map(|f| f.offset))
+}
+
+fn mm(v: Vector3<f64>) -> Vector3<f64> {
+    (v * 1e3).map(|x| (x * 10.0).round() / 10.0)
+}
+
+/// The injected error of case `seed` (a seeded direction, `length` m).
+fn injected(seed: u64, length: f64) -> Vector3<f64> {
+    let mut rng = Lcg::new(seed);
+    Vector3::new(rng.centered(), rng.centered(), rng.centered()).normalize() * length
+}
+
+fn print(label: &str, trust: Trust, out: &Outcome, offset: Option<Vector3<f64>>) {
+    for (side, mean, worst, deepest) in out {
+        eprintln!(
+            "{label} {trust:?} {} hand: relation mean {:.2} mm, worst {:.2} mm (frame {}); penetration up to {:.2} cm; track offset {:?} mm",
+            side.as_str(),
+            mean * 1e3,
+            worst.1 * 1e3,
+            worst.0,
+            deepest * 100.0,
+            offset.map(mm)
+        );
+    }
+}
+
 #[test]
-#[ignore = "target not met (align 1.3.0): the output is 11–23 mm from the recorded relation; run with --ignored to measure"]
 fn the_hand_over_window_with_wrong_object_poses_is_brought_back_onto_the_recorded_relation() {
     let Some(path) = window() else { return };
     let recorded = hoiprior_datasets::load_episode(&path).unwrap();
@@ -107,49 +194,45 @@ fn the_hand_over_window_with_wrong_object_poses_is_brought_back_onto_the_recorde
     let ume = UmeTrackHand::from_json(&std::fs::read(&model_path).unwrap()).unwrap();
     let held = held_frames(&recorded, &ume, &path);
     assert!(held.iter().all(|h| h.len() > 20), "held frames {held:?}");
-    let s = Settings { model: format!("umetrack:{model_path}"), ..Settings::default() };
-    let hands = Hands::load(&s, &path).unwrap();
     for (seed, length) in [(1u64, 0.012), (2, 0.018)] {
         let mut loaded = recorded.clone();
-        let mut rng = Lcg::new(seed);
-        let dir = Vector3::new(rng.centered(), rng.centered(), rng.centered()).normalize();
-        perturb(&mut loaded, dir * length, seed);
-        eprintln!("injected {:?} mm", (dir * length * 1e3).map(|v| (v * 10.0).round() / 10.0));
-        let meshes = loaded.parse_meshes(&path).unwrap();
-        // The grasp of each hand at its first held frame (its first contact).
-        let grasps: Vec<GraspObject> = Side::BOTH
-            .into_iter()
-            .zip(&held)
-            .filter_map(|(side, h)| hoiprior_align::episode_grasp(&loaded.episode, &meshes, side, h[0], s.align.max_contact_distance_m))
-            .collect();
-        assert_eq!(grasps.len(), 2, "both hands near the object at their first contact");
-        let mut rep = Collect::default();
-        let (aligned, _) = align_grasps(&path, &loaded, grasps, &Objects::Episode, &s, &hands, &mut rep).unwrap();
-        let propagated = propagate_grasps(&path, &loaded, &aligned, &s, &hands, &mut rep).unwrap();
-        for p in &propagated {
-            let h = &held[usize::from(p.grasp.hand == Side::Right)];
-            let errs = relation_errors(&recorded, p, hands.of(p.grasp.hand), h);
-            let worst = errs.iter().copied().fold((0, 0.0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-            let deepest = errs.iter().map(|e| e.2).fold(0.0, f64::max);
-            let mean = errs.iter().map(|e| e.1).sum::<f64>() / errs.len() as f64;
-            eprintln!(
-                "error {:.1} mm, {} hand: offset {:?} mm; relation mean {:.2} mm, worst {:.2} mm (frame {}); penetration up to {:.2} cm",
-                length * 1e3,
-                p.grasp.hand.as_str(),
-                (p.grasp.offset * 1e3).map(|v| (v * 10.0).round() / 10.0),
-                mean * 1e3,
-                worst.1 * 1e3,
-                worst.0,
-                deepest * 100.0
-            );
-            assert!(
-                worst.1 <= 0.005,
-                "{} hand: {:.2} mm from the recorded relation at frame {}",
-                p.grasp.hand.as_str(),
-                worst.1 * 1e3,
-                worst.0
-            );
-            assert!(deepest <= 0.002, "{} hand: penetration {:.2} cm", p.grasp.hand.as_str(), deepest * 100.0);
+        let error = injected(seed, length);
+        perturb(&mut loaded, error, seed);
+        let (out, offset) = run_chain(&path, &recorded, &loaded, &held, Trust::Track);
+        print(&format!("injected {:?} mm:", mm(error)), Trust::Track, &out, offset);
+        let found = offset.expect("the track was corrected");
+        assert!((found + error).norm() < 0.003, "track offset {:?} mm against the injected {:?} mm", mm(found), mm(error));
+        for (side, _, worst, deepest) in &out {
+            assert!(worst.1 <= 0.005, "{} hand: {:.2} mm from the recorded relation at frame {}", side.as_str(), worst.1 * 1e3, worst.0);
+            assert!(*deepest <= 0.002, "{} hand: penetration {:.2} cm", side.as_str(), deepest * 100.0);
+        }
+    }
+}
+
+/// The trust table: the recorded window as it is (the noise floor) and with 1–2 cm errors, under
+/// each treatment of the track. Measures only (run with `--ignored --nocapture`).
+#[test]
+#[ignore = "measurement: the trust table of decision 0029"]
+fn trust_table_on_the_hand_over_window() {
+    let Some(path) = window() else { return };
+    let recorded = hoiprior_datasets::load_episode(&path).unwrap();
+    let model_path = recorded.episode.meta.annotations["hand_model"].clone();
+    let ume = UmeTrackHand::from_json(&std::fs::read(&model_path).unwrap()).unwrap();
+    let held = held_frames(&recorded, &ume, &path);
+    eprintln!("held frames: left {}, right {}", held[0].len(), held[1].len());
+    let only: Option<String> = std::env::var("HOI_TRUST").ok();
+    for trust in [Trust::Grasp, Trust::Track, Trust::TrackPinned] {
+        if only.as_ref().is_some_and(|o| o != &format!("{trust:?}")) {
+            continue;
+        }
+        let (out, offset) = run_chain(&path, &recorded, &recorded, &held, trust);
+        print("as recorded:", trust, &out, offset);
+        for (seed, length) in [(1u64, 0.012), (2, 0.018), (3, 0.015), (4, 0.02)] {
+            let mut loaded = recorded.clone();
+            let error = injected(seed, length);
+            perturb(&mut loaded, error, seed);
+            let (out, offset) = run_chain(&path, &recorded, &loaded, &held, trust);
+            print(&format!("injected {:?} mm:", mm(error)), trust, &out, offset);
         }
     }
 }

@@ -20,6 +20,7 @@
 
 pub mod eval;
 pub mod files;
+pub mod track;
 
 use hoiprior_core::contact::check::{CheckObject, check_grasp};
 use hoiprior_core::contact::{ContactError, align_grasp, grasp_targets, hold_frames};
