@@ -46,7 +46,7 @@ impl Default for TrackConfig {
     fn default() -> Self {
         TrackConfig {
             enabled: true,
-            bands_m: vec![0.03, 0.02, 0.012, 0.008, 0.005],
+            bands_m: vec![0.012, 0.008, 0.005],
             iterations: 5,
             hold_distance_m: 0.003,
             min_held_frames: 10,
@@ -79,13 +79,7 @@ struct Sample {
 
 /// The hands' pads per frame, in the object's frame at the recorded poses (frames where the
 /// hand could be fitted and comes within the widest band of the object's bounding box).
-fn samples(
-    episode: &Episode,
-    poses: &[Option<Pose>],
-    solid: &Solid,
-    models: [&dyn HandModel; 2],
-    cfg: &TrackConfig,
-) -> Vec<Sample> {
+fn samples(episode: &Episode, poses: &[Option<Pose>], solid: &Solid, models: [&dyn HandModel; 2], cfg: &TrackConfig) -> Vec<Sample> {
     let reach = cfg.bands_m.iter().copied().fold(cfg.hold_distance_m, f64::max);
     let mut out = Vec::new();
     for (h, side) in Side::BOTH.into_iter().enumerate() {
