@@ -327,7 +327,9 @@ impl Hands {
     }
 }
 
-/// Stage `align` on `grasps`, with its run key.
+/// Stage `align` on `grasps`, with its run key. On the episode's own objects the object is
+/// pinned where the source's poses are exact (synthetic) or its tracks were corrected
+/// ([`track_config_for`]); elsewhere as [`align_config_for`] says.
 pub fn align_grasps(
     path: &Path,
     loaded: &LoadedEpisode,
@@ -338,7 +340,14 @@ pub fn align_grasps(
     reporter: &mut dyn Reporter,
 ) -> Result<(hoiprior_align::Output, String), PipelineError> {
     let mut input = hoiprior_align::Input::skinned(&loaded.episode, &hands.left, &hands.right, grasps);
-    let acfg = align_config_for(&s.align, objects, loaded.episode.meta.source);
+    let source = loaded.episode.meta.source;
+    // A recorded track the pipeline corrects over the held frames is trusted as a synthetic one
+    // is: the object pinned, the hand correction taking the rest (decision 0029).
+    let acfg = if matches!(objects, Objects::Episode) && track_config_for(&s.track, source).enabled {
+        hoiprior_align::config_for_source_poses(&s.align)
+    } else {
+        align_config_for(&s.align, objects, source)
+    };
     let key = hoiprior_align::Align::run_key(&acfg, &input);
     let aligned =
         hoiprior_align::Align::run(&acfg, &mut input, reporter).map_err(|source| PipelineError::Align { path: path.into(), source })?;

@@ -104,10 +104,9 @@ fn relation_errors(recorded: &LoadedEpisode, p: &Propagated, model: &dyn HandMod
 enum Trust {
     /// align 1.3.0: the track as recorded, the offset free at the grasp frame.
     Grasp,
-    /// The track corrected over the held frames, then align as configured for the source.
+    /// The pipeline: the track corrected over the held frames, then the object pinned in align
+    /// (the hand takes the rest).
     Track,
-    /// The track corrected, and the object then pinned in align (the hand takes the rest).
-    TrackPinned,
 }
 
 /// Per hand: the mean and worst relation error (m, worst frame) and the deepest penetration (m)
@@ -127,9 +126,6 @@ fn run_chain(
     // Measurement only: `HOI_BANDS=0.012,0.005` sets the fit's bands (m).
     if let Ok(b) = std::env::var("HOI_BANDS") {
         s.track.bands_m = b.split(',').map(|x| x.parse().unwrap()).collect();
-    }
-    if trust == Trust::TrackPinned {
-        s.align = hoiprior_align::config_for_source_poses(&s.align);
     }
     let hands = Hands::load(&s, path).unwrap();
     let mut rep = Collect::default();
@@ -191,7 +187,7 @@ fn print(label: &str, trust: Trust, out: &Outcome, offset: Option<Vector3<f64>>)
 }
 
 #[test]
-#[ignore = "target not met (decision 0029): the track fit leaves 4.6-5.3 mm, the output 11-41 mm from the recorded relation; about 20 s with --ignored"]
+#[ignore = "target not met (decision 0029): the track fit leaves 4.6-5.3 mm, the output 6.1-9.6 mm (mean; worst frames 12-15 mm) from the recorded relation; about 20 s with --ignored"]
 fn the_hand_over_window_with_wrong_object_poses_is_brought_back_onto_the_recorded_relation() {
     let Some(path) = window() else { return };
     let recorded = hoiprior_datasets::load_episode(&path).unwrap();
@@ -226,7 +222,7 @@ fn trust_table_on_the_hand_over_window() {
     let held = held_frames(&recorded, &ume, &path);
     eprintln!("held frames: left {}, right {}", held[0].len(), held[1].len());
     let only: Option<String> = std::env::var("HOI_TRUST").ok();
-    for trust in [Trust::Grasp, Trust::Track, Trust::TrackPinned] {
+    for trust in [Trust::Grasp, Trust::Track] {
         if only.as_ref().is_some_and(|o| o != &format!("{trust:?}")) {
             continue;
         }
