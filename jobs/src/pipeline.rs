@@ -9,7 +9,7 @@ use hoiprior_datasets::prior::dataset::Added;
 use hoiprior_datasets::{LoadedEpisode, load_episode, sha256_file};
 use hoiprior_schemas::prior::{PropagateReport, Provenance, StageProvenance};
 use hoiprior_schemas::stage::StageWarning;
-use hoiprior_schemas::{SCHEMA_VERSION, Side};
+use hoiprior_schemas::{SCHEMA_VERSION, Side, SourceKind};
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -24,13 +24,129 @@ pub enum Objects {
     Lifted(PathBuf),
 }
 
-/// The align config for `objects`: for the episode's own poses,
-/// [`hoiprior_align::config_for_source_poses`].
+/// The align config for `objects` as the job's task key records it: for the episode's own
+/// poses, [`hoiprior_align::config_for_source_poses`] (the run itself uses
+/// [`align_config_for`], which also reads the source).
 pub fn align_config(s: &Settings, objects: &Objects) -> hoiprior_align::Config {
     match objects {
         Objects::Episode => hoiprior_align::config_for_source_poses(&s.align),
         Objects::Lifted(_) => s.align.clone(),
     }
+}
+
+/// How far align trusts an episode's own object poses, by source
+/// (`docs/decisions/0026-align-squeeze-and-opposition.md`): synthetic poses are exact, so the
+/// object is pinned ([`hoiprior_align::config_for_source_poses`]) and the hand correction takes up
+/// the tracking error; recorded poses (HOT3D, GRAB, MCAP) are trusted no more than a lifted
+/// object: a recorded pose 1–2 cm off must be moved back onto the tracked hand, and a pinned
+/// object moved it by 0.4–2.3 mm only, so the offset is free (the config as given).
+pub fn align_config_for(cfg: &hoiprior_align::Config, objects: &Objects, source: SourceKind) -> hoiprior_align::Config {
+    match (objects, source) {
+        (Objects::Episode, SourceKind::Synthetic) => hoiprior_align::config_for_source_poses(cfg),
+        _ => cfg.clone(),
+    }
+}
+
+/// How far the pipeline trusts an episode's own object track against its tracked hands, by
+/// source (`docs/decisions/0029-align-track-correction.md`): synthetic tracks are exact and
+/// stay as they are; recorded ones (HOT3D, GRAB, MCAP) are corrected from the relation over
+/// the held frames ([`hoiprior_align::track`]), the tracked hands being the reference.
+pub fn track_config_for(cfg: &hoiprior_align::track::TrackConfig, source: SourceKind) -> hoiprior_align::track::TrackConfig {
+    let mut c = cfg.clone();
+    if source == SourceKind::Synthetic {
+        c.enabled = false;
+    }
+    c
+}
+
+/// The episode with its own object tracks corrected (recorded sources, [`track_config_for`]):
+/// each track moved by the offset fitted over the frames the hands hold it, and smoothed. Also
+/// the fits, by object. Tracks without a mesh or with too few held frames stay as recorded.
+pub fn correct_tracks(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    s: &Settings,
+    hands: &Hands,
+    reporter: &mut dyn Reporter,
+) -> Result<(LoadedEpisode, BTreeMap<String, hoiprior_align::track::TrackFit>), PipelineError> {
+    let cfg = track_config_for(&s.track, loaded.episode.meta.source);
+    let mut fits = BTreeMap::new();
+    if cfg.enabled {
+        for (uid, mesh) in loaded.parse_meshes(path)? {
+            let fit = hoiprior_align::track::fit_offset(&loaded.episode, &uid, &mesh, [&hands.left, &hands.right], &cfg)
+                .map_err(|e| PipelineError::Input { path: path.into(), reason: format!("object {uid}: {e}") })?;
+            if let Some(fit) = fit {
+                reporter.report(hoiprior_align::track::fit_warning(&uid, &fit));
+                fits.insert(uid, fit);
+            }
+        }
+    }
+    Ok((apply_track_fits(loaded, &fits, s), fits))
+}
+
+/// The episode with the tracks of `fits` moved by their offsets and smoothed
+/// (`smooth_half_window_s` of [`Settings::track`]); the other tracks as they are.
+pub fn apply_track_fits(loaded: &LoadedEpisode, fits: &BTreeMap<String, hoiprior_align::track::TrackFit>, s: &Settings) -> LoadedEpisode {
+    let half = (s.track.smooth_half_window_s * loaded.episode.meta.fps).round() as usize;
+    let mut out = loaded.clone();
+    for (uid, fit) in fits {
+        if let Some(track) = out.episode.object_poses.get_mut(uid) {
+            *track = hoiprior_align::track::correct_track(track, &fit.offset, half);
+        }
+    }
+    out
+}
+
+/// The grasps on the episode's own objects at `transitions`: at each, the object nearest the
+/// hand's fingertips when one is within `max_contact_distance_m`.
+pub fn episode_grasps(
+    path: &Path,
+    loaded: &LoadedEpisode,
+    cfg: &hoiprior_align::Config,
+    transitions: &[hoiprior_schemas::transitions::Transition],
+) -> Result<Vec<GraspObject>, PipelineError> {
+    let meshes = loaded.parse_meshes(path)?;
+    if meshes.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: "the episode has no object meshes: lift it first (`hoi lift`) and pass the lift folder with --object".into(),
+        });
+    }
+    Ok(transitions
+        .iter()
+        .filter_map(|t| hoiprior_align::episode_grasp(&loaded.episode, &meshes, t.hand, t.frame, cfg.max_contact_distance_m))
+        .collect())
+}
+
+/// `hoi align` and Python's `align`: for the episode's own objects, the grasps at the
+/// transitions stage `transitions` detects (default config) with the source's trust
+/// ([`align_config_for`]); a lift folder or a mesh file as [`hoiprior_align::files`] reads them.
+pub fn align_files(
+    path: &Path,
+    src: &hoiprior_align::files::ObjectSource,
+    model: &str,
+    cfg: &hoiprior_align::Config,
+    out: Option<&Path>,
+) -> Result<hoiprior_schemas::align::AlignReport, PipelineError> {
+    let err = |source| PipelineError::Align { path: path.into(), source };
+    if !matches!(src, hoiprior_align::files::ObjectSource::Episode) {
+        return hoiprior_align::files::align_files(path, src, model, cfg, out).map_err(err);
+    }
+    let loaded = load_episode(path)?;
+    let (transitions, _) = detect_transitions(path, &loaded, &Settings::default(), &mut Collect::default())?;
+    let grasps = episode_grasps(path, &loaded, cfg, &transitions)?;
+    if grasps.is_empty() {
+        return Err(PipelineError::Input {
+            path: path.into(),
+            reason: format!(
+                "no grasp found: {} transitions detected, none with a fingertip within {:.0} mm of an object",
+                transitions.len(),
+                1e3 * cfg.max_contact_distance_m
+            ),
+        });
+    }
+    let acfg = align_config_for(cfg, &Objects::Episode, loaded.episode.meta.source);
+    hoiprior_align::files::align_loaded(&loaded, grasps, model, &acfg, out).map_err(err)
 }
 
 /// Settings of every stage of the pipeline.
@@ -40,6 +156,8 @@ pub struct Settings {
     pub align: hoiprior_align::Config,
     pub propagate: hoiprior_propagate::Config,
     pub export: hoiprior_export::Config,
+    /// The correction of recorded object tracks (`--object episode`).
+    pub track: hoiprior_align::track::TrackConfig,
     /// Hand model spec: `open` (also when empty), `mano:PATH.npz[,pca=N]`, `umetrack:PATH.json`.
     pub model: String,
 }
@@ -52,15 +170,16 @@ struct ConfigSections {
     align: Option<serde_json::Value>,
     propagate: Option<serde_json::Value>,
     export: Option<serde_json::Value>,
+    track: Option<serde_json::Value>,
 }
 
 impl Settings {
-    /// Settings from a JSON config with optional sections `transitions`, `align`, `propagate` and
-    /// `export` (unknown sections and fields refused), with hand model `model`.
+    /// Settings from a JSON config with optional sections `transitions`, `align`, `propagate`,
+    /// `export` and `track` (unknown sections and fields refused), with hand model `model`.
     pub fn from_json(text: &str, model: &str) -> Result<Self, String> {
         let f: ConfigSections = serde_json::from_str(text).map_err(|e| {
             let what = if e.to_string().starts_with("unknown field") { "unknown section" } else { "not a config" };
-            format!("{what} (sections transitions, align, propagate, export): {e}")
+            format!("{what} (sections transitions, align, propagate, export, track): {e}")
         })?;
         let mut s = Settings { model: model.to_string(), ..Settings::default() };
         if let Some(v) = f.transitions {
@@ -71,6 +190,9 @@ impl Settings {
         }
         if let Some(v) = f.propagate {
             s.propagate = hoiprior_propagate::config_from_json(&v.to_string()).map_err(|e| format!("section propagate: {e}"))?;
+        }
+        if let Some(v) = f.track {
+            s.track = serde_json::from_value(v).map_err(|e| format!("section track: {e}"))?;
         }
         if let Some(v) = f.export {
             s.export = hoiprior_export::config_from_json(&v.to_string()).map_err(|e| format!("section export: {e}"))?;
@@ -165,21 +287,8 @@ pub fn select_grasps(
     s: &Settings,
     transitions: &[hoiprior_schemas::transitions::Transition],
 ) -> Result<Vec<GraspObject>, PipelineError> {
-    let ep = &loaded.episode;
     let mut all = match objects {
-        Objects::Episode => {
-            let meshes = loaded.parse_meshes(path)?;
-            if meshes.is_empty() {
-                return Err(PipelineError::Input {
-                    path: path.into(),
-                    reason: "the episode has no object meshes: lift it first (`hoi lift`) and pass the lift folder with --object".into(),
-                });
-            }
-            transitions
-                .iter()
-                .filter_map(|t| hoiprior_align::episode_grasp(ep, &meshes, t.hand, t.frame, s.align.max_contact_distance_m))
-                .collect::<Vec<_>>()
-        }
+        Objects::Episode => episode_grasps(path, loaded, &s.align, transitions)?,
         Objects::Lifted(dir) => {
             hoiprior_align::files::grasps(&hoiprior_align::files::ObjectSource::Lifted(dir.clone()), loaded, path, &s.align)
                 .map_err(|source| PipelineError::Align { path: path.into(), source })?
@@ -218,7 +327,9 @@ impl Hands {
     }
 }
 
-/// Stage `align` on `grasps`, with its run key.
+/// Stage `align` on `grasps`, with its run key. On the episode's own objects the object is
+/// pinned where the source's poses are exact (synthetic) or its tracks were corrected
+/// ([`track_config_for`]); elsewhere as [`align_config_for`] says.
 pub fn align_grasps(
     path: &Path,
     loaded: &LoadedEpisode,
@@ -228,8 +339,15 @@ pub fn align_grasps(
     hands: &Hands,
     reporter: &mut dyn Reporter,
 ) -> Result<(hoiprior_align::Output, String), PipelineError> {
-    let mut input = hoiprior_align::Input { episode: &loaded.episode, left: &hands.left, right: &hands.right, grasps };
-    let acfg = align_config(s, objects);
+    let mut input = hoiprior_align::Input::skinned(&loaded.episode, &hands.left, &hands.right, grasps);
+    let source = loaded.episode.meta.source;
+    // A recorded track the pipeline corrects over the held frames is trusted as a synthetic one
+    // is: the object pinned, the hand correction taking the rest (decision 0029).
+    let acfg = if matches!(objects, Objects::Episode) && track_config_for(&s.track, source).enabled {
+        hoiprior_align::config_for_source_poses(&s.align)
+    } else {
+        align_config_for(&s.align, objects, source)
+    };
     let key = hoiprior_align::Align::run_key(&acfg, &input);
     let aligned =
         hoiprior_align::Align::run(&acfg, &mut input, reporter).map_err(|source| PipelineError::Align { path: path.into(), source })?;
@@ -370,6 +488,14 @@ pub fn prior_episode(path: &Path, objects: &Objects, s: &Settings, root: &Path) 
 pub fn build_prior(path: &Path, loaded: &LoadedEpisode, objects: &Objects, s: &Settings) -> Result<Built, PipelineError> {
     let hands = Hands::load(s, path)?;
     let mut rep = Collect::default();
+    let corrected;
+    let loaded = match objects {
+        Objects::Episode => {
+            corrected = correct_tracks(path, loaded, s, &hands, &mut rep)?.0;
+            &corrected
+        }
+        Objects::Lifted(_) => loaded,
+    };
     let mut stages = BTreeMap::new();
     let transitions = match objects {
         Objects::Episode => {
@@ -419,9 +545,10 @@ pub fn propagate_truth(
     let g = hoiprior_align::episode_grasp(ep, &meshes, Side::Right, frame, s.align.max_contact_distance_m)
         .ok_or_else(|| bad(format!("no object near the right hand at the true transition {frame}")))?;
     let (left, right) = s.hand_models(path)?;
-    let mut input = hoiprior_align::Input { episode: ep, left: &left, right: &right, grasps: vec![g] };
-    let aligned = hoiprior_align::Align::run(&align_config(s, &Objects::Episode), &mut input, &mut Collect::default())
-        .map_err(|source| PipelineError::Align { path: path.into(), source })?;
+    let mut input = hoiprior_align::Input::skinned(ep, &left, &right, vec![g]);
+    let aligned =
+        hoiprior_align::Align::run(&align_config_for(&s.align, &Objects::Episode, ep.meta.source), &mut input, &mut Collect::default())
+            .map_err(|source| PipelineError::Align { path: path.into(), source })?;
     let (g, r) = aligned.grasps.first().ok_or_else(|| bad("the grasp was not aligned (hand not tracked)".into()))?;
     let grasp = hoiprior_align::aligned_grasp(g, r);
     let cfg = hoiprior_propagate::Config { object_motion: hoiprior_propagate::ObjectMotion::Hand, ..s.propagate.clone() };
@@ -455,3 +582,7 @@ pub fn propagate_truth(
     score.true_approach_penetration_cm = 100.0 * deepest;
     Ok((score, hoiprior_propagate::report(&out, ep, &cfg, key)))
 }
+
+#[cfg(test)]
+#[path = "pipeline_window_tests.rs"]
+mod window_tests;
