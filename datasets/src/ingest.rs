@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 /// Stage name.
 pub const NAME: &str = "ingest";
 /// Stage version (the job runner appends the episode model's schema version).
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.1.0";
 
 const WARN: Warn = Warn { stage: NAME };
 

@@ -27,7 +27,7 @@ pub mod transitions;
 
 /// Version of every record in this crate. Bump the minor version for additive changes, the
 /// major version when an old reader would misread new data.
-pub const SCHEMA_VERSION: &str = "1.5.0";
+pub const SCHEMA_VERSION: &str = "1.6.0";
 
 /// Number of hand keypoints in the common landmark order.
 pub const NUM_KEYPOINTS: usize = 21;

@@ -31,7 +31,7 @@ pub use hoiprior_datasets::prior::PriorConfig as Config;
 /// Stage name (provenance, run keys).
 pub const NAME: &str = "export";
 /// Stage version: bump when the written arrays change for the same config and input.
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.1.0";
 
 const WARN: Warn = Warn { stage: NAME };
 

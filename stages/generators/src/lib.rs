@@ -36,7 +36,7 @@ pub use run::{Train, TrainInput};
 /// Stage name (run keys, provenance).
 pub const NAME: &str = "generators";
 /// Stage version: bump when trained models change for the same config and dataset.
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.1.0";
 
 /// Errors of the generators stage; messages start with the path involved.
 #[derive(Debug, thiserror::Error)]

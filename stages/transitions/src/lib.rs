@@ -47,7 +47,7 @@ pub use hoiprior_schemas::transitions::TransitionMode;
 /// Stage name (warnings, run keys).
 pub const NAME: &str = "transitions";
 /// Stage version: bump when results change for the same config and input.
-pub const VERSION: &str = "1.0.0";
+pub const VERSION: &str = "1.1.0";
 
 const WARN: Warn = Warn { stage: NAME };
 
