@@ -1,18 +1,5 @@
+use super::tests::{cuboid, merge};
 use super::*;
-
-fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> TriMesh {
-    TriMesh::cuboid(lo, hi)
-}
-
-fn merge(meshes: &[TriMesh]) -> TriMesh {
-    let mut out = TriMesh::default();
-    for m in meshes {
-        let o = out.vertices.len() as u32;
-        out.vertices.extend(&m.vertices);
-        out.triangles.extend(m.triangles.iter().map(|t| t.map(|i| i + o)));
-    }
-    out
-}
 
 /// Two 2 × 2 cm pads on the ±x sides of the 4 cm cube centred at the origin, their faces at
 /// `±(0.02 − squeeze)` (a positive `squeeze` presses them in).

@@ -1,6 +1,6 @@
 use super::*;
 
-fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> TriMesh {
+pub(super) fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> TriMesh {
     TriMesh::cuboid(lo, hi)
 }
 
@@ -8,7 +8,7 @@ fn transformed(m: &TriMesh, iso: &Isometry3<f64>) -> TriMesh {
     TriMesh { vertices: m.vertices.iter().map(|v| (iso * Point3::from(*v)).coords.into()).collect(), triangles: m.triangles.clone() }
 }
 
-fn merge(meshes: &[TriMesh]) -> TriMesh {
+pub(super) fn merge(meshes: &[TriMesh]) -> TriMesh {
     let mut out = TriMesh::default();
     for m in meshes {
         let o = out.vertices.len() as u32;
